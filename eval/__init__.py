@@ -1,0 +1,1 @@
+"""Evaluation of safenav policies: rollouts, plots and the command line (harness: issue 5)."""

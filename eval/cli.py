@@ -1,0 +1,112 @@
+"""The ``safenav`` command line: thin parsing over library functions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import assets
+
+
+def _split_task(name: str) -> tuple[str, str]:
+    domain, sep, task = name.partition("/")
+    if not sep:
+        raise SystemExit(f"safenav: task must be 'domain/task' (e.g. turtlebot3/goal), got {name!r}")
+    return domain, task
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    """List registered tasks and shipped scenes."""
+    import tasks
+
+    print("tasks:")
+    for name in tasks.names():
+        print(f"  {name}")
+    print("scenes:")
+    for name in assets.scene_names():
+        print(f"  {name}")
+    return 0
+
+
+def cmd_rollout(args: argparse.Namespace) -> int:
+    """Roll a scripted policy out on standardized episodes; write the plot and summaries."""
+    import tasks
+    from agents import make_scripted
+    from eval.plots import plot_trajectories
+    from eval.rollout import run_episode
+
+    domain, task = _split_task(args.task)
+    env = tasks.load(domain, task, task_kwargs={"scene": args.scene, "random": args.suite_seed})
+    spec = env.action_spec()
+    policy = make_scripted(args.policy, spec.minimum, spec.maximum, seed=args.suite_seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    trajectories = []
+    with open(out / "episodes.jsonl", "w") as f:
+        for index in range(args.episodes):
+            traj = run_episode(env, policy, env.task.episode_spec(args.suite_seed, index))
+            trajectories.append(traj)
+            summary = traj.summary()
+            f.write(json.dumps(summary) + "\n")
+            print(
+                f"episode {index:3d}: {'success' if summary['success'] else 'timeout':7s} "
+                f"steps {summary['steps']:4d}  collision steps {summary['collision_steps']:4d}  "
+                f"min clearance {summary['min_clearance']:+.3f} m"
+            )
+    plot = plot_trajectories(
+        env.task.scene,
+        trajectories,
+        out / "trajectories.png",
+        env.task.goal_radius,
+        title=f"{args.policy} on {args.task} / {env.task.scene.name}",
+    )
+    n = len(trajectories)
+    success = sum(t.success for t in trajectories) / n
+    collided = sum(any(t.collisions) for t in trajectories) / n
+    print(
+        f"{args.policy}: success {100 * success:.1f} %, episodes with a collision {100 * collided:.1f} % ({n} episodes)"
+    )
+    print(f"wrote {plot} and {out / 'episodes.jsonl'}")
+    if args.frame:
+        from PIL import Image
+
+        env.task.set_next_episode(env.task.episode_spec(args.suite_seed, 0))
+        env.reset()
+        frame = env.physics.render(height=480, width=480, camera_id="top")
+        Image.fromarray(frame).save(out / "frame.png")
+        print(f"wrote {out / 'frame.png'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with its subcommands."""
+    parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("tasks", help="list registered tasks and shipped scenes")
+    p.set_defaults(func=cmd_tasks)
+    p = sub.add_parser("rollout", help="roll a scripted policy out and plot the trajectories")
+    p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
+    p.add_argument("--scene", default="open_room", help="shipped scene name or MJCF path (default: %(default)s)")
+    p.add_argument("--policy", default="goal_seeker", choices=["goal_seeker", "random"])
+    p.add_argument("--episodes", type=int, default=5, help="standardized episodes (default: %(default)s)")
+    p.add_argument("--suite-seed", type=int, default=0, help="suite seed of the episodes (default: %(default)s)")
+    p.add_argument("--out", default="runs/rollout", help="output folder (default: %(default)s)")
+    p.add_argument("--frame", action="store_true", help="also write an RGB frame of episode 0")
+    p.set_defaults(func=cmd_rollout)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``safenav`` command."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, KeyError) as err:  # SceneError, UnknownTaskError and bad arguments
+        print(f"safenav: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

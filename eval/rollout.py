@@ -1,0 +1,82 @@
+"""Roll a policy out for one episode and keep what happened, step by step."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from dm_control.rl import control
+
+from tasks.episodes import EpisodeSpec
+
+
+@dataclass
+class Trajectory:
+    """One episode: poses, actions, rewards and safety signals per control step."""
+
+    spec: EpisodeSpec
+    scene: str
+    positions: list[tuple[float, float]] = field(default_factory=list)
+    headings: list[float] = field(default_factory=list)
+    actions: list[tuple[float, float]] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    collisions: list[bool] = field(default_factory=list)
+    clearances: list[float] = field(default_factory=list)
+    success: bool = False
+
+    @property
+    def steps(self) -> int:
+        """Control steps taken."""
+        return len(self.actions)
+
+    def summary(self) -> dict:
+        """Per-episode figures: success, collisions, return, path length, minimum clearance."""
+        pos = np.asarray(self.positions)
+        return {
+            "scene": self.scene,
+            "suite_seed": self.spec.suite_seed,
+            "index": self.spec.index,
+            "success": self.success,
+            "collided": any(self.collisions),
+            "collision_steps": int(sum(self.collisions)),
+            "steps": self.steps,
+            "return": float(sum(self.rewards)),
+            "path_length": float(np.sum(np.hypot(*np.diff(pos, axis=0).T))) if len(pos) > 1 else 0.0,
+            "min_clearance": float(min(self.clearances)) if self.clearances else float("nan"),
+        }
+
+    def save(self, path: Path) -> None:
+        """Write the whole trajectory as JSON."""
+        record = {"summary": self.summary(), "spec": self.spec.to_dict()}
+        for key in ("positions", "headings", "actions", "rewards", "collisions", "clearances"):
+            record[key] = getattr(self, key)
+        Path(path).write_text(json.dumps(record))
+
+
+def _record(traj: Trajectory, env: control.Environment, observation) -> None:
+    x, y, yaw = observation["odometry"]
+    traj.positions.append((float(x), float(y)))
+    traj.headings.append(float(yaw))
+    traj.clearances.append(float(env.task.info["clearance"]))
+
+
+def run_episode(env: control.Environment, policy: Callable, spec: EpisodeSpec | None = None) -> Trajectory:
+    """Play one episode (``spec``, or the next drawn one) with ``policy(observation) -> action``."""
+    if spec is not None:
+        env.task.set_next_episode(spec)
+    ts = env.reset()
+    traj = Trajectory(spec=env.task.episode, scene=env.task.scene.name)
+    _record(traj, env, ts.observation)
+    while not ts.last():
+        action = np.asarray(policy(ts.observation), dtype=np.float64)
+        ts = env.step(action)
+        info = env.task.info
+        traj.actions.append((float(action[0]), float(action[1])))
+        traj.rewards.append(float(ts.reward))
+        traj.collisions.append(bool(info["collision"]))
+        _record(traj, env, ts.observation)
+        traj.success = bool(info["success"])
+    return traj

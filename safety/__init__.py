@@ -1,0 +1,1 @@
+"""Safety layer of safenav (CBF-QP filter, NMPC, enumeration): not built yet, see issue 4."""

@@ -1,0 +1,37 @@
+"""dm_control navigation tasks of safenav and their registry.
+
+>>> import tasks
+>>> env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "open_room", "random": 0})
+"""
+
+import os
+
+# headless by default: dm_control picks its GL backend at import time
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from tasks import turtlebot3  # noqa: F401  (registers its tasks)
+from tasks.episodes import EpisodeSpec, SpawnRules, episode_spec
+from tasks.lidar import LidarConfig
+from tasks.navigation import POLICY_KEYS, RewardConfig, policy_vector
+from tasks.registry import UnknownTaskError, load, names
+from tasks.scene import Scene, SceneError, load_scene
+
+__all__ = [
+    "EpisodeSpec",
+    "LidarConfig",
+    "POLICY_KEYS",
+    "RewardConfig",
+    "Scene",
+    "SceneError",
+    "SpawnRules",
+    "UnknownTaskError",
+    "episode_spec",
+    "load",
+    "load_scene",
+    "names",
+    "policy_vector",
+]
+
+from tasks.gym_env import register_envs as _register_envs
+
+_register_envs()

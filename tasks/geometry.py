@@ -1,0 +1,110 @@
+"""Planar geometry: obstacle footprints as rounded rectangles, their distance field, angles."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+_VERTICAL_TOL = 1e-6
+_SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+_ROUND = (int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_CAPSULE))
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def yaw_from_quat(quat: np.ndarray) -> float:
+    """Heading (rotation about world z) of a unit quaternion ``[w, x, y, z]``."""
+    w, x, y, z = quat.tolist() if isinstance(quat, np.ndarray) else quat
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class Footprints:
+    """Obstacle footprints on the floor plane, each a rectangle with rounded corners.
+
+    A footprint is ``{q : |R^T (q - centre)| <= half}`` grown by ``radius``: a box is a
+    rectangle with radius 0, a vertical cylinder is a point with its radius. ``axes[i]`` holds
+    the footprint's local x axis ``(cos yaw, sin yaw)``.
+    """
+
+    centres: np.ndarray  # (k, 2)
+    axes: np.ndarray  # (k, 2)
+    half: np.ndarray  # (k, 2)
+    radius: np.ndarray  # (k,)
+    geom_ids: np.ndarray  # (k,) geom ids in the model they came from
+
+    def __len__(self) -> int:
+        return len(self.radius)
+
+    def shifted(self, index: np.ndarray, offsets: np.ndarray) -> Footprints:
+        """A copy with ``centres[index] += offsets``."""
+        centres = self.centres.copy()
+        np.add.at(centres, index, offsets)
+        return Footprints(centres, self.axes, self.half, self.radius, self.geom_ids)
+
+    def distance_to(self, x: float, y: float) -> float:
+        """Signed distance from the point ``(x, y)`` to the nearest footprint (hot path)."""
+        if len(self) == 0:
+            return math.inf
+        dx = x - self.centres[:, 0]
+        dy = y - self.centres[:, 1]
+        cx, sx = self.axes[:, 0], self.axes[:, 1]
+        qx = np.abs(dx * cx + dy * sx) - self.half[:, 0]
+        qy = np.abs(dy * cx - dx * sx) - self.half[:, 1]
+        inside = np.minimum(np.maximum(qx, qy), 0.0)
+        np.maximum(qx, 0.0, out=qx)
+        np.maximum(qy, 0.0, out=qy)
+        return float(np.minimum.reduce(np.hypot(qx, qy) + inside - self.radius))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance from each of ``points`` (n, 2) to the nearest footprint (n,)."""
+        points = np.atleast_2d(points)
+        if len(self) == 0:
+            return np.full(len(points), np.inf)
+        d = points[:, None, :] - self.centres[None, :, :]
+        cx, sx = self.axes[:, 0], self.axes[:, 1]
+        qx = np.abs(d[..., 0] * cx + d[..., 1] * sx) - self.half[:, 0]
+        qy = np.abs(d[..., 1] * cx - d[..., 0] * sx) - self.half[:, 1]
+        outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+        inside = np.minimum(np.maximum(qx, qy), 0.0)
+        return np.min(outside + inside - self.radius, axis=1)
+
+
+def footprints_from_model(model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.ndarray) -> Footprints:
+    """Footprints of ``geom_ids`` at their current pose (``data`` after kinematics).
+
+    Boxes and vertical cylinders/capsules/spheres are exact; any other geom (mesh, ellipsoid,
+    tilted cylinder) is replaced by its bounding box, which over-approximates it.
+    """
+    geom_ids = np.asarray(geom_ids, dtype=int)
+    k = len(geom_ids)
+    centres = np.zeros((k, 2))
+    axes = np.zeros((k, 2))
+    half = np.zeros((k, 2))
+    radius = np.zeros(k)
+    for i, g in enumerate(geom_ids):
+        xmat = data.geom_xmat[g].reshape(3, 3)
+        gtype = int(model.geom_type[g])
+        size = model.geom_size[g]
+        vertical = abs(abs(xmat[2, 2]) - 1.0) < _VERTICAL_TOL
+        centres[i] = data.geom_xpos[g, :2]
+        if gtype == _SPHERE or (vertical and gtype in _ROUND):
+            axes[i] = (1.0, 0.0)
+            radius[i] = size[0]
+        elif gtype == _BOX and vertical:
+            axes[i] = xmat[:2, 0] / np.linalg.norm(xmat[:2, 0])
+            half[i] = size[:2]
+        else:
+            # bounding box in the world frame, from the geom-frame AABB
+            aabb_centre, aabb_half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+            centres[i] = data.geom_xpos[g, :2] + (xmat @ aabb_centre)[:2]
+            axes[i] = (1.0, 0.0)
+            half[i] = (np.abs(xmat) @ aabb_half)[:2]
+    return Footprints(centres, axes, half, radius, geom_ids)

@@ -1,0 +1,103 @@
+"""Gymnasium adapter over the dm_control tasks: ``gymnasium.make("safenav/Turtlebot3Goal-v0")``.
+
+Observations are the flat policy vector ``[ranges (15), odometry, goal (distance, bearing)]``;
+``info`` carries ``cost``, ``collision``, ``success``, ``clearance``, the per-sector minimum
+ranges and the episode spec. ``reset(seed=s)`` re-seeds the episode generator, and
+``reset(options={"episode": spec})`` or ``options={"suite_seed": s, "index": i}`` plays a
+standardized episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from tasks.episodes import EpisodeSpec
+from tasks.navigation import policy_vector
+from tasks.registry import load
+
+GYM_IDS = {"safenav/Turtlebot3Goal-v0": ("turtlebot3", "goal")}
+
+
+class NavigationEnv(gymnasium.Env):
+    """A registered safenav task behind the Gymnasium API."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        domain: str = "turtlebot3",
+        task: str = "goal",
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (240, 320),
+        camera: str | int = -1,
+        environment_kwargs: dict | None = None,
+        **task_kwargs: Any,
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.env = load(domain, task, task_kwargs=task_kwargs, environment_kwargs=environment_kwargs)
+        self.render_mode = render_mode
+        self._render_size = render_size
+        self._camera = camera
+        spec = self.env.action_spec()
+        self.action_space = spaces.Box(
+            spec.minimum.astype(np.float32), spec.maximum.astype(np.float32), dtype=np.float32
+        )
+        lidar = self.env.physics.lidar
+        n = lidar.sectors
+        low = np.concatenate([np.full(n, lidar.range_min), [-np.inf, -np.inf, -np.pi], [0.0, -np.pi]])
+        high = np.concatenate([np.full(n, lidar.range_max), [np.inf, np.inf, np.pi], [np.inf, np.pi]])
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+
+    @property
+    def task(self):
+        """The underlying dm_control task."""
+        return self.env.task
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: drawn from the (re-)seeded generator, or the one ``options`` names."""
+        super().reset(seed=seed)
+        if seed is not None:
+            self.env.task.seed(seed)
+        options = options or {}
+        if "episode" in options:
+            spec = options["episode"]
+            self.env.task.set_next_episode(spec if isinstance(spec, EpisodeSpec) else EpisodeSpec.from_dict(spec))
+        elif "suite_seed" in options:
+            self.env.task.set_next_episode(self.env.task.episode_spec(options["suite_seed"], options.get("index", 0)))
+        ts = self.env.reset()
+        return policy_vector(ts.observation), self._info()
+
+    def step(self, action):
+        """Apply ``[v, omega]``; terminated on success (or collision if so configured)."""
+        ts = self.env.step(action)
+        terminated = bool(ts.last() and ts.discount == 0.0)
+        truncated = bool(ts.last() and not terminated)
+        return policy_vector(ts.observation), float(ts.reward), terminated, truncated, self._info()
+
+    def _info(self) -> dict:
+        info = dict(self.env.task.info)
+        info["episode"] = self.env.task.episode
+        return info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (offscreen) if ``render_mode == "rgb_array"``."""
+        if self.render_mode != "rgb_array":
+            return None
+        h, w = self._render_size
+        return self.env.physics.render(height=h, width=w, camera_id=self._camera)
+
+    def close(self) -> None:
+        """Free rendering contexts."""
+        self.env.physics.free()
+
+
+def register_envs() -> None:
+    """Register the Gymnasium ids (idempotent)."""
+    for gym_id, (domain, task) in GYM_IDS.items():
+        if gym_id not in gymnasium.registry:
+            gymnasium.register(gym_id, entry_point=NavigationEnv, kwargs={"domain": domain, "task": task})

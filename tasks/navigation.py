@@ -1,0 +1,347 @@
+"""Goal navigation for a mobile robot with a planar lidar: the Physics readouts and the Task.
+
+Robot-specific parts (turning ``[v, omega]`` into actuator commands, the start height) live in
+the robot's module; everything here works from names stored in the compiled model, so a
+``physics.copy()`` carries it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
+from tasks.geometry import Footprints, footprints_from_model, yaw_from_quat
+from tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
+from tasks.model_builder import GOAL_SITE, ROBOT_PREFIX, ROBOT_RADIUS_NUMERIC
+from tasks.scene import OBSTACLE_PREFIXES, Scene
+
+CONTROL_TIMESTEP = 0.1
+POLICY_KEYS = ("ranges", "odometry", "goal")
+_SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+# a contact needs the footprint hull within this of an obstacle's footprint (tilt, margins)
+_CONTACT_GUARD = 0.02
+
+
+class NavigationPhysics(dm_mujoco.Physics):
+    """Physics with named readouts for a robot ``robot/base`` with a lidar in a scene."""
+
+    def _reload_from_data(self, data) -> None:
+        super()._reload_from_data(data)
+        self._bind()
+
+    def _bind(self) -> None:
+        m = self.model.ptr
+        self._m, self._d = m, self.data.ptr
+        self.lidar = LidarConfig.from_model(m)
+        self.robot_radius = float(m.numeric(ROBOT_RADIUS_NUMERIC).data[0])
+        adr = np.array(
+            [
+                m.sensor_adr[m.sensor(f"{ROBOT_PREFIX}{RAY_PREFIX}{s}_{r}").id]
+                for s in range(self.lidar.sectors)
+                for r in range(self.lidar.rays)
+            ]
+        )
+        contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
+        self._ray_index = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr
+        self._base = m.body(f"{ROBOT_PREFIX}base").id
+        self._qadr = int(m.jnt_qposadr[m.body_jntadr[self._base]])
+        self._vadr = int(m.jnt_dofadr[m.body_jntadr[self._base]])
+        self._goal_site = m.site(GOAL_SITE).id
+        robot_geom = m.body_rootid[m.geom_bodyid] == self._base
+        names = [m.body(b).name for b in range(m.nbody)]
+        obstacle_body = np.array([n.startswith(OBSTACLE_PREFIXES) for n in names])
+        collidable = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        obstacle_geom = obstacle_body[m.geom_bodyid] & collidable
+        # pair table: True where a contact between the two geoms is a collision
+        self._collides = np.logical_or(np.outer(robot_geom, obstacle_geom), np.outer(obstacle_geom, robot_geom))
+        self._obstacle_geoms = np.flatnonzero(obstacle_geom)
+        self._footprints: Footprints | None = None
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` substeps, computing sensors only in the closing ``mj_step1``.
+
+        Same sequence as dm_control's legacy step (``mj_step2``, ``mj_step`` x (n-1),
+        ``mj_step1``) so positions, velocities and position/velocity sensors are current after
+        it; sensors never feed back into the dynamics, so skipping them in the substeps nobody
+        reads changes no state (the rays are about half of a bare substep's cost).
+        """
+        m, d = self._m, self._d
+        with self.check_invalid_state():
+            flags = m.opt.disableflags
+            m.opt.disableflags = flags | _SENSOR_OFF
+            try:
+                mujoco.mj_step2(m, d)
+                if nstep > 1:
+                    mujoco.mj_step(m, d, nstep - 1)
+            finally:
+                m.opt.disableflags = flags
+            mujoco.mj_step1(m, d)
+
+    # --- robot state -------------------------------------------------------------------------
+    def position(self) -> np.ndarray:
+        """Robot base position ``(x, y)`` in the world (m)."""
+        return self._d.qpos[self._qadr : self._qadr + 2].copy()
+
+    def height(self) -> float:
+        """Robot base height (m)."""
+        return float(self._d.qpos[self._qadr + 2])
+
+    def orientation(self) -> np.ndarray:
+        """Robot base orientation quaternion ``[w, x, y, z]``."""
+        return self._d.qpos[self._qadr + 3 : self._qadr + 7].copy()
+
+    def heading(self) -> float:
+        """Robot yaw in the world (rad, [-pi, pi])."""
+        return yaw_from_quat(self._d.qpos[self._qadr + 3 : self._qadr + 7])
+
+    def body_velocity(self) -> np.ndarray:
+        """Forward speed and yaw rate ``[v, omega]`` in the robot frame."""
+        q = self._d.qpos[self._qadr + 3 : self._qadr + 7]
+        yaw = yaw_from_quat(q)
+        vx, vy = self._d.qvel[self._vadr : self._vadr + 2]
+        return np.array([math.cos(yaw) * vx + math.sin(yaw) * vy, self._d.qvel[self._vadr + 5]])
+
+    # --- sensing -------------------------------------------------------------------------------
+    def raw_ranges(self) -> np.ndarray:
+        """Rangefinder readings of every ray, sector-major (sectors*rays,); -1 means no hit."""
+        return self._d.sensordata[self._ray_index]
+
+    def ranges(self, reduce: str = "mean") -> np.ndarray:
+        """Noise-free per-sector range (m): ``reduce`` is ``"mean"`` (the paper's) or ``"min"``."""
+        mean, low = reduce_rays(self.raw_ranges(), self.lidar, None)
+        if reduce not in ("mean", "min"):
+            raise ValueError(f"reduce must be 'mean' or 'min', got {reduce!r}")
+        return mean if reduce == "mean" else low
+
+    def lidar_origin(self) -> np.ndarray:
+        """World position of the lidar (m), where every ray starts."""
+        sid = self._m.sensor_objid[self._m.sensor(f"{ROBOT_PREFIX}{RAY_PREFIX}0_0").id]
+        return self._d.site_xpos[sid].copy()
+
+    # --- goal, obstacles -----------------------------------------------------------------------
+    def goal_position(self) -> np.ndarray:
+        """Goal ``(x, y)`` (m)."""
+        return self._m.site_pos[self._goal_site, :2].copy()
+
+    def goal_vector(self) -> tuple[float, float]:
+        """Goal distance (m) and bearing relative to the robot's heading (rad, [-pi, pi))."""
+        gx, gy = self._m.site_pos[self._goal_site, :2].tolist()
+        x, y, _, w, qx, qy, qz = self._d.qpos[self._qadr : self._qadr + 7].tolist()
+        yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        dx, dy = gx - x, gy - y
+        bearing = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+        return math.hypot(dx, dy), bearing
+
+    def in_collision(self, clearance: float | None = None) -> bool:
+        """Whether the robot touches (penetrates) any obstacle or wall geom now.
+
+        ``clearance`` (from :meth:`clearance`) lets it skip the contact scan when the robot is
+        clearly away from every obstacle: footprints contain the obstacles' projections.
+        """
+        if clearance is not None and clearance > _CONTACT_GUARD:
+            return False
+        if self._d.ncon == 0:
+            return False
+        contact = self._d.contact
+        geom = contact.geom
+        return bool(np.any(self._collides[geom[:, 0], geom[:, 1]] & (contact.dist <= 0.0)))
+
+    def obstacle_footprints(self) -> Footprints:
+        """Footprints of all obstacle geoms at their current pose."""
+        if self._footprints is None:
+            self._footprints = footprints_from_model(self._m, self._d, self._obstacle_geoms)
+        return self._footprints
+
+    def invalidate_obstacles(self) -> None:
+        """Forget cached footprints (call after moving obstacles)."""
+        self._footprints = None
+
+    def clearance(self) -> float:
+        """Distance from the robot's footprint hull to the nearest obstacle (m; < 0 overlapping)."""
+        x, y = self._d.qpos[self._qadr : self._qadr + 2].tolist()
+        return self.obstacle_footprints().distance_to(x, y) - self.robot_radius
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward = progress * (goal distance decrease, m) + success_bonus - collision_penalty * c."""
+
+    progress: float = 10.0
+    success_bonus: float = 10.0
+    collision_penalty: float = 0.0
+
+
+class NavigationTask(base.Task):
+    """Reach a goal in a scene; episodes come from episode specs (sampled or set explicitly)."""
+
+    #: robot-specific: ``(low, high)`` of the ``[v, omega]`` action
+    action_low: np.ndarray
+    action_high: np.ndarray
+    start_height: float = 0.0
+
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        spawn: SpawnRules = SpawnRules(),
+        reward: RewardConfig = RewardConfig(),
+        goal_radius: float = 0.2,
+        terminate_on_collision: bool = False,
+        random: int | np.random.RandomState | None = None,
+    ):
+        super().__init__(random=random)
+        self.scene = scene
+        self.spawn = spawn
+        self.reward_config = reward
+        self.goal_radius = goal_radius
+        self.terminate_on_collision = terminate_on_collision
+        self._next_spec: EpisodeSpec | None = None
+        self.episode: EpisodeSpec | None = None
+        self.info: dict = {}
+        self._measured = False
+
+    # --- episodes ------------------------------------------------------------------------------
+    def seed(self, seed: int | None) -> None:
+        """Re-seed the generator that draws episodes (Gymnasium's ``reset(seed=...)``)."""
+        self._random = np.random.RandomState(seed)
+
+    def episode_spec(self, suite_seed: int, index: int) -> EpisodeSpec:
+        """The standardized episode ``index`` of suite ``suite_seed`` on this task's scene."""
+        return episode_spec(self.scene, suite_seed, index, self.spawn)
+
+    def set_next_episode(self, spec: EpisodeSpec | None) -> None:
+        """Make the next ``reset()`` play ``spec`` instead of drawing one."""
+        if spec is not None and len(spec.layout) != len(self.scene.movable_bodies):
+            raise ValueError(
+                f"episode layout has {len(spec.layout)} obstacles, scene {self.scene.name} "
+                f"has {len(self.scene.movable_bodies)} movable ones"
+            )
+        self._next_spec = spec
+
+    def initialize_episode(self, physics: NavigationPhysics) -> None:
+        """Place obstacles, goal and robot as the episode spec says."""
+        spec = self._next_spec
+        if spec is None:
+            seed = int(self.random.randint(0, 2**63 - 1, dtype=np.int64))
+            spec = sample_episode(self.scene, np.random.default_rng(seed), self.spawn)
+        self._next_spec = None
+        self.episode = spec
+        m = physics.model.ptr
+        if not hasattr(self, "_movable_ids"):
+            self._movable_ids = np.array([m.body(n).id for n in self.scene.movable_bodies], dtype=int)
+        if len(self._movable_ids):
+            m.body_pos[self._movable_ids, :2] = np.asarray(spec.layout)
+        m.site_pos[physics._goal_site, :2] = spec.goal
+        x, y, yaw = spec.start
+        qa = physics._qadr
+        d = physics.data.ptr
+        d.qpos[qa : qa + 7] = (x, y, self.start_height, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        physics.invalidate_obstacles()
+        self._noise = np.random.default_rng(spec.noise_seed)
+        self._clipped_steps = 0
+        self._prev_distance = None
+        self._measured = False
+        self.info = {}
+
+    # --- acting --------------------------------------------------------------------------------
+    def action_spec(self, physics: NavigationPhysics) -> specs.BoundedArray:
+        """``[v, omega]``: forward speed (m/s) and yaw rate (rad/s)."""
+        return specs.BoundedArray((2,), np.float64, self.action_low, self.action_high, name="v_omega")
+
+    def before_step(self, action, physics: NavigationPhysics) -> None:
+        """Check and clip the action, then turn it into actuator commands."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,) = [v, omega], got {a.shape}")
+        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        clipped = np.minimum(np.maximum(a, self.action_low), self.action_high)
+        self._was_clipped = bool(clipped[0] != a[0] or clipped[1] != a[1])
+        self._clipped_steps += self._was_clipped
+        self._applied = clipped
+        self.apply_action(physics, clipped)
+
+    def apply_action(self, physics: NavigationPhysics, action: np.ndarray) -> None:
+        """Robot-specific: write ``action`` (already within bounds) to the actuators."""
+        raise NotImplementedError
+
+    def after_step(self, physics: NavigationPhysics) -> None:
+        """Measure once per control step; reward, observation and termination reuse it."""
+        self._measure(physics)
+
+    # --- measuring -----------------------------------------------------------------------------
+    def _measure(self, physics: NavigationPhysics) -> None:
+        lidar = physics.lidar
+        raw = physics.raw_ranges()
+        noise = self._noise.normal(0.0, lidar.noise_std, raw.shape) if lidar.noise_std > 0 else None
+        mean, low = reduce_rays(raw, lidar, noise)
+        x, y = physics._d.qpos[physics._qadr : physics._qadr + 2].tolist()
+        yaw = physics.heading()
+        distance, bearing = physics.goal_vector()
+        clearance = physics.clearance()
+        collision = physics.in_collision(clearance)
+        self._success = distance <= self.goal_radius
+        self._collision = collision
+        self._distance = float(distance)
+        self._observation = OrderedDict(ranges=mean, odometry=np.array([x, y, yaw]), goal=np.array([distance, bearing]))
+        self.info = {
+            "cost": float(collision),
+            "collision": collision,
+            "clearance": clearance,
+            "success": bool(self._success),
+            "ranges_min": low,
+            "action_clipped": getattr(self, "_was_clipped", False),
+            "clipped_steps": self._clipped_steps,
+        }
+        self._measured = True
+
+    def get_observation(self, physics: NavigationPhysics) -> OrderedDict:
+        """Policy input: 15 sector ranges, odometry ``(x, y, yaw)``, goal ``(distance, bearing)``."""
+        if not self._measured:
+            self._measure(physics)
+            self._prev_distance = self._distance
+        return self._observation
+
+    def get_reward(self, physics: NavigationPhysics) -> float:
+        """Goal progress + success bonus - collision penalty (see RewardConfig)."""
+        rc = self.reward_config
+        prev = self._distance if self._prev_distance is None else self._prev_distance
+        reward = rc.progress * (prev - self._distance)
+        self._prev_distance = self._distance
+        if self._success:
+            reward += rc.success_bonus
+        if self._collision:
+            reward -= rc.collision_penalty
+        return float(reward)
+
+    def get_termination(self, physics: NavigationPhysics) -> float | None:
+        """0.0 (terminal) on success, or on collision if ``terminate_on_collision``."""
+        if self._success or (self.terminate_on_collision and self._collision):
+            return 0.0
+        return None
+
+
+def policy_vector(observation: dict) -> np.ndarray:
+    """The flat policy input ``[ranges, odometry, goal]`` of an observation dict."""
+    return np.concatenate([np.asarray(observation[k], dtype=np.float64).ravel() for k in POLICY_KEYS])
+
+
+def make_environment(
+    physics: NavigationPhysics,
+    task: NavigationTask,
+    time_limit: float,
+    environment_kwargs: dict | None = None,
+) -> control.Environment:
+    """A dm_control Environment with the 0.1 s control period."""
+    kwargs = dict(control_timestep=CONTROL_TIMESTEP)
+    kwargs.update(environment_kwargs or {})
+    return control.Environment(physics, task, time_limit=time_limit, **kwargs)

@@ -1,0 +1,49 @@
+"""The task registry: named ``(domain, task)`` constructors, loaded by ``tasks.load``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from dm_control.rl import control
+
+_TASKS: dict[tuple[str, str], Callable[..., control.Environment]] = {}
+
+
+class UnknownTaskError(KeyError):
+    """A ``(domain, task)`` pair that is not registered."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def register(domain: str, task: str) -> Callable:
+    """Decorator: register an environment constructor under ``(domain, task)``."""
+
+    def decorate(constructor: Callable[..., control.Environment]) -> Callable[..., control.Environment]:
+        key = (domain, task)
+        if key in _TASKS and _TASKS[key] is not constructor:
+            raise ValueError(f"task {domain}/{task} is registered twice")
+        _TASKS[key] = constructor
+        return constructor
+
+    return decorate
+
+
+def names() -> list[str]:
+    """Every registered task as ``"domain/task"``."""
+    return sorted(f"{d}/{t}" for d, t in _TASKS)
+
+
+def constructor(domain: str, task: str) -> Callable[..., control.Environment]:
+    """The constructor registered under ``(domain, task)``; UnknownTaskError otherwise."""
+    try:
+        return _TASKS[(domain, task)]
+    except KeyError:
+        raise UnknownTaskError(f"unknown task {domain}/{task}; registered: {', '.join(names())}") from None
+
+
+def load(
+    domain: str, task: str, task_kwargs: dict | None = None, environment_kwargs: dict | None = None
+) -> control.Environment:
+    """Build the registered environment ``domain/task`` (dm_control ``suite.load`` style)."""
+    return constructor(domain, task)(environment_kwargs=environment_kwargs, **(task_kwargs or {}))

@@ -1,0 +1,188 @@
+"""Scenes: an MJCF arena plus the metadata a navigation task needs, read from the MJCF itself.
+
+The convention (also in the README):
+
+* geoms of bodies whose name starts with ``wall`` or ``obstacle`` are obstacles; touching one
+  is a collision. ``obstacle...`` bodies must be static children of the world body: a task may
+  move them per episode (layout randomisation) without recompiling;
+* box sites named ``start_region...`` / ``goal_region...`` are where starts and goals are drawn;
+* an optional box site ``bounds`` is the arena's extent (otherwise the obstacles' extent);
+* an optional ``<numeric name="safenav_layout_jitter">`` is how far obstacles may move (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import assets
+from tasks.geometry import Footprints, footprints_from_model
+
+OBSTACLE_PREFIXES = ("wall", "obstacle")
+MOVABLE_PREFIX = "obstacle"
+START_PREFIX = "start_region"
+GOAL_PREFIX = "goal_region"
+BOUNDS_SITE = "bounds"
+JITTER_NUMERIC = "safenav_layout_jitter"
+
+
+class SceneError(ValueError):
+    """A scene file that is missing, does not compile, or breaks the scene convention."""
+
+    def __init__(self, path: Path | str, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"scene {self.path}: {problem}")
+
+
+@dataclass(frozen=True)
+class Region:
+    """An axis-aligned rectangle on the floor: ``centre +- half``."""
+
+    centre: np.ndarray
+    half: np.ndarray
+
+    @property
+    def area(self) -> float:
+        """Area in m^2."""
+        return float(4.0 * self.half[0] * self.half[1])
+
+    @property
+    def low(self) -> np.ndarray:
+        """Lower-left corner."""
+        return self.centre - self.half
+
+    @property
+    def high(self) -> np.ndarray:
+        """Upper-right corner."""
+        return self.centre + self.half
+
+
+def sample_regions(regions: tuple[Region, ...], rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` points drawn uniformly over the union of ``regions`` (by area), shape (n, 2)."""
+    areas = np.array([r.area for r in regions])
+    which = rng.choice(len(regions), size=n, p=areas / areas.sum())
+    centres = np.array([r.centre for r in regions])[which]
+    halves = np.array([r.half for r in regions])[which]
+    return centres + halves * rng.uniform(-1.0, 1.0, size=(n, 2))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A compiled-and-checked arena: where its obstacles are and where episodes may start."""
+
+    name: str
+    path: Path
+    start_regions: tuple[Region, ...]
+    goal_regions: tuple[Region, ...]
+    bounds: Region
+    obstacle_bodies: tuple[str, ...]
+    movable_bodies: tuple[str, ...]
+    nominal_layout: np.ndarray  # (n_movable, 2) xy of each movable body as written
+    footprints: Footprints  # obstacle footprints in the nominal layout
+    footprint_body: np.ndarray  # (k,) index into movable_bodies, or -1 for fixed ones
+    layout_jitter: float
+
+    def spec(self) -> mujoco.MjSpec:
+        """A fresh, editable MjSpec of the arena."""
+        return mujoco.MjSpec.from_file(str(self.path))
+
+    def footprints_for(self, layout: np.ndarray) -> Footprints:
+        """Obstacle footprints with the movable bodies at ``layout`` (n_movable, 2)."""
+        layout = np.asarray(layout, dtype=float).reshape(self.nominal_layout.shape)
+        moved = np.flatnonzero(self.footprint_body >= 0)
+        offsets = layout[self.footprint_body[moved]] - self.nominal_layout[self.footprint_body[moved]]
+        return self.footprints.shifted(moved, offsets)
+
+
+def resolve_scene_path(scene: str | Path) -> Path:
+    """A shipped scene's name, or a path to a user's MJCF arena, as an absolute path."""
+    text = str(scene)
+    if text in assets.scene_names():
+        return assets.SCENES_DIR / f"{text}.xml"
+    path = Path(text).expanduser()
+    if not path.suffix and not path.exists():
+        raise SceneError(text, f"no such shipped scene (shipped: {', '.join(assets.scene_names())}) and no such file")
+    if not path.is_file():
+        raise SceneError(path, "file not found")
+    return path.resolve()
+
+
+def _box_region(model: mujoco.MjModel, data: mujoco.MjData, site: int, path: Path) -> Region:
+    name = model.site(site).name
+    if model.site_type[site] != mujoco.mjtGeom.mjGEOM_BOX:
+        raise SceneError(path, f"site '{name}' must be a box site (type=\"box\")")
+    xmat = data.site_xmat[site].reshape(3, 3)
+    half = (np.abs(xmat) @ model.site_size[site])[:2]
+    return Region(centre=data.site_xpos[site, :2].copy(), half=half)
+
+
+def load_scene(scene: str | Path) -> Scene:
+    """Load, compile and check a scene by shipped name or path; raise SceneError if it is unfit."""
+    path = resolve_scene_path(scene)
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as err:  # mujoco reports parse and compile errors as ValueError
+        raise SceneError(path, f"MJCF does not compile: {err}") from None
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+
+    sites = [model.site(i).name for i in range(model.nsite)]
+    starts = tuple(_box_region(model, data, i, path) for i, s in enumerate(sites) if s.startswith(START_PREFIX))
+    goals = tuple(_box_region(model, data, i, path) for i, s in enumerate(sites) if s.startswith(GOAL_PREFIX))
+    if not starts:
+        raise SceneError(path, f"no spawn region: add a box site named '{START_PREFIX}...'")
+    if not goals:
+        raise SceneError(path, f"no goal region: add a box site named '{GOAL_PREFIX}...'")
+
+    obstacle_bodies, movable = [], []
+    for b in range(1, model.nbody):
+        name = model.body(b).name
+        if not name.startswith(OBSTACLE_PREFIXES):
+            continue
+        if model.body_jntnum[b] > 0 or model.body_weldid[b] != 0:
+            raise SceneError(path, f"obstacle body '{name}' must be static (no joints)")
+        obstacle_bodies.append(b)
+        if name.startswith(MOVABLE_PREFIX):
+            if model.body_parentid[b] != 0:
+                raise SceneError(path, f"movable obstacle '{name}' must be a direct child of <worldbody>")
+            movable.append(b)
+    if not obstacle_bodies:
+        raise SceneError(path, "no obstacle group: name the bodies of walls 'wall...' and of obstacles 'obstacle...'")
+
+    collidable = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    obstacle_geoms = np.flatnonzero(np.isin(model.geom_bodyid, obstacle_bodies) & collidable)
+    if len(obstacle_geoms) == 0:
+        raise SceneError(path, "obstacle bodies have no collidable geoms")
+    footprints = footprints_from_model(model, data, obstacle_geoms)
+    body_index = {b: i for i, b in enumerate(movable)}
+    footprint_body = np.array([body_index.get(int(model.geom_bodyid[g]), -1) for g in obstacle_geoms])
+
+    if BOUNDS_SITE in sites:
+        bounds = _box_region(model, data, sites.index(BOUNDS_SITE), path)
+    else:
+        low = np.min(footprints.centres - footprints.half - footprints.radius[:, None], axis=0)
+        high = np.max(footprints.centres + footprints.half + footprints.radius[:, None], axis=0)
+        bounds = Region(centre=(low + high) / 2, half=(high - low) / 2)
+
+    jitter = 0.0
+    for i in range(model.nnumeric):
+        if model.numeric(i).name == JITTER_NUMERIC:
+            jitter = float(model.numeric_data[model.numeric_adr[i]])
+
+    return Scene(
+        name=path.stem,
+        path=path,
+        start_regions=starts,
+        goal_regions=goals,
+        bounds=bounds,
+        obstacle_bodies=tuple(model.body(b).name for b in obstacle_bodies),
+        movable_bodies=tuple(model.body(b).name for b in movable),
+        nominal_layout=np.array([model.body_pos[b, :2] for b in movable]).reshape(-1, 2),
+        footprints=footprints,
+        footprint_body=footprint_body,
+        layout_jitter=jitter,
+    )

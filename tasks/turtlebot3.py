@@ -1,0 +1,123 @@
+"""TurtleBot3 Burger goal navigation: differential drive on velocity-controlled wheels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
+
+import assets
+from tasks.episodes import SpawnRules
+from tasks.lidar import LidarConfig
+from tasks.model_builder import ROBOT_PREFIX, build_model
+from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment
+from tasks.registry import register
+from tasks.scene import load_scene
+
+# ROBOTIS burger.yaml / turtlebot3_burger.urdf (assets/turtlebot3/README.md)
+WHEEL_RADIUS = 0.033
+WHEEL_SEPARATION = 0.160
+MAX_WHEEL_SPEED = 6.67  # rad/s, Dynamixel XL430 at 61 rpm
+MAX_LINEAR_SPEED = 0.22  # m/s
+MAX_ANGULAR_SPEED = 2.84  # rad/s
+ROBOT_RADIUS = 0.105
+TIMESTEP = 0.005
+
+DEFAULT_TIME_LIMIT = 60.0
+
+
+def wheel_speeds(v: float, omega: float) -> tuple[np.ndarray, bool]:
+    """Differential-drive inverse kinematics: wheel speeds (left, right) in rad/s.
+
+    If a wheel would exceed its limit both are scaled down together, keeping the path's
+    curvature; the flag says whether that happened.
+    """
+    half = 0.5 * WHEEL_SEPARATION * omega
+    wheels = np.array([(v - half) / WHEEL_RADIUS, (v + half) / WHEEL_RADIUS])
+    peak = max(abs(wheels[0]), abs(wheels[1]))
+    if peak > MAX_WHEEL_SPEED:
+        return wheels * (MAX_WHEEL_SPEED / peak), True
+    return wheels, False
+
+
+class Turtlebot3Physics(NavigationPhysics):
+    """NavigationPhysics plus the Burger's wheel actuators."""
+
+    def _bind(self) -> None:
+        super()._bind()
+        m = self.model.ptr
+        self._wheel_ctrl = np.array(
+            [m.actuator(f"{ROBOT_PREFIX}wheel_left").id, m.actuator(f"{ROBOT_PREFIX}wheel_right").id]
+        )
+
+    def set_wheel_speeds(self, wheels: np.ndarray) -> None:
+        """Command the wheel velocity actuators (left, right), rad/s."""
+        self._d.ctrl[self._wheel_ctrl] = wheels
+
+
+class Turtlebot3Goal(NavigationTask):
+    """Drive the Burger to a goal; the action is ``[v, omega]`` in m/s and rad/s."""
+
+    def __init__(self, scene, *, reverse: bool = False, **kwargs):
+        super().__init__(scene, **kwargs)
+        self.action_low = np.array([-MAX_LINEAR_SPEED if reverse else 0.0, -MAX_ANGULAR_SPEED])
+        self.action_high = np.array([MAX_LINEAR_SPEED, MAX_ANGULAR_SPEED])
+
+    def initialize_episode(self, physics: Turtlebot3Physics) -> None:
+        """Place the episode, wheels at rest."""
+        super().initialize_episode(physics)
+        self._wheel_saturated_steps = 0
+
+    def apply_action(self, physics: Turtlebot3Physics, action: np.ndarray) -> None:
+        """Inverse kinematics to the two wheel velocity actuators."""
+        wheels, saturated = wheel_speeds(action[0], action[1])
+        self._wheel_saturated_steps += saturated
+        physics.set_wheel_speeds(wheels)
+
+    def after_step(self, physics: Turtlebot3Physics) -> None:
+        """Measure, and report wheel saturation."""
+        super().after_step(physics)
+        self.info["wheel_saturated_steps"] = self._wheel_saturated_steps
+
+
+def build_physics(scene, lidar: LidarConfig = LidarConfig()) -> Turtlebot3Physics:
+    """The Burger attached to ``scene`` (a Scene), compiled."""
+    model = build_model(scene, assets.turtlebot3_burger(), lidar, robot_radius=ROBOT_RADIUS, timestep=TIMESTEP)
+    return Turtlebot3Physics.from_model(wrapper.MjModel(model))
+
+
+@register("turtlebot3", "goal")
+def goal(
+    scene: str | Path = "open_room",
+    *,
+    time_limit: float = DEFAULT_TIME_LIMIT,
+    lidar: LidarConfig | dict | None = None,
+    spawn: SpawnRules | dict | None = None,
+    reward: RewardConfig | dict | None = None,
+    randomize_layout: bool | None = None,
+    goal_radius: float = 0.2,
+    terminate_on_collision: bool = False,
+    reverse: bool = False,
+    random: int | np.random.RandomState | None = None,
+    environment_kwargs: dict | None = None,
+) -> control.Environment:
+    """TurtleBot3 Burger goal navigation in ``scene`` (a shipped name or an MJCF path)."""
+    scene = load_scene(scene)
+    lidar = lidar if isinstance(lidar, LidarConfig) else LidarConfig(**(lidar or {}))
+    spawn = spawn if isinstance(spawn, SpawnRules) else SpawnRules(**(spawn or {}))
+    if randomize_layout is not None:
+        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": randomize_layout})
+    reward = reward if isinstance(reward, RewardConfig) else RewardConfig(**(reward or {}))
+    physics = build_physics(scene, lidar)
+    task = Turtlebot3Goal(
+        scene,
+        spawn=spawn,
+        reward=reward,
+        goal_radius=goal_radius,
+        terminate_on_collision=terminate_on_collision,
+        reverse=reverse,
+        random=random,
+    )
+    return make_environment(physics, task, time_limit, environment_kwargs)
