@@ -38,6 +38,9 @@ def build_model(
     arena = scene.spec()
     arena.option.timestep = timestep
     arena.option.integrator = integrator
+    # pyramidal cones are anisotropic in the world frame: a wheel pushing near its friction
+    # limit then yaws the robot by an amount that depends on its heading
+    arena.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     arena.worldbody.add_frame().attach_body(body, ROBOT_PREFIX, "")
     arena.worldbody.add_site(
         name=GOAL_SITE, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.2, 0.002, 0], rgba=[0.1, 0.8, 0.2, 0.5]

@@ -12,7 +12,7 @@
 
   <default>
     <default class="burger">
-      <joint damping="0.001" armature="0.0001"/>
+      <joint damping="0.0001" armature="0.0001"/>
       <geom solref="0.01 1"/>
       <default class="visual">
         <geom group="2" contype="0" conaffinity="0" density="0"/>
@@ -20,16 +20,21 @@
       <default class="collision">
         <geom group="3" density="0"/>
         <default class="wheel">
-          <geom type="cylinder" size="0.033 0.009" friction="1.0 0.005 0.0001" condim="3"/>
+          <geom type="ellipsoid" size="0.033 0.033 0.009" friction="1.0 0.005 0.0001" condim="3"/>
         </default>
         <default class="caster">
-          <!-- a passive ball: frictionless so it never fights the wheels -->
-          <geom type="sphere" size="0.005" condim="1" friction="0 0 0"/>
+          <!-- a passive ball: frictionless so it never fights the wheels; priority makes its
+               condim/friction win over the floor's (MuJoCo otherwise takes the max) -->
+          <geom type="sphere" size="0.005" condim="1" friction="0 0 0" priority="1"/>
         </default>
       </default>
       <default class="wheel_motor">
-        <!-- Dynamixel XL430-W250 in velocity mode: 61 rpm max = 6.67 rad/s -->
-        <velocity kv="0.1" ctrlrange="-6.67 6.67" forcerange="-1.5 1.5"/>
+        <!-- Dynamixel XL430-W250 in velocity mode: 61 rpm max = 6.67 rad/s, 1.4 N m stall
+             torque. A stiff velocity servo (kv 1 N m s/rad) on a command that first passes a
+             50 ms first-order lag: the lag stands in for the OpenCR firmware's acceleration
+             profile, without which a step to full speed makes the 1 kg robot hop and skid. -->
+        <general dyntype="filterexact" dynprm="0.05" gaintype="fixed" gainprm="1.0"
+                 biastype="affine" biasprm="0 0 -1.0" ctrlrange="-6.67 6.67" forcerange="-1.4 1.4"/>
       </default>
     </default>
   </default>
@@ -67,7 +72,7 @@
   </worldbody>
 
   <actuator>
-    <velocity name="wheel_left" class="wheel_motor" joint="wheel_left"/>
-    <velocity name="wheel_right" class="wheel_motor" joint="wheel_right"/>
+    <general name="wheel_left" class="wheel_motor" joint="wheel_left"/>
+    <general name="wheel_right" class="wheel_motor" joint="wheel_right"/>
   </actuator>
 </mujoco>

@@ -1,0 +1,57 @@
+"""Shared fixtures: small scenes written on the fly, environments on shipped scenes."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import tasks  # noqa: E402
+
+PROBE_SCENE = """
+<mujoco model="probe">
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 0.05"/>
+    <body name="obstacle_probe" pos="20 0 0.25"><geom type="cylinder" size="{radius} 0.25"/></body>
+    <site name="start_region" type="box" pos="0 0 0" size="0.5 0.5 0.01"/>
+    <site name="goal_region" type="box" pos="0 0 0" size="3 3 0.01"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture
+def probe_scene(tmp_path):
+    """An empty floor with one movable cylinder, parked far outside lidar range."""
+
+    def make(radius: float = 0.3):
+        path = tmp_path / f"probe_{radius}.xml"
+        path.write_text(PROBE_SCENE.format(radius=radius))
+        return path
+
+    return make
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    """Write an MJCF string to a file and return its path."""
+
+    def write(text: str, name: str = "scene.xml"):
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write
+
+
+@pytest.fixture
+def tb3_env():
+    """A TurtleBot3 goal environment factory, noise-free unless asked."""
+
+    def make(scene="open_room", **kwargs):
+        kwargs.setdefault("random", 0)
+        return tasks.load("turtlebot3", "goal", task_kwargs={"scene": scene, **kwargs})
+
+    return make
