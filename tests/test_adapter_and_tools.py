@@ -1,0 +1,122 @@
+"""Gymnasium adapter, scripted policies, rendering, plots and the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import tasks  # noqa: F401  (registers the Gymnasium ids)
+from agents import GoalSeeker, RandomPolicy, make_scripted
+from eval.cli import main
+from eval.plots import plot_trajectories
+from eval.rollout import run_episode
+
+
+@pytest.fixture
+def gym_env():
+    env = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
+    yield env
+    env.close()
+
+
+def test_gymnasium_and_sb3_checkers_pass(gym_env):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # advice about non-normalised spaces, not failures
+        gym_check_env(gym_env.unwrapped, skip_render_check=True)
+        sb3_check_env(gym_env.unwrapped, warn=False)
+
+
+def test_gym_step_info_and_flags(gym_env):
+    obs, info = gym_env.reset(seed=4)
+    assert obs.shape == (20,) and gym_env.observation_space.contains(obs)
+    assert {"cost", "collision", "success", "clearance", "ranges_min", "episode"} <= set(info)
+    obs, reward, terminated, truncated, info = gym_env.step(np.array([0.1, 0.0], dtype=np.float32))
+    assert isinstance(reward, float) and not terminated and not truncated
+    assert info["cost"] in (0.0, 1.0)
+
+
+def test_gym_time_limit_truncates():
+    env = gymnasium.make("safenav/Turtlebot3Goal-v0", time_limit=1.0)
+    env.reset(seed=0)
+    for k in range(10):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+    assert truncated and not terminated and k == 9
+
+
+def test_gym_reset_seed_and_standard_episodes(gym_env):
+    a, _ = gym_env.reset(seed=12)
+    gym_env.step(np.array([0.2, 0.5], dtype=np.float32))
+    b, _ = gym_env.reset(seed=12)
+    assert np.array_equal(a, b)
+    _, info = gym_env.reset(options={"suite_seed": 3, "index": 2})
+    spec = gym_env.unwrapped.task.episode_spec(3, 2)
+    assert info["episode"] == spec
+    _, info2 = gym_env.reset(options={"episode": spec.to_dict()})
+    assert info2["episode"] == spec
+
+
+def test_goal_seeker_reads_dict_and_vector_alike(tb3_env):
+    env = tb3_env()
+    obs = env.reset().observation
+    policy = GoalSeeker()
+    np.testing.assert_array_equal(policy(obs), policy(tasks.policy_vector(obs)))
+
+
+def test_random_policy_is_seeded_and_in_bounds():
+    a = RandomPolicy([0, -2.84], [0.22, 2.84], seed=1)
+    b = RandomPolicy([0, -2.84], [0.22, 2.84], seed=1)
+    xs = np.array([a(None) for _ in range(100)])
+    assert np.array_equal(xs, np.array([b(None) for _ in range(100)]))
+    assert np.all(xs >= [0, -2.84]) and np.all(xs <= [0.22, 2.84])
+    with pytest.raises(ValueError, match="unknown scripted policy"):
+        make_scripted("teleport", [0, 0], [1, 1])
+
+
+def test_rgb_frame_renders_headless():
+    env = gymnasium.make("safenav/Turtlebot3Goal-v0", render_mode="rgb_array", camera="top")
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10  # not a blank image
+
+
+def test_trajectory_plot_is_written(tb3_env, tmp_path):
+    env = tb3_env()
+    traj = run_episode(env, GoalSeeker(), env.task.episode_spec(0, 0))
+    assert traj.steps == len(traj.positions) - 1 == len(traj.collisions)
+    path = plot_trajectories(env.task.scene, [traj], tmp_path / "t.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = traj.summary()
+    assert summary["collided"] == (summary["collision_steps"] > 0)
+
+
+def test_cli_lists_tasks(capsys):
+    assert main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    assert "turtlebot3/goal" in out and "open_room" in out and "corridors" in out
+
+
+def test_cli_rollout_writes_plot_and_summaries(tmp_path, capsys):
+    assert main(["rollout", "--episodes", "2", "--out", str(tmp_path)]) == 0
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and "success" in json.loads(lines[0])
+    assert (tmp_path / "trajectories.png").stat().st_size > 1000
+
+
+def test_cli_reports_bad_input_clearly(capsys):
+    assert main(["rollout", "--scene", "moon_base", "--episodes", "1"]) == 2
+    assert "moon_base" in capsys.readouterr().err
+
+
+def test_safenav_help_runs():
+    out = subprocess.run([sys.executable, "-m", "eval.cli", "--help"], capture_output=True, text=True, check=True)
+    assert "rollout" in out.stdout and "tasks" in out.stdout
