@@ -1,0 +1,34 @@
+"""Helpers shared by the benchmark scripts: machine facts and the results file."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict:
+    """CPU count, Python and simulator versions."""
+    import mujoco
+
+    return {
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+    }
+
+
+def write_results(name: str, figures: dict) -> Path:
+    """Write ``benchmarks/results/<name>.json`` from scratch and return its path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    record = dict(figures)
+    record["machine"] = machine()
+    record["when"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
