@@ -113,9 +113,7 @@ def bench_step(steps: int, episode_steps: int = 150) -> dict:
 def bench_reset(resets: int) -> dict:
     out = {}
     for label, scene, randomize in (("", "open_room", False), ("_cluttered_randomized", "cluttered_room", True)):
-        env = tasks.load(
-            "turtlebot3", "goal", task_kwargs={"scene": scene, "random": 0, "randomize_layout": randomize}
-        )
+        env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": scene, "random": 0, "randomize_layout": randomize})
         model = env.physics.model.ptr
         times = []
         for _ in range(resets):
@@ -155,7 +153,11 @@ def main() -> None:
     path = write_results("sim", figures)
     width = max(map(len, figures))
     for key, value in figures.items():
-        print(f"{key:{width}s}  {value:.4g}" if isinstance(value, float) and not math.isnan(value) else f"{key:{width}s}  {value}")
+        print(
+            f"{key:{width}s}  {value:.4g}"
+            if isinstance(value, float) and not math.isnan(value)
+            else f"{key:{width}s}  {value}"
+        )
     print(f"targets: tb3_step_over_physics <= 1.15, tb3_reset_ms <= 2.0; wrote {path}")
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+
+from tasks import _hotpath
 
 _VERTICAL_TOL = 1e-6
 _SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
@@ -49,19 +50,14 @@ class Footprints:
         np.add.at(centres, index, offsets)
         return Footprints(centres, self.axes, self.half, self.radius, self.geom_ids)
 
+    def __post_init__(self):
+        # one row per footprint, the layout tasks/_hotpath.c reads
+        packed = np.column_stack([self.centres, self.axes, self.half, self.radius]).astype(np.float64)
+        object.__setattr__(self, "_packed", np.ascontiguousarray(packed.reshape(-1, 7)))
+
     def distance_to(self, x: float, y: float) -> float:
-        """Signed distance from the point ``(x, y)`` to the nearest footprint (hot path)."""
-        if len(self) == 0:
-            return math.inf
-        dx = x - self.centres[:, 0]
-        dy = y - self.centres[:, 1]
-        cx, sx = self.axes[:, 0], self.axes[:, 1]
-        qx = np.abs(dx * cx + dy * sx) - self.half[:, 0]
-        qy = np.abs(dy * cx - dx * sx) - self.half[:, 1]
-        inside = np.minimum(np.maximum(qx, qy), 0.0)
-        np.maximum(qx, 0.0, out=qx)
-        np.maximum(qy, 0.0, out=qy)
-        return float(np.minimum.reduce(np.hypot(qx, qy) + inside - self.radius))
+        """Signed distance from the point ``(x, y)`` to the nearest footprint (compiled hot path)."""
+        return _hotpath.footprint_distance(x, y, self._packed)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance from each of ``points`` (n, 2) to the nearest footprint (n,)."""

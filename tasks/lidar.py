@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from tasks import _hotpath
+
 NUMERIC_NAME = "safenav_lidar"  # [sectors, rays, range_min, range_max, noise_std] in the model
 RAY_PREFIX = "lidar_ray_"
 
@@ -75,11 +77,16 @@ def add_lidar(body: mujoco.MjsBody, mount: mujoco.MjsSite, spec: mujoco.MjSpec, 
 
 def reduce_rays(raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Per-sector (mean, min) of raw rangefinder readings (sectors*rays,), with optional noise."""
+    mean = np.empty(config.sectors)
+    low = np.empty(config.sectors)
+    _hotpath.lidar_reduce(raw, noise, config.rays, config.range_min, config.range_max, mean, low)
+    return mean, low
+
+
+def reduce_rays_numpy(raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Reference implementation of :func:`reduce_rays` in numpy (for tests)."""
     ranges = np.where(raw < 0.0, config.range_max, raw)
     if noise is not None:
         ranges += noise
-    np.maximum(ranges, config.range_min, out=ranges)
-    np.minimum(ranges, config.range_max, out=ranges)
-    ranges = ranges.reshape(config.sectors, config.rays)
-    # ufunc reductions: ndarray.mean/min cost several microseconds more per call on 60 values
-    return np.add.reduce(ranges, axis=1) * (1.0 / config.rays), np.minimum.reduce(ranges, axis=1)
+    ranges = np.clip(ranges, config.range_min, config.range_max).reshape(config.sectors, config.rays)
+    return ranges.mean(axis=1), ranges.min(axis=1)

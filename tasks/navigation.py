@@ -7,6 +7,7 @@ the robot's module; everything here works from names stored in the compiled mode
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
+from tasks import _hotpath
 from tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
 from tasks.geometry import Footprints, footprints_from_model, yaw_from_quat
 from tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
@@ -56,6 +58,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         self._qadr = int(m.jnt_qposadr[m.body_jntadr[self._base]])
         self._vadr = int(m.jnt_dofadr[m.body_jntadr[self._base]])
         self._goal_site = m.site(GOAL_SITE).id
+        self._goal_xy = tuple(m.site_pos[self._goal_site, :2].tolist())
         robot_geom = m.body_rootid[m.geom_bodyid] == self._base
         names = [m.body(b).name for b in range(m.nbody)]
         obstacle_body = np.array([n.startswith(OBSTACLE_PREFIXES) for n in names])
@@ -63,6 +66,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         obstacle_geom = obstacle_body[m.geom_bodyid] & collidable
         # pair table: True where a contact between the two geoms is a collision
         self._collides = np.logical_or(np.outer(robot_geom, obstacle_geom), np.outer(obstacle_geom, robot_geom))
+        self._collides_u8 = np.ascontiguousarray(self._collides, dtype=np.uint8)
         self._obstacle_geoms = np.flatnonzero(obstacle_geom)
         self._footprints: Footprints | None = None
 
@@ -75,16 +79,26 @@ class NavigationPhysics(dm_mujoco.Physics):
         reads changes no state (the rays are about half of a bare substep's cost).
         """
         m, d = self._m, self._d
-        with self.check_invalid_state():
-            flags = m.opt.disableflags
-            m.opt.disableflags = flags | _SENSOR_OFF
-            try:
-                mujoco.mj_step2(m, d)
-                if nstep > 1:
-                    mujoco.mj_step(m, d, nstep - 1)
-            finally:
-                m.opt.disableflags = flags
-            mujoco.mj_step1(m, d)
+        # dm_control's check_invalid_state, minus its ~6 us of context-manager and numpy calls
+        before = self._warnings.tolist()
+        flags = m.opt.disableflags
+        m.opt.disableflags = flags | _SENSOR_OFF
+        try:
+            mujoco.mj_step2(m, d)
+            if nstep > 1:
+                mujoco.mj_step(m, d, nstep - 1)
+        finally:
+            m.opt.disableflags = flags
+        mujoco.mj_step1(m, d)
+        if self._warnings.tolist() != before:
+            self._report_warnings(before)
+
+    def _report_warnings(self, before: list[int]) -> None:
+        new = [name for name, a, b in zip(mujoco.mjtWarning.__members__, self._warnings, before, strict=False) if a > b]
+        message = f"Physics state is invalid. Warning(s) raised: {', '.join(new)}"
+        if self._warnings_cause_exception:
+            raise control.PhysicsError(message)
+        logging.warning(message)
 
     # --- robot state -------------------------------------------------------------------------
     def position(self) -> np.ndarray:
@@ -132,14 +146,23 @@ class NavigationPhysics(dm_mujoco.Physics):
         """Goal ``(x, y)`` (m)."""
         return self._m.site_pos[self._goal_site, :2].copy()
 
-    def goal_vector(self) -> tuple[float, float]:
-        """Goal distance (m) and bearing relative to the robot's heading (rad, [-pi, pi))."""
-        gx, gy = self._m.site_pos[self._goal_site, :2].tolist()
+    def planar_state(self) -> tuple[float, float, float, float, float]:
+        """``(x, y, yaw, goal distance, goal bearing)`` in one read (m, rad; bearing in [-pi, pi))."""
+        gx, gy = self._goal_xy
         x, y, _, w, qx, qy, qz = self._d.qpos[self._qadr : self._qadr + 7].tolist()
         yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         dx, dy = gx - x, gy - y
         bearing = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
-        return math.hypot(dx, dy), bearing
+        return x, y, yaw, math.hypot(dx, dy), bearing
+
+    def goal_vector(self) -> tuple[float, float]:
+        """Goal distance (m) and bearing relative to the robot's heading (rad, [-pi, pi))."""
+        return self.planar_state()[3:]
+
+    def set_goal(self, x: float, y: float) -> None:
+        """Move the goal marker (and the goal readouts) to ``(x, y)``."""
+        self._m.site_pos[self._goal_site, :2] = (x, y)
+        self._goal_xy = (float(x), float(y))
 
     def in_collision(self, clearance: float | None = None) -> bool:
         """Whether the robot touches (penetrates) any obstacle or wall geom now.
@@ -149,6 +172,15 @@ class NavigationPhysics(dm_mujoco.Physics):
         """
         if clearance is not None and clearance > _CONTACT_GUARD:
             return False
+        if self._d.ncon == 0:
+            return False
+        contact = self._d.contact
+        # the contact list's fields are strided views into mjContact structs
+        geom = np.ascontiguousarray(contact.geom)
+        return _hotpath.any_pair(geom, np.ascontiguousarray(contact.dist), self._collides_u8, self._m.ngeom)
+
+    def in_collision_numpy(self) -> bool:
+        """Reference implementation of :meth:`in_collision` in numpy (for tests)."""
         if self._d.ncon == 0:
             return False
         contact = self._d.contact
@@ -235,12 +267,13 @@ class NavigationTask(base.Task):
             spec = sample_episode(self.scene, np.random.default_rng(seed), self.spawn)
         self._next_spec = None
         self.episode = spec
+        self._bounds = (self.action_low.tolist(), self.action_high.tolist())
         m = physics.model.ptr
         if not hasattr(self, "_movable_ids"):
             self._movable_ids = np.array([m.body(n).id for n in self.scene.movable_bodies], dtype=int)
         if len(self._movable_ids):
             m.body_pos[self._movable_ids, :2] = np.asarray(spec.layout)
-        m.site_pos[physics._goal_site, :2] = spec.goal
+        physics.set_goal(*spec.goal)
         x, y, yaw = spec.start
         qa = physics._qadr
         d = physics.data.ptr
@@ -248,6 +281,7 @@ class NavigationTask(base.Task):
         physics.invalidate_obstacles()
         self._noise = np.random.default_rng(spec.noise_seed)
         self._clipped_steps = 0
+        self._was_clipped = False
         self._prev_distance = None
         self._measured = False
         self.info = {}
@@ -262,16 +296,19 @@ class NavigationTask(base.Task):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,) = [v, omega], got {a.shape}")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.minimum(np.maximum(a, self.action_low), self.action_high)
-        self._was_clipped = bool(clipped[0] != a[0] or clipped[1] != a[1])
+        v, omega = a.tolist()
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            raise ValueError(f"action must be finite, got {[v, omega]}")
+        lo, hi = self._bounds
+        cv = min(max(v, lo[0]), hi[0])
+        co = min(max(omega, lo[1]), hi[1])
+        self._was_clipped = cv != v or co != omega
         self._clipped_steps += self._was_clipped
-        self._applied = clipped
-        self.apply_action(physics, clipped)
+        self._applied = (cv, co)
+        self.apply_action(physics, cv, co)
 
-    def apply_action(self, physics: NavigationPhysics, action: np.ndarray) -> None:
-        """Robot-specific: write ``action`` (already within bounds) to the actuators."""
+    def apply_action(self, physics: NavigationPhysics, v: float, omega: float) -> None:
+        """Robot-specific: write ``[v, omega]`` (already within bounds) to the actuators."""
         raise NotImplementedError
 
     def after_step(self, physics: NavigationPhysics) -> None:
@@ -281,25 +318,23 @@ class NavigationTask(base.Task):
     # --- measuring -----------------------------------------------------------------------------
     def _measure(self, physics: NavigationPhysics) -> None:
         lidar = physics.lidar
-        raw = physics.raw_ranges()
+        raw = physics._d.sensordata[physics._ray_index]
         noise = self._noise.normal(0.0, lidar.noise_std, raw.shape) if lidar.noise_std > 0 else None
         mean, low = reduce_rays(raw, lidar, noise)
-        x, y = physics._d.qpos[physics._qadr : physics._qadr + 2].tolist()
-        yaw = physics.heading()
-        distance, bearing = physics.goal_vector()
-        clearance = physics.clearance()
+        x, y, yaw, distance, bearing = physics.planar_state()
+        clearance = physics.obstacle_footprints().distance_to(x, y) - physics.robot_radius
         collision = physics.in_collision(clearance)
-        self._success = distance <= self.goal_radius
+        self._success = success = distance <= self.goal_radius
         self._collision = collision
-        self._distance = float(distance)
-        self._observation = OrderedDict(ranges=mean, odometry=np.array([x, y, yaw]), goal=np.array([distance, bearing]))
+        self._distance = distance
+        self._observation = OrderedDict(ranges=mean, odometry=np.array((x, y, yaw)), goal=np.array((distance, bearing)))
         self.info = {
-            "cost": float(collision),
+            "cost": 1.0 if collision else 0.0,
             "collision": collision,
             "clearance": clearance,
-            "success": bool(self._success),
+            "success": success,
             "ranges_min": low,
-            "action_clipped": getattr(self, "_was_clipped", False),
+            "action_clipped": self._was_clipped,
             "clipped_steps": self._clipped_steps,
         }
         self._measured = True

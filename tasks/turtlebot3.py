@@ -28,18 +28,19 @@ TIMESTEP = 0.005
 DEFAULT_TIME_LIMIT = 60.0
 
 
-def wheel_speeds(v: float, omega: float) -> tuple[np.ndarray, bool]:
+def wheel_speeds(v: float, omega: float) -> tuple[float, float, bool]:
     """Differential-drive inverse kinematics: wheel speeds (left, right) in rad/s.
 
     If a wheel would exceed its limit both are scaled down together, keeping the path's
     curvature; the flag says whether that happened.
     """
     half = 0.5 * WHEEL_SEPARATION * omega
-    wheels = np.array([(v - half) / WHEEL_RADIUS, (v + half) / WHEEL_RADIUS])
-    peak = max(abs(wheels[0]), abs(wheels[1]))
+    left, right = (v - half) / WHEEL_RADIUS, (v + half) / WHEEL_RADIUS
+    peak = max(abs(left), abs(right))
     if peak > MAX_WHEEL_SPEED:
-        return wheels * (MAX_WHEEL_SPEED / peak), True
-    return wheels, False
+        scale = MAX_WHEEL_SPEED / peak
+        return left * scale, right * scale, True
+    return left, right, False
 
 
 class Turtlebot3Physics(NavigationPhysics):
@@ -48,13 +49,14 @@ class Turtlebot3Physics(NavigationPhysics):
     def _bind(self) -> None:
         super()._bind()
         m = self.model.ptr
-        self._wheel_ctrl = np.array(
-            [m.actuator(f"{ROBOT_PREFIX}wheel_left").id, m.actuator(f"{ROBOT_PREFIX}wheel_right").id]
-        )
+        self._left = m.actuator(f"{ROBOT_PREFIX}wheel_left").id
+        self._right = m.actuator(f"{ROBOT_PREFIX}wheel_right").id
 
-    def set_wheel_speeds(self, wheels: np.ndarray) -> None:
-        """Command the wheel velocity actuators (left, right), rad/s."""
-        self._d.ctrl[self._wheel_ctrl] = wheels
+    def set_wheel_speeds(self, left: float, right: float) -> None:
+        """Command the wheel velocity servos (rad/s)."""
+        ctrl = self._d.ctrl
+        ctrl[self._left] = left
+        ctrl[self._right] = right
 
 
 class Turtlebot3Goal(NavigationTask):
@@ -70,11 +72,11 @@ class Turtlebot3Goal(NavigationTask):
         super().initialize_episode(physics)
         self._wheel_saturated_steps = 0
 
-    def apply_action(self, physics: Turtlebot3Physics, action: np.ndarray) -> None:
-        """Inverse kinematics to the two wheel velocity actuators."""
-        wheels, saturated = wheel_speeds(action[0], action[1])
+    def apply_action(self, physics: Turtlebot3Physics, v: float, omega: float) -> None:
+        """Inverse kinematics to the two wheel velocity servos."""
+        left, right, saturated = wheel_speeds(v, omega)
         self._wheel_saturated_steps += saturated
-        physics.set_wheel_speeds(wheels)
+        physics.set_wheel_speeds(left, right)
 
     def after_step(self, physics: Turtlebot3Physics) -> None:
         """Measure, and report wheel saturation."""

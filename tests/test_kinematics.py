@@ -20,14 +20,15 @@ def drive(env, action, seconds):
 
 
 def test_inverse_kinematics_is_exact_within_limits():
-    wheels, saturated = wheel_speeds(0.1, 0.5)
+    *wheels, saturated = wheel_speeds(0.1, 0.5)
     assert not saturated
     assert wheels[0] == pytest.approx((0.1 - 0.5 * WHEEL_SEPARATION / 2) / WHEEL_RADIUS)
     assert wheels[1] == pytest.approx((0.1 + 0.5 * WHEEL_SEPARATION / 2) / WHEEL_RADIUS)
 
 
 def test_inverse_kinematics_saturates_keeping_curvature():
-    wheels, saturated = wheel_speeds(0.22, 2.84)
+    *wheels, saturated = wheel_speeds(0.22, 2.84)
+    wheels = np.array(wheels)
     assert saturated
     assert max(abs(wheels)) == pytest.approx(MAX_WHEEL_SPEED)
     v = WHEEL_RADIUS * (wheels[0] + wheels[1]) / 2

@@ -20,7 +20,9 @@ def expected_circle_ranges(bearings: np.ndarray, centre_bearing: float, distance
 
 
 def place(env, yaw: float, obstacle_xy) -> None:
-    env.task.set_next_episode(EpisodeSpec(start=(0.0, 0.0, yaw), goal=(2.0, 2.0), layout=(tuple(obstacle_xy),), noise_seed=0))
+    env.task.set_next_episode(
+        EpisodeSpec(start=(0.0, 0.0, yaw), goal=(2.0, 2.0), layout=(tuple(obstacle_xy),), noise_seed=0)
+    )
     env.reset()
 
 

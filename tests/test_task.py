@@ -86,7 +86,9 @@ def test_reward_is_progress_towards_the_goal(tb3_env):
 
 def test_observation_layout_and_goal_vector(tb3_env):
     env = tb3_env()
-    spec = EpisodeSpec(start=(0.5, -0.5, math.pi / 2), goal=(-0.5, -0.5), layout=env.task.scene.nominal_layout, noise_seed=0)
+    spec = EpisodeSpec(
+        start=(0.5, -0.5, math.pi / 2), goal=(-0.5, -0.5), layout=env.task.scene.nominal_layout, noise_seed=0
+    )
     env.task.set_next_episode(spec)
     obs = env.reset().observation
     assert list(obs) == ["ranges", "odometry", "goal"]
@@ -106,7 +108,7 @@ def test_actions_are_checked_and_clipped(tb3_env):
         env.step([0.1, 0.2, 0.3])
     env.step([5.0, -9.0])
     assert env.task.info["action_clipped"] and env.task.info["clipped_steps"] == 1
-    np.testing.assert_array_equal(env.task._applied, [0.22, -2.84])
+    assert env.task._applied == (0.22, -2.84)
     env.step([0.1, 0.0])
     assert not env.task.info["action_clipped"] and env.task.info["clipped_steps"] == 1
 
