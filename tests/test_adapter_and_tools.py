@@ -46,9 +46,11 @@ def test_gym_step_info_and_flags(gym_env):
 def test_gym_time_limit_truncates():
     env = gymnasium.make("safenav/Turtlebot3Goal-v0", time_limit=1.0)
     env.reset(seed=0)
-    for k in range(10):
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated) and steps < 30:
         _, _, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
-    assert truncated and not terminated and k == 9
+        steps += 1
+    assert truncated and not terminated and steps == 10
 
 
 def test_gym_reset_seed_and_standard_episodes(gym_env):

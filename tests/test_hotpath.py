@@ -60,9 +60,9 @@ def test_collision_check_matches_numpy(tb3_env):
     seen = set()
     for episode in range(4):
         env.task.set_next_episode(env.task.episode_spec(0, episode))
-        ts = env.reset()
+        env.reset()
         for _ in range(150):
-            ts = env.step([0.22, 0.4 * np.sin(env.physics.data.time)])
+            env.step([0.22, 0.4 * np.sin(env.physics.data.time)])
             fast = env.physics.in_collision()
             assert fast == env.physics.in_collision_numpy()
             seen.add(fast)

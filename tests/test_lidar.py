@@ -61,7 +61,6 @@ def test_no_hit_reads_max_range_and_robot_never_sees_itself(tb3_env, probe_scene
 
 def test_readings_clip_to_min_range(tb3_env, probe_scene):
     env = tb3_env(probe_scene(0.1), lidar={"noise_std": 0.0})
-    origin = None
     place(env, 0.0, (20.0, 0.0))
     origin = env.physics.lidar_origin()[:2]
     place(env, 0.0, origin + [0.15, 0.0])  # surface 0.05 m from the lidar, inside the hull
