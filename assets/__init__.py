@@ -21,3 +21,8 @@ def scene_names() -> list[str]:
 def turtlebot3_burger() -> Path:
     """The TurtleBot3 Burger robot MJCF."""
     return path("turtlebot3", "burger.xml")
+
+
+def heron() -> Path:
+    """The aquatic drone (Heron-like twin-hull surface vehicle) MJCF."""
+    return path("aquatic_drone", "heron.xml")

@@ -9,7 +9,7 @@ import os
 # headless by default: dm_control picks its GL backend at import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from tasks import turtlebot3  # noqa: F401  (registers its tasks)
+from tasks import aquatic_drone, turtlebot3  # noqa: F401  (register their tasks)
 from tasks.episodes import EpisodeSpec, SpawnRules, episode_spec
 from tasks.lidar import LidarConfig
 from tasks.navigation import POLICY_KEYS, RewardConfig, policy_vector

@@ -19,7 +19,10 @@ from tasks.episodes import EpisodeSpec
 from tasks.navigation import policy_vector
 from tasks.registry import load
 
-GYM_IDS = {"safenav/Turtlebot3Goal-v0": ("turtlebot3", "goal")}
+GYM_IDS = {
+    "safenav/Turtlebot3Goal-v0": ("turtlebot3", "goal"),
+    "safenav/AquaticMonitoring-v0": ("aquatic_drone", "monitoring"),
+}
 
 
 class NavigationEnv(gymnasium.Env):
@@ -47,10 +50,7 @@ class NavigationEnv(gymnasium.Env):
         self.action_space = spaces.Box(
             spec.minimum.astype(np.float32), spec.maximum.astype(np.float32), dtype=np.float32
         )
-        lidar = self.env.physics.lidar
-        n = lidar.sectors
-        low = np.concatenate([np.full(n, lidar.range_min), [-np.inf, -np.inf, -np.pi], [0.0, -np.pi]])
-        high = np.concatenate([np.full(n, lidar.range_max), [np.inf, np.inf, np.pi], [np.inf, np.pi]])
+        low, high = self.env.task.observation_bounds(self.env.physics)
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
 
     @property

@@ -8,7 +8,7 @@ import mujoco
 
 from tasks.lidar import NUMERIC_NAME as LIDAR_NUMERIC
 from tasks.lidar import LidarConfig, add_lidar
-from tasks.scene import Scene, SceneError
+from tasks.scene import Scene, SceneError, callback_hint
 
 ROBOT_PREFIX = "robot/"
 GOAL_SITE = "goal"
@@ -52,4 +52,4 @@ def build_model(
     try:
         return arena.compile()
     except ValueError as err:
-        raise SceneError(scene.path, f"does not compile with the robot attached: {err}") from None
+        raise SceneError(scene.path, f"does not compile with the robot attached: {err}{callback_hint()}") from None

@@ -327,7 +327,9 @@ class NavigationTask(base.Task):
         self._success = success = distance <= self.goal_radius
         self._collision = collision
         self._distance = distance
-        self._observation = OrderedDict(ranges=mean, odometry=np.array((x, y, yaw)), goal=np.array((distance, bearing)))
+        self._observation = OrderedDict(
+            ranges=mean, odometry=self.odometry(physics, x, y, yaw), goal=np.array((distance, bearing))
+        )
         self.info = {
             "cost": 1.0 if collision else 0.0,
             "collision": collision,
@@ -338,6 +340,22 @@ class NavigationTask(base.Task):
             "clipped_steps": self._clipped_steps,
         }
         self._measured = True
+
+    def odometry(self, physics: NavigationPhysics, x: float, y: float, yaw: float) -> np.ndarray:
+        """The odometry part of the observation: ``(x, y, yaw)`` here; robots may add to it."""
+        return np.array((x, y, yaw))
+
+    def observation_bounds(self, physics: NavigationPhysics) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the flat policy vector ``[ranges, odometry, goal]``."""
+        lidar = physics.lidar
+        n = lidar.sectors
+        olow, ohigh = self.odometry_bounds
+        low = np.concatenate([np.full(n, lidar.range_min), olow, [0.0, -np.pi]])
+        high = np.concatenate([np.full(n, lidar.range_max), ohigh, [np.inf, np.pi]])
+        return low, high
+
+    #: bounds of the odometry readout (x, y, yaw)
+    odometry_bounds = (np.array([-np.inf, -np.inf, -np.pi]), np.array([np.inf, np.inf, np.pi]))
 
     def get_observation(self, physics: NavigationPhysics) -> OrderedDict:
         """Policy input: 15 sector ranges, odometry ``(x, y, yaw)``, goal ``(distance, bearing)``."""

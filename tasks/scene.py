@@ -7,11 +7,14 @@ The convention (also in the README):
   move them per episode (layout randomisation) without recompiling;
 * box sites named ``start_region...`` / ``goal_region...`` are where starts and goals are drawn;
 * an optional box site ``bounds`` is the arena's extent (otherwise the obstacles' extent);
-* an optional ``<numeric name="safenav_layout_jitter">`` is how far obstacles may move (m).
+* an optional ``<numeric name="safenav_layout_jitter">`` is how far obstacles may move (m);
+* an optional ``<text name="safenav_robots" data="aquatic_drone">`` names the robots the scene
+  is made for (a lake has no floor to drive on); without it any robot may use it.
 """
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +30,7 @@ START_PREFIX = "start_region"
 GOAL_PREFIX = "goal_region"
 BOUNDS_SITE = "bounds"
 JITTER_NUMERIC = "safenav_layout_jitter"
+ROBOTS_TEXT = "safenav_robots"
 
 
 class SceneError(ValueError):
@@ -85,6 +89,12 @@ class Scene:
     footprints: Footprints  # obstacle footprints in the nominal layout
     footprint_body: np.ndarray  # (k,) index into movable_bodies, or -1 for fixed ones
     layout_jitter: float
+    robots: tuple[str, ...] | None = None  # None: any robot
+
+    def check_robot(self, robot: str) -> None:
+        """Raise SceneError if the scene is not made for ``robot``."""
+        if self.robots is not None and robot not in self.robots:
+            raise SceneError(self.path, f"made for {', '.join(self.robots)}, not {robot}")
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh, editable MjSpec of the arena."""
@@ -96,6 +106,17 @@ class Scene:
         moved = np.flatnonzero(self.footprint_body >= 0)
         offsets = layout[self.footprint_body[moved]] - self.nominal_layout[self.footprint_body[moved]]
         return self.footprints.shifted(moved, offsets)
+
+
+def callback_hint() -> str:
+    """Why compiling may have failed: MuJoCo's bindings cannot compile under a Python mjcb_passive."""
+    passive = mujoco.get_mjcb_passive()
+    if passive is not None and not isinstance(passive, ctypes._CFuncPtr):
+        return (
+            " (a Python function is installed as mjcb_passive: MuJoCo's bindings cannot compile models "
+            "while one is; install it after building environments, or make it a ctypes C function)"
+        )
+    return ""
 
 
 def resolve_scene_path(scene: str | Path) -> Path:
@@ -126,7 +147,7 @@ def load_scene(scene: str | Path) -> Scene:
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:  # mujoco reports parse and compile errors as ValueError
-        raise SceneError(path, f"MJCF does not compile: {err}") from None
+        raise SceneError(path, f"MJCF does not compile: {err}{callback_hint()}") from None
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
 
@@ -173,6 +194,12 @@ def load_scene(scene: str | Path) -> Scene:
         if model.numeric(i).name == JITTER_NUMERIC:
             jitter = float(model.numeric_data[model.numeric_adr[i]])
 
+    robots = None
+    for i in range(model.ntext):
+        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) == ROBOTS_TEXT:
+            raw = bytes(model.text_data[model.text_adr[i] : model.text_adr[i] + model.text_size[i]])
+            robots = tuple(raw.rstrip(b"\0").decode().replace(",", " ").split())
+
     return Scene(
         name=path.stem,
         path=path,
@@ -185,4 +212,5 @@ def load_scene(scene: str | Path) -> Scene:
         footprints=footprints,
         footprint_body=footprint_body,
         layout_jitter=jitter,
+        robots=robots,
     )

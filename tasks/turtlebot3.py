@@ -107,6 +107,7 @@ def goal(
 ) -> control.Environment:
     """TurtleBot3 Burger goal navigation in ``scene`` (a shipped name or an MJCF path)."""
     scene = load_scene(scene)
+    scene.check_robot("turtlebot3")
     lidar = lidar if isinstance(lidar, LidarConfig) else LidarConfig(**(lidar or {}))
     spawn = spawn if isinstance(spawn, SpawnRules) else SpawnRules(**(spawn or {}))
     if randomize_layout is not None:

@@ -15,6 +15,7 @@
     <material name="crate" rgba="0.75 0.55 0.2 1"/>
   </asset>
   <custom>
+    <text name="safenav_robots" data="turtlebot3"/>
     <numeric name="safenav_layout_jitter" data="0.25"/>
   </custom>
   <default>

@@ -20,6 +20,7 @@
     <material name="pillar" rgba="0.2 0.45 0.75 1"/>
   </asset>
   <custom>
+    <text name="safenav_robots" data="turtlebot3"/>
     <numeric name="safenav_layout_jitter" data="0.3"/>
   </custom>
   <default>
