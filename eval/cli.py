@@ -38,7 +38,10 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     from eval.rollout import run_episode
 
     domain, task = _split_task(args.task)
-    env = tasks.load(domain, task, task_kwargs={"scene": args.scene, "random": args.suite_seed})
+    task_kwargs = {"random": args.suite_seed}
+    if args.scene is not None:
+        task_kwargs["scene"] = args.scene
+    env = tasks.load(domain, task, task_kwargs=task_kwargs)
     spec = env.action_spec()
     policy = make_scripted(args.policy, spec.minimum, spec.maximum, seed=args.suite_seed)
     out = Path(args.out)
@@ -88,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tasks)
     p = sub.add_parser("rollout", help="roll a scripted policy out and plot the trajectories")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
-    p.add_argument("--scene", default="open_room", help="shipped scene name or MJCF path (default: %(default)s)")
+    p.add_argument("--scene", default=None, help="shipped scene name or MJCF path (default: the task's own)")
     p.add_argument("--policy", default="goal_seeker", choices=["goal_seeker", "random"])
     p.add_argument("--episodes", type=int, default=5, help="standardized episodes (default: %(default)s)")
     p.add_argument("--suite-seed", type=int, default=0, help="suite seed of the episodes (default: %(default)s)")

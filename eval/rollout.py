@@ -57,7 +57,8 @@ class Trajectory:
 
 
 def _record(traj: Trajectory, env: control.Environment, observation) -> None:
-    x, y, yaw = observation["odometry"]
+    odometry = observation["odometry"]
+    x, y, yaw = odometry[0], odometry[1], odometry[-1]  # (x, y, yaw) or (x, y, z, roll, pitch, yaw)
     traj.positions.append((float(x), float(y)))
     traj.headings.append(float(yaw))
     traj.clearances.append(float(env.task.info["clearance"]))

@@ -126,6 +126,13 @@ class AquaticPhysics(NavigationPhysics):
         qv = self._d.qvel[self._vadr : self._vadr + 6]
         return np.concatenate([rot.T @ qv[:3], qv[3:]])
 
+    def model_state(self) -> np.ndarray:
+        """The control model's state ``[p_x, p_y, psi, v1, v2, omega3, T_l, T_r]`` (tasks/aquatic_model.py)."""
+        v = self.body_velocity6()
+        tl, tr = self.thrusts()
+        x, y = self._d.qpos[self._qadr : self._qadr + 2]
+        return np.array([x, y, self.attitude()[2], v[0], v[1], v[5], tl, tr])
+
     def surge_and_yaw_rate(self) -> tuple[float, float]:
         """Body-frame forward speed over ground (m/s) and yaw rate (rad/s)."""
         rot = self._d.xmat[self._base]

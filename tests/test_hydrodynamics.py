@@ -81,8 +81,11 @@ def test_differential_thrust_gives_the_yaw_drag_balance(boat_env):
 
 def test_released_heeled_it_rights_itself_and_settles(boat_env):
     env = boat_env()
-    start(env, height=float_height(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), MASS),
-          roll=math.radians(20))
+    start(
+        env,
+        height=float_height(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), MASS),
+        roll=math.radians(20),
+    )
     rolls = []
     for _ in range(20 * 20):
         hold_thrust(env, 0.0, 0.0, 0.05)

@@ -47,9 +47,9 @@
     <body name="obstacle_p6" pos="-1.7 -1.1 0.25"><geom class="pillar" size="0.2 0.25"/></body>
     <body name="obstacle_p7" pos="0.3 -1.8 0.25"><geom class="pillar" size="0.12 0.25"/></body>
     <body name="obstacle_b1" pos="-1.0 1.0 0.25"><geom class="crate"/></body>
-    <body name="obstacle_b2" pos="1.0 1.9 0.25" euler="0 0 0.4"><geom class="crate" size="0.3 0.15 0.25"/></body>
+    <body name="obstacle_b2" pos="1.0 1.9 0.25" euler="0 0 23"><geom class="crate" size="0.3 0.15 0.25"/></body>
     <body name="obstacle_b3" pos="1.8 -1.6 0.25"><geom class="crate"/></body>
-    <body name="obstacle_b4" pos="-0.9 -0.6 0.25" euler="0 0 -0.6"><geom class="crate" size="0.3 0.15 0.25"/></body>
+    <body name="obstacle_b4" pos="-0.9 -0.6 0.25" euler="0 0 -34"><geom class="crate" size="0.3 0.15 0.25"/></body>
     <body name="obstacle_b5" pos="-0.7 -2.0 0.25"><geom class="crate" size="0.15 0.15 0.25"/></body>
 
     <site name="bounds" type="box" pos="0 0 0" size="2.6 2.6 0.01" rgba="0 0 0 0"/>

@@ -40,7 +40,7 @@
     <body name="wall_bank_east" pos="10.25 0 0"><geom class="bank" size="0.25 10.0 1.0"/></body>
     <body name="wall_bank_west" pos="-10.25 0 0"><geom class="bank" size="0.25 10.0 1.0"/></body>
     <body name="wall_island" pos="0 0 0"><geom type="cylinder" size="3.0 1.2" material="island"/></body>
-    <body name="wall_spit" pos="0 -4.5 0" euler="0 0 0.3"><geom class="bank" size="0.6 1.8 0.8" material="rock"/></body>
+    <body name="wall_spit" pos="0 -4.5 0" euler="0 0 17"><geom class="bank" size="0.6 1.8 0.8" material="rock"/></body>
 
     <body name="obstacle_rock_1" pos="-5.5 4.5 0"><geom class="rock" size="0.9 0.7 0.7"/></body>
     <body name="obstacle_rock_2" pos="5.0 -6.5 0"><geom class="rock" size="0.7 1.0 0.6"/></body>

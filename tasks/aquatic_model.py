@@ -1,0 +1,100 @@
+"""The aquatic drone's control model in casadi: the planar part of the paper's dynamics.
+
+A documented reduction of the paper's 12-state model ("Aquatic drone"): the NMPC tracks
+``[v1, omega3]`` on the water plane, where heave, roll and pitch are fast, stiff and
+self-righting (tests/test_hydrodynamics.py), so the model keeps surge, sway and yaw of the
+rigid body with the same drag and thrust terms as the simulator's callback, plus the two
+thrusters' first-order lag:
+
+    x = [p_x, p_y, psi, v1, v2, omega3, T_l, T_r],   u = [T_l_cmd, T_r_cmd],   p = [c_x, c_y]
+
+    m  dv1/dt   = T_l + T_r - 1/2 rho C_Fx A_x s(v1r) - D_x v1r + m v2 omega3
+    m  dv2/dt   =            - 1/2 rho C_Fy A_y s(v2r) - D_y v2r - m v1 omega3
+    Iz domega3/dt = (T_r - T_l) d/2 - 1/2 rho C_Mz I_z s(omega3) - D_n omega3
+    tau dT/dt   = T_cmd - T
+
+with ``v1r, v2r`` the body-frame velocity relative to the current ``(c_x, c_y)`` and
+``s(x) = x |x|`` (smoothed as ``x sqrt(x^2 + eps)`` so that gradients exist at 0). The
+velocities are over ground, so the kinematics add no current term.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from tasks.hydrodynamics import HydroParams
+
+STATE = ("px", "py", "psi", "v1", "v2", "omega3", "thrust_left", "thrust_right")
+INPUT = ("thrust_left_cmd", "thrust_right_cmd")
+
+
+@dataclass(frozen=True)
+class BoatModelParams:
+    """Rigid-body and actuator constants the control model needs besides the hydrodynamics."""
+
+    mass: float = 28.0
+    inertia_z: float = 6.6
+    motor_distance: float = 0.756
+    thruster_lag: float = 0.05
+    smoothing: float = 1e-4  # eps of the smoothed x|x|
+
+
+def continuous_dynamics(hydro: HydroParams, boat: BoatModelParams = BoatModelParams()) -> ca.Function:
+    """``f(x, u, p) -> dx/dt`` as a casadi Function (x: 8, u: 2, p: current 2)."""
+    x = ca.SX.sym("x", 8)
+    u = ca.SX.sym("u", 2)
+    p = ca.SX.sym("p", 2)
+    psi, v1, v2, r, tl, tr = x[2], x[3], x[4], x[5], x[6], x[7]
+    c, s = ca.cos(psi), ca.sin(psi)
+    v1r = v1 - (c * p[0] + s * p[1])
+    v2r = v2 - (-s * p[0] + c * p[1])
+
+    def sq(z):
+        return z * ca.sqrt(z * z + boat.smoothing)
+
+    k = 0.5 * hydro.rho
+    cf, area, lin = hydro.drag, hydro.area, hydro.linear
+    dv1 = (tl + tr - k * cf[0] * area[0] * sq(v1r) - lin[0] * v1r) / boat.mass + v2 * r
+    dv2 = (-k * cf[1] * area[1] * sq(v2r) - lin[1] * v2r) / boat.mass - v1 * r
+    dr = ((tr - tl) * boat.motor_distance / 2 - k * cf[5] * area[5] * sq(r) - lin[5] * r) / boat.inertia_z
+    xdot = ca.vertcat(
+        c * v1 - s * v2,
+        s * v1 + c * v2,
+        r,
+        dv1,
+        dv2,
+        dr,
+        (u[0] - tl) / boat.thruster_lag,
+        (u[1] - tr) / boat.thruster_lag,
+    )
+    return ca.Function("boat_dynamics", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+
+
+def discrete_dynamics(
+    hydro: HydroParams, dt: float = 0.1, substeps: int = 5, boat: BoatModelParams = BoatModelParams()
+) -> ca.Function:
+    """``F(x, u, p) -> x_next`` over ``dt`` by ``substeps`` RK4 steps, inputs held constant."""
+    f = continuous_dynamics(hydro, boat)
+    x = ca.SX.sym("x", 8)
+    u = ca.SX.sym("u", 2)
+    p = ca.SX.sym("p", 2)
+    h = dt / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = f(xk, u, p)
+        k2 = f(xk + h / 2 * k1, u, p)
+        k3 = f(xk + h / 2 * k2, u, p)
+        k4 = f(xk + h * k3, u, p)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("boat_step", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+
+
+def simulate(step: ca.Function, x0: np.ndarray, inputs: np.ndarray, current=(0.0, 0.0)) -> np.ndarray:
+    """Roll ``step`` out from ``x0`` under ``inputs`` (T, 2); returns states (T+1, 8)."""
+    xs = [np.asarray(x0, dtype=float)]
+    for u in inputs:
+        xs.append(np.asarray(step(xs[-1], u, current)).ravel())
+    return np.array(xs)
