@@ -74,6 +74,7 @@ class HydroParams:
             hull_length=float(hulls[2]),
             samples=int(hulls[3]),
             hull_centres=tuple(tuple(map(float, c)) for c in centres),
+            current=tuple(map(float, numerics.get("hydro_current", (0.0,) * 5))),
         )
 
     @classmethod

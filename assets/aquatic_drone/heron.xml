@@ -25,6 +25,9 @@
     <!-- hulls: count, radius, length (m), samples per hull; then x y z of each hull axis centre -->
     <numeric name="hydro_hulls" data="2 0.12 1.35 8"/>
     <numeric name="hydro_hull_centres" data="0 0.39 0  0 -0.39 0"/>
+    <!-- water current (world frame): uniform cx cy (m/s), then a cellular field's amplitude (m/s),
+         wavelength (m) and phase; still water here, the task draws one per episode -->
+    <numeric name="hydro_current" data="0 0 0 0 0"/>
     <!-- distance between the two thrusters (m) -->
     <numeric name="motor_distance" data="0.756"/>
   </custom>
