@@ -31,6 +31,7 @@ from tasks.scene import load_scene
 TIMESTEP = 0.005
 ROBOT_RADIUS = 0.84  # half-diagonal of the 1.35 m x 1.0 m footprint
 MAX_SURGE = 1.5  # m/s (reference bound; flat-out thrust gives ~1.7 m/s)
+MAX_REVERSE = 0.5  # m/s astern, so that a filter can back away from what drifts it
 MAX_YAW_RATE = 1.0  # rad/s
 DEFAULT_TIME_LIMIT = 90.0
 DEFAULT_LIDAR = LidarConfig(range_min=0.2, range_max=8.0, noise_std=0.02)
@@ -150,7 +151,7 @@ class AquaticMonitoring(NavigationTask):
 
     def __init__(self, scene, *, controller: ThrustController, disturbances: Disturbances, start_height: float, **kw):
         super().__init__(scene, **kw)
-        self.action_low = np.array([0.0, -MAX_YAW_RATE])
+        self.action_low = np.array([-MAX_REVERSE, -MAX_YAW_RATE])
         self.action_high = np.array([MAX_SURGE, MAX_YAW_RATE])
         self.controller = controller
         self.disturbances = disturbances

@@ -42,12 +42,20 @@ class BoatModelParams:
     smoothing: float = 1e-4  # eps of the smoothed x|x|
 
 
-def continuous_dynamics(hydro: HydroParams, boat: BoatModelParams = BoatModelParams()) -> ca.Function:
-    """``f(x, u, p) -> dx/dt`` as a casadi Function (x: 8, u: 2, p: current 2)."""
-    x = ca.SX.sym("x", 8)
+def continuous_dynamics(
+    hydro: HydroParams, boat: BoatModelParams = BoatModelParams(), thruster_lag: bool = True
+) -> ca.Function:
+    """``f(x, u, p) -> dx/dt`` as a casadi Function (x: 8, u: 2, p: current 2).
+
+    ``thruster_lag=False`` drops the two thrust states (x: 6): the commands act at once, a
+    smaller model for controllers whose step is longer than the 50 ms lag.
+    """
+    nx = 8 if thruster_lag else 6
+    x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", 2)
-    psi, v1, v2, r, tl, tr = x[2], x[3], x[4], x[5], x[6], x[7]
+    psi, v1, v2, r = x[2], x[3], x[4], x[5]
+    tl, tr = (x[6], x[7]) if thruster_lag else (u[0], u[1])
     c, s = ca.cos(psi), ca.sin(psi)
     v1r = v1 - (c * p[0] + s * p[1])
     v2r = v2 - (-s * p[0] + c * p[1])
@@ -60,25 +68,23 @@ def continuous_dynamics(hydro: HydroParams, boat: BoatModelParams = BoatModelPar
     dv1 = (tl + tr - k * cf[0] * area[0] * sq(v1r) - lin[0] * v1r) / boat.mass + v2 * r
     dv2 = (-k * cf[1] * area[1] * sq(v2r) - lin[1] * v2r) / boat.mass - v1 * r
     dr = ((tr - tl) * boat.motor_distance / 2 - k * cf[5] * area[5] * sq(r) - lin[5] * r) / boat.inertia_z
-    xdot = ca.vertcat(
-        c * v1 - s * v2,
-        s * v1 + c * v2,
-        r,
-        dv1,
-        dv2,
-        dr,
-        (u[0] - tl) / boat.thruster_lag,
-        (u[1] - tr) / boat.thruster_lag,
-    )
+    rows = [c * v1 - s * v2, s * v1 + c * v2, r, dv1, dv2, dr]
+    if thruster_lag:
+        rows += [(u[0] - tl) / boat.thruster_lag, (u[1] - tr) / boat.thruster_lag]
+    xdot = ca.vertcat(*rows)
     return ca.Function("boat_dynamics", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
 
 
 def discrete_dynamics(
-    hydro: HydroParams, dt: float = 0.1, substeps: int = 5, boat: BoatModelParams = BoatModelParams()
+    hydro: HydroParams,
+    dt: float = 0.1,
+    substeps: int = 5,
+    boat: BoatModelParams = BoatModelParams(),
+    thruster_lag: bool = True,
 ) -> ca.Function:
     """``F(x, u, p) -> x_next`` over ``dt`` by ``substeps`` RK4 steps, inputs held constant."""
-    f = continuous_dynamics(hydro, boat)
-    x = ca.SX.sym("x", 8)
+    f = continuous_dynamics(hydro, boat, thruster_lag)
+    x = ca.SX.sym("x", 8 if thruster_lag else 6)
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", 2)
     h = dt / substeps

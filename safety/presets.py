@@ -1,0 +1,85 @@
+"""Filter settings for the shipped robots, and one-call safe environments."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import tasks
+from safety.filter import CBFSafetyFilter, FilterConfig
+from safety.nmpc import NMPCController
+from safety.wrappers import SafeEnvironment
+from tasks import aquatic_drone, turtlebot3
+from tasks.aquatic_model import BoatModelParams
+from tasks.hydrodynamics import HydroParams
+
+
+def turtlebot3_config(**overrides) -> FilterConfig:
+    """TurtleBot3: keep the look-ahead point 0.27 m from every return (hull 0.105 m + margins)."""
+    cfg = FilterConfig(
+        action_low=(0.0, -turtlebot3.MAX_ANGULAR_SPEED),
+        action_high=(turtlebot3.MAX_LINEAR_SPEED, turtlebot3.MAX_ANGULAR_SPEED),
+        safe_distance=0.27,
+        lookahead=0.08,
+        gamma=1.5,
+        horizon=1.0,
+        odometry_size=3,
+        lidar_offset=(-0.032, 0.0),
+        bias_turn=2.0,
+        bias_hold=15,
+    )
+    return replace(cfg, **overrides)
+
+
+def aquatic_config(**overrides) -> FilterConfig:
+    """Aquatic drone: a 0.84 m hull, metres of stopping distance, drift: much wider margins."""
+    cfg = FilterConfig(
+        action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
+        action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
+        safe_distance=1.6,
+        lookahead=0.4,
+        gamma=0.4,
+        horizon=5.0,
+        odometry_size=6,
+        lidar_offset=(0.0, 0.0),
+        bias_turn=0.6,
+        bias_hold=30,
+        fallback_turn=0.5,
+        drift_margin=0.2,
+    )
+    return replace(cfg, **overrides)
+
+
+def filter_for(env, **overrides) -> CBFSafetyFilter:
+    """The preset filter for the robot of a safenav environment."""
+    if isinstance(env.task, aquatic_drone.AquaticMonitoring):
+        return CBFSafetyFilter(aquatic_config(**overrides))
+    if isinstance(env.task, turtlebot3.Turtlebot3Goal):
+        return CBFSafetyFilter(turtlebot3_config(**overrides))
+    raise TypeError(f"no filter preset for task {type(env.task).__name__}")
+
+
+def make_safe_env(
+    domain: str, task: str, task_kwargs: dict | None = None, low_level: str = "nmpc", **filter_overrides
+) -> SafeEnvironment:
+    """``tasks.load`` then wrap it with the robot's preset filter.
+
+    For the aquatic drone the CBF-QP's reference goes to the NMPC (``low_level="nmpc"``, the
+    paper's pipeline) unless ``task_kwargs`` names a controller or ``low_level="pi"``.
+    """
+    env = tasks.load(domain, task, task_kwargs=task_kwargs)
+    if isinstance(env.task, aquatic_drone.AquaticMonitoring) and low_level == "nmpc":
+        if "controller" not in (task_kwargs or {}):
+            env.task.controller = nmpc_for(env)
+    return SafeEnvironment(env, filter_for(env, **filter_overrides))
+
+
+def nmpc_for(env) -> NMPCController:
+    """An NMPC built on the hydrodynamic parameters of the environment's own model."""
+    model = env.physics.model.ptr
+    hydro = HydroParams.from_model(model)
+    boat = BoatModelParams(
+        mass=float(model.body_subtreemass[env.physics._base]),
+        inertia_z=float(model.body_inertia[env.physics._base][2]),
+        motor_distance=float(model.numeric("robot/motor_distance").data[0]),
+    )
+    return NMPCController(hydro, boat)

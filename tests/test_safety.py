@@ -1,0 +1,227 @@
+"""The safety layer with real solvers: CBF-QP routes, the filter's documented behaviour, NMPC."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tasks
+from agents import GoalSeeker
+from safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
+from safety.nmpc import NMPCController
+from tasks import hydrodynamics
+
+
+def random_problem(rng, rows):
+    m = int(rng.integers(0, rows + 1))
+    a = np.zeros((rows, 2))
+    b = -np.ones(rows)
+    a[:m] = rng.normal(size=(m, 2))
+    b[:m] = rng.normal(size=m) * 0.5
+    return a, b, -rng.uniform(0.05, 1.0, 2), rng.uniform(0.05, 1.0, 2)
+
+
+def test_fast_path_agrees_with_cvxpy_on_1000_problems():
+    qp = CBFQP(23)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(1000):
+        problem = random_problem(rng, 23)
+        fast, ref = qp.solve(*problem), qp.solve_cvxpy(*problem)
+        assert fast.ok and ref.ok
+        worst = max(worst, np.max(np.abs(fast.correction - ref.correction)), abs(fast.slack - ref.slack))
+        np.testing.assert_array_equal(fast.active, ref.active)
+    assert worst < 1e-6
+
+
+def test_qp_keeps_bounds_and_reports_infeasibility():
+    qp = CBFQP(4)
+    a = np.zeros((4, 2))
+    b = -np.ones(4)
+    a[0], b[0] = (1.0, 0.0), 0.5  # dv >= 0.5
+    a[1], b[1] = (-1.0, 0.0), 0.5  # dv <= -0.5: contradiction
+    sol = qp.solve(a, b, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    assert sol.ok and sol.slack == pytest.approx(0.5, abs=1e-6)
+    feasible = qp.solve(
+        a[:1].repeat(4, 0) * [[1, 1], [0, 0], [0, 0], [0, 0]],
+        np.array([0.5, -1, -1, -1]),
+        np.array([-0.2, -1.0]),
+        np.array([0.3, 1.0]),
+    )
+    assert feasible.correction[0] == pytest.approx(0.3, abs=1e-6)  # wants 0.5, bounded at 0.3
+    assert feasible.slack == pytest.approx(0.2, abs=1e-6)
+
+
+def obs(ranges, x=0.0, y=0.0, yaw=0.0, goal=(2.0, 0.0)):
+    return {"ranges": np.asarray(ranges, float), "odometry": np.array([x, y, yaw]), "goal": np.asarray(goal, float)}
+
+
+@pytest.fixture
+def tb3_filter():
+    return CBFSafetyFilter(turtlebot3_config())
+
+
+def test_far_from_everything_the_action_passes_untouched(tb3_filter):
+    action = np.array([0.2, 0.3])
+    safe, info = tb3_filter.certify(obs(np.full(15, 3.5)), action)  # empty obstacle list
+    np.testing.assert_allclose(safe, action, atol=1e-8)
+    assert not info["intervened"] and info["constraints"] == 0 and info["min_h"] == float("inf")
+    for key in ("slack", "active", "status", "solve_time", "fallback"):
+        assert key in info
+
+
+def test_an_obstacle_ahead_slows_the_robot(tb3_filter):
+    ranges = np.full(15, 3.5)
+    ranges[0] = 0.35
+    safe, info = tb3_filter.certify(obs(ranges), [0.22, 0.0])
+    assert info["intervened"] and safe[0] < 0.22 and 0 in info["active"]
+
+
+def test_nan_observation_gives_the_fallback(tb3_filter):
+    ranges = np.full(15, 3.5)
+    ranges[3] = 0.4
+    bad = obs(ranges)
+    bad["odometry"][0] = np.nan
+    safe, info = tb3_filter.certify(bad, [0.2, 0.0])
+    assert info["status"] == "invalid_observation" and info["fallback"]
+    assert safe[0] == 0.0 and safe[1] < 0  # stop, turn away from the return on the left
+    assert tb3_filter.stats.invalid == 1
+
+
+def test_nan_action_is_treated_as_the_fallback(tb3_filter):
+    safe, info = tb3_filter.certify(obs(np.full(15, 3.5)), [np.nan, 0.1])
+    assert info["nominal_invalid"] and np.all(np.isfinite(safe)) and safe[0] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_wrong_observation_shape_is_a_clear_error(tb3_filter):
+    with pytest.raises(ValueError, match="vector of 20"):
+        tb3_filter.certify(np.zeros(7), [0.1, 0.0])
+
+
+def test_one_hundred_constraints():
+    filt = CBFSafetyFilter(turtlebot3_config(max_areas=85))  # 15 sectors + 85 areas
+    rng = np.random.default_rng(1)
+    angles = rng.uniform(0, 2 * np.pi, 85)
+    areas = np.c_[2.0 * np.cos(angles), 2.0 * np.sin(angles), np.full(85, 0.3)]
+    safe, info = filt.certify(obs(np.full(15, 0.8)), [0.2, 0.5], areas=areas)
+    assert info["constraints"] == 100 and info["status"] == "Solved" and np.all(np.isfinite(safe))
+    with pytest.raises(ValueError, match="at most 85"):
+        filt.set_areas(np.zeros((86, 3)))
+
+
+def test_infeasible_set_uses_the_slack(tb3_filter):
+    # inside an unsafe area: no action can keep h >= 0, the least-violating one comes back
+    safe, info = tb3_filter.certify(obs(np.full(15, 3.5)), [0.2, 0.0], areas=[(0.1, 0.0, 1.0)])
+    assert info["slack"] > 0 and info["min_h"] < 0 and np.all(np.isfinite(safe))
+    assert tb3_filter.stats.infeasible == 1
+
+
+def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatch):
+    class Broken:
+        def update(self, **data):
+            pass
+
+        def solve(self):
+            raise RuntimeError("numerical trouble")
+
+    monkeypatch.setattr(tb3_filter.qp, "_solver", Broken())
+    ranges = np.full(15, 3.5)
+    ranges[13] = 0.3  # on the right
+    safe, info = tb3_filter.certify(obs(ranges), [0.2, 0.0])
+    assert info["fallback"] and "solver_error" in info["status"]
+    assert safe[0] == 0.0 and safe[1] > 0  # stop, turn left: away from the return
+    assert tb3_filter.stats.failures == 1
+
+
+def test_closed_loop_keeps_the_barrier_and_never_collides():
+    env = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
+    seeker = GoalSeeker()
+    min_h, collisions = [], 0
+    for index in range(6):
+        env.task.set_next_episode(env.task.episode_spec(0, index))
+        ts = env.reset()
+        while not ts.last():
+            ts = env.step(seeker(ts.observation))
+            min_h.append(env.task.info["filter"]["min_h"])
+            collisions += env.task.info["collision"]
+    assert collisions == 0
+    assert min(min_h) >= -0.05  # h in m^2: the look-ahead point stays outside every keep-out disc
+
+
+def test_filtered_episodes_are_deterministic():
+    def run():
+        env = make_safe_env("aquatic_drone", "monitoring", {"scene": "lake_buoys", "random": 0})
+        seeker = GoalSeeker(1.5, 1.0)
+        out = []
+        for index in (0, 1):
+            env.task.set_next_episode(env.task.episode_spec(0, index))
+            ts = env.reset()
+            for _ in range(40):
+                ts = env.step(seeker(ts.observation))
+                out.append(tasks.policy_vector(ts.observation))
+        return np.array(out)
+
+    assert np.array_equal(run(), run())
+
+
+def test_gymnasium_wrapper_filters_any_policy():
+    import gymnasium
+
+    from safety import SafetyFilterWrapper, filter_for
+
+    base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
+    env = SafetyFilterWrapper(base, filter_for(base.unwrapped.env))
+    obs_, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs_, _, term, trunc, info = env.step(
+            env.action_space.sample() if rng.random() < 0.5 else np.array([0.22, 0.0])
+        )
+        assert "filter" in info and info["filter"]["status"] in ("Solved", "AlmostSolved")
+        if term or trunc:
+            break
+
+
+def test_dm_control_wrapper_reports_into_the_step_info(tb3_env):
+    env = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config()))
+    env.reset()
+    env.step([0.2, 0.0])
+    assert "filter" in env.task.info and env.physics is env._env.physics
+
+
+# --- NMPC ------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def nmpc():
+    env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"disturbances": "calm"})
+    return NMPCController(hydrodynamics.HydroParams.from_model(env.physics.model.ptr))
+
+
+def test_nmpc_tracks_the_reference(boat_env, nmpc):
+    env = boat_env(controller=nmpc, disturbances="moderate")
+    env.reset()
+    for _ in range(100):
+        env.step([1.0, 0.0])
+    u, r = env.physics.surge_and_yaw_rate()
+    assert u == pytest.approx(1.0, abs=0.05) and abs(r) < 0.05
+    for _ in range(60):
+        env.step([0.6, 0.4])
+    u, r = env.physics.surge_and_yaw_rate()
+    assert u == pytest.approx(0.6, abs=0.05) and r == pytest.approx(0.4, abs=0.05)
+    assert nmpc.stats.unrecovered == 0 and nmpc.stats.sqp > 0
+
+
+def test_nmpc_falls_back_to_ipopt_then_pi(boat_env, nmpc, monkeypatch):
+    env = boat_env(controller=nmpc)
+    env.reset()
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("no convergence")
+
+    monkeypatch.setattr(nmpc, "_sqp", fail)
+    env.step([0.8, 0.0])
+    assert nmpc.stats.ipopt == 1
+    monkeypatch.setattr(nmpc, "_ipopt", fail)
+    env.step([0.8, 0.0])
+    assert nmpc.stats.pi == 1 and nmpc.stats.unrecovered == 1
+    left, right = env.task.info["thrust_command"]
+    assert np.isfinite(left) and np.isfinite(right)
