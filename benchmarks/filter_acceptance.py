@@ -74,8 +74,8 @@ def main() -> None:
         for name in ("raw", "filtered"):
             r = res[name]
             print(
-                f"{res['scene']:16s} {name:9s} {100 * r['success_rate']:9.1f} {100 * r['episode_collision_rate']:22.1f} "
-                f"{r['min_clearance_m']:13.3f}"
+                f"{res['scene']:16s} {name:9s} {100 * r['success_rate']:9.1f} "
+                f"{100 * r['episode_collision_rate']:22.1f} {r['min_clearance_m']:13.3f}"
             )
     path = write_results("filter_acceptance", {"scenes": results})
     accepted = all(
