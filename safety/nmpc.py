@@ -50,7 +50,6 @@ class NMPCController:
         max_iter: int = 10,
         hessian: str = "exact",
         substeps: int = 1,
-        jit: bool = False,
     ):
         self.horizon, self.dt = horizon, dt
         # the 50 ms thruster lag is shorter than a control step: the NMPC's model leaves it out
@@ -95,11 +94,6 @@ class NMPCController:
                 "print_status": False,
                 "max_iter": max_iter,
                 "hessian_approximation": hessian,
-                **(
-                    {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
-                    if jit
-                    else {}
-                ),
             },
         )
         self._ipopt = ca.nlpsol(
