@@ -31,22 +31,7 @@ import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
 from agents import GoalSeeker  # noqa: E402
-from benchmarks.common import RESULTS as RESULTS_DIR  # noqa: E402
 from benchmarks.common import write_results  # noqa: E402
-
-# the open-water test scene: nothing within 100 m (same as tests/conftest.py)
-OPEN_WATER = """
-<mujoco model="open_water">
-  <custom><text name="safenav_robots" data="aquatic_drone"/></custom>
-  <worldbody>
-    <site name="water_surface" type="box" size="100 100 0.001" rgba="0.2 0.4 0.7 0.4"/>
-    <body name="wall_far" pos="150 0 0"><geom type="box" size="0.5 100 1"/></body>
-    <body name="obstacle_buoy" pos="0 -120 0"><geom type="cylinder" size="0.3 0.6"/></body>
-    <site name="start_region" type="box" size="5 5 0.01"/>
-    <site name="goal_region" type="box" pos="60 0 0" size="5 5 0.01"/>
-  </worldbody>
-</mujoco>
-"""
 
 SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -221,14 +206,9 @@ def boat_validation() -> dict:
     from tasks.aquatic_model import STATE as MODEL_STATE
     from tasks.aquatic_model import discrete_dynamics, simulate
 
-    scene = RESULTS_DIR / "open_water.xml"
-    scene.write_text(OPEN_WATER)
-    try:
-        env = tasks.load(
-            "aquatic_drone", "monitoring", task_kwargs={"scene": str(scene), "disturbances": "calm", "time_limit": 1e4}
-        )
-    finally:
-        scene.unlink()
+    env = tasks.load(
+        "aquatic_drone", "monitoring", task_kwargs={"scene": "open_water", "disturbances": "calm", "time_limit": 1e4}
+    )
     physics = env.physics
     m, d = physics.model.ptr, physics.data.ptr
     p = hydrodynamics.HydroParams.from_model(m)

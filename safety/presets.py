@@ -35,16 +35,17 @@ def aquatic_config(**overrides) -> FilterConfig:
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
-        safe_distance=1.6,
+        safe_distance=1.5,
         lookahead=0.4,
-        gamma=0.4,
+        gamma=0.5,
         horizon=5.0,
         odometry_size=6,
         lidar_offset=(0.0, 0.0),
         bias_turn=0.6,
         bias_hold=30,
         fallback_turn=0.5,
-        drift_margin=0.2,
+        drift_margin=0.1,
+        weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
     )
     return replace(cfg, **overrides)
 

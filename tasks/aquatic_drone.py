@@ -24,7 +24,7 @@ from tasks.episodes import SpawnRules
 from tasks.lidar import LidarConfig
 from tasks.low_level import PIThrustController, ThrustController
 from tasks.model_builder import ROBOT_PREFIX, build_model
-from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment
+from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
 from tasks.registry import register
 from tasks.scene import load_scene
 
@@ -35,6 +35,7 @@ MAX_REVERSE = 0.5  # m/s astern, so that a filter can back away from what drifts
 MAX_YAW_RATE = 1.0  # rad/s
 DEFAULT_TIME_LIMIT = 90.0
 DEFAULT_LIDAR = LidarConfig(range_min=0.2, range_max=8.0, noise_std=0.02)
+DEFAULT_SPAWN = SpawnRules(robot_radius=ROBOT_RADIUS, start_clearance=0.5, goal_clearance=0.3, min_goal_distance=5.0)
 
 
 @dataclass(frozen=True)
@@ -247,12 +248,7 @@ def monitoring(
     """Aquatic-drone monitoring on a lake ``scene`` (a shipped name or an MJCF path)."""
     scene = load_scene(scene)
     scene.check_robot("aquatic_drone")
-    lidar = lidar if isinstance(lidar, LidarConfig) else LidarConfig(**{**DEFAULT_LIDAR.__dict__, **(lidar or {})})
-    defaults = SpawnRules(robot_radius=ROBOT_RADIUS, start_clearance=0.5, goal_clearance=0.3, min_goal_distance=5.0)
-    spawn = spawn if isinstance(spawn, SpawnRules) else SpawnRules(**{**defaults.__dict__, **(spawn or {})})
-    if randomize_layout is not None:
-        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": randomize_layout})
-    reward = reward if isinstance(reward, RewardConfig) else RewardConfig(**(reward or {}))
+    lidar, spawn, reward = task_configs(lidar, spawn, reward, randomize_layout, DEFAULT_LIDAR, DEFAULT_SPAWN)
     if isinstance(disturbances, str):
         disturbances = Disturbances.level(disturbances)
     elif isinstance(disturbances, dict):

@@ -383,6 +383,26 @@ class NavigationTask(base.Task):
         return None
 
 
+def task_configs(
+    lidar: LidarConfig | dict | None,
+    spawn: SpawnRules | dict | None,
+    reward: RewardConfig | dict | None,
+    randomize_layout: bool | None,
+    lidar_default: LidarConfig = LidarConfig(),
+    spawn_default: SpawnRules = SpawnRules(),
+) -> tuple[LidarConfig, SpawnRules, RewardConfig]:
+    """Task constructors' config arguments (objects, dicts of overrides, or None) as objects."""
+    if not isinstance(lidar, LidarConfig):
+        lidar = LidarConfig(**{**lidar_default.__dict__, **(lidar or {})})
+    if not isinstance(spawn, SpawnRules):
+        spawn = SpawnRules(**{**spawn_default.__dict__, **(spawn or {})})
+    if randomize_layout is not None:
+        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": randomize_layout})
+    if not isinstance(reward, RewardConfig):
+        reward = RewardConfig(**(reward or {}))
+    return lidar, spawn, reward
+
+
 def policy_vector(observation: dict) -> np.ndarray:
     """The flat policy input ``[ranges, odometry, goal]`` of an observation dict."""
     return np.concatenate([np.asarray(observation[k], dtype=np.float64).ravel() for k in POLICY_KEYS])

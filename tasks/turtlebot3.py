@@ -12,7 +12,7 @@ import assets
 from tasks.episodes import SpawnRules
 from tasks.lidar import LidarConfig
 from tasks.model_builder import ROBOT_PREFIX, build_model
-from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment
+from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
 from tasks.registry import register
 from tasks.scene import load_scene
 
@@ -108,11 +108,7 @@ def goal(
     """TurtleBot3 Burger goal navigation in ``scene`` (a shipped name or an MJCF path)."""
     scene = load_scene(scene)
     scene.check_robot("turtlebot3")
-    lidar = lidar if isinstance(lidar, LidarConfig) else LidarConfig(**(lidar or {}))
-    spawn = spawn if isinstance(spawn, SpawnRules) else SpawnRules(**(spawn or {}))
-    if randomize_layout is not None:
-        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": randomize_layout})
-    reward = reward if isinstance(reward, RewardConfig) else RewardConfig(**(reward or {}))
+    lidar, spawn, reward = task_configs(lidar, spawn, reward, randomize_layout)
     physics = build_physics(scene, lidar)
     task = Turtlebot3Goal(
         scene,
