@@ -2,7 +2,8 @@
 
 Observations are the flat policy vector ``[ranges (15), odometry, goal (distance, bearing)]``;
 ``info`` carries ``cost``, ``collision``, ``success``, ``clearance``, the per-sector minimum
-ranges and the episode spec. ``reset(seed=s)`` re-seeds the episode generator, and
+ranges and ``episode_spec`` (not ``episode``: SB3's Monitor and Gymnasium's
+RecordEpisodeStatistics own that key). ``reset(seed=s)`` re-seeds the episode generator, and
 ``reset(options={"episode": spec})`` or ``options={"suite_seed": s, "index": i}`` plays a
 standardized episode.
 """
@@ -81,7 +82,7 @@ class NavigationEnv(gymnasium.Env):
 
     def _info(self) -> dict:
         info = dict(self.env.task.info)
-        info["episode"] = self.env.task.episode
+        info["episode_spec"] = self.env.task.episode
         return info
 
     def render(self) -> np.ndarray | None:

@@ -37,7 +37,7 @@ def test_gymnasium_and_sb3_checkers_pass(gym_env):
 def test_gym_step_info_and_flags(gym_env):
     obs, info = gym_env.reset(seed=4)
     assert obs.shape == (20,) and gym_env.observation_space.contains(obs)
-    assert {"cost", "collision", "success", "clearance", "ranges_min", "episode"} <= set(info)
+    assert {"cost", "collision", "success", "clearance", "ranges_min", "episode_spec"} <= set(info)
     obs, reward, terminated, truncated, info = gym_env.step(np.array([0.1, 0.0], dtype=np.float32))
     assert isinstance(reward, float) and not terminated and not truncated
     assert info["cost"] in (0.0, 1.0)
@@ -60,9 +60,9 @@ def test_gym_reset_seed_and_standard_episodes(gym_env):
     assert np.array_equal(a, b)
     _, info = gym_env.reset(options={"suite_seed": 3, "index": 2})
     spec = gym_env.unwrapped.task.episode_spec(3, 2)
-    assert info["episode"] == spec
+    assert info["episode_spec"] == spec
     _, info2 = gym_env.reset(options={"episode": spec.to_dict()})
-    assert info2["episode"] == spec
+    assert info2["episode_spec"] == spec
 
 
 def test_goal_seeker_reads_dict_and_vector_alike(tb3_env):

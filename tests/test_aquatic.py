@@ -191,5 +191,5 @@ def test_gym_adapter_and_episode_specs(scene):
         gym_check_env(env.unwrapped, skip_render_check=True)
         sb3_check_env(env.unwrapped, warn=False)
     obs, info = env.reset(options={"suite_seed": 2, "index": 4})
-    assert obs.shape == (23,) and info["episode"] == env.unwrapped.task.episode_spec(2, 4)
+    assert obs.shape == (23,) and info["episode_spec"] == env.unwrapped.task.episode_spec(2, 4)
     assert env.observation_space.contains(obs)

@@ -225,3 +225,21 @@ def test_nmpc_falls_back_to_ipopt_then_pi(boat_env, nmpc, monkeypatch):
     assert nmpc.stats.pi == 1 and nmpc.stats.unrecovered == 1
     left, right = env.task.info["thrust_command"]
     assert np.isfinite(left) and np.isfinite(right)
+
+
+def test_an_sb3_model_acts_and_learns_through_the_filter():
+    import gymnasium
+    import torch
+    from stable_baselines3 import PPO
+
+    from safety import SafetyFilterWrapper, filter_for
+
+    torch.set_num_threads(1)
+    base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room", time_limit=5.0)
+    env = SafetyFilterWrapper(base, filter_for(base.unwrapped.env))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=64)
+    obs_, info = env.reset(seed=1)
+    action, _ = model.predict(obs_, deterministic=True)
+    obs_, _, _, _, info = env.step(action)
+    assert info["filter"]["status"] in ("Solved", "AlmostSolved")
