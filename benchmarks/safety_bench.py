@@ -73,11 +73,16 @@ def bench_qp(count: int) -> dict:
     )
     tf = np.array([s.solve_time for s in fast]) * 1e6
     tc = np.array([s.solve_time for s in slow]) * 1e6
+    solver = np.array([s.status != "NominalFeasible" for s in fast])
     return {
         "qp_cvxpy_p50_us": float(np.median(tc)),
         "qp_cvxpy_p99_us": float(np.percentile(tc, 99)),
         "qp_fast_p50_us": float(np.median(tf)),
         "qp_fast_p99_us": float(np.percentile(tf, 99)),
+        # the problems the nominal action did not already satisfy: Clarabel's own time
+        "qp_fast_solver_only_p50_us": float(np.median(tf[solver])),
+        "qp_fast_solver_only_p99_us": float(np.percentile(tf[solver], 99)),
+        "qp_fast_solver_share": float(solver.mean()),
         "qp_fast_max_err": float(err),
         "qp_problems": count,
         "qp_active_rows_mean": float(np.mean([len(s.active) for s in fast])),

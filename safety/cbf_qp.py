@@ -33,9 +33,10 @@ from scipy import sparse
 # iterative refinement off: on 2 variables it costs ~20 % of the solve and changed no answer
 # beyond 1e-8 in the benchmark's problems
 TOLERANCES = dict(
-    tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9, tol_ktratio=1e-7, iterative_refinement_enable=False
+    tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, tol_ktratio=1e-8, iterative_refinement_enable=False
 )
 _SOLVED = ("Solved", "AlmostSolved")
+SOLVED = _SOLVED + ("NominalFeasible",)
 
 
 @dataclass
@@ -152,8 +153,16 @@ class CBFQP:
         self._theta = np.empty(n)
 
     def solve(self, a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> QPSolution:
-        """Solve through the persistent Clarabel solver (the hot path); never raises on failure."""
+        """Solve through the persistent Clarabel solver (the hot path); never raises on failure.
+
+        When the nominal action already satisfies every row and bound, ``x = 0, s = 0`` is
+        feasible and the objective is zero only there: that is the exact optimum, returned
+        without calling the solver (status ``"NominalFeasible"``).
+        """
         t0 = time.perf_counter()
+        if b.max(initial=-1.0) <= 0.0 and low.max() <= 0.0 and high.min() >= 0.0:
+            x = np.zeros(2)
+            return QPSolution(x, 0.0, self._active(a, b, x, 0.0), "NominalFeasible", time.perf_counter() - t0, True)
         theta = self._theta
         k = 2 * self.rows
         theta[:k] = a.ravel(order="F")
@@ -178,7 +187,7 @@ class CBFQP:
 
     @staticmethod
     def _active(a: np.ndarray, b: np.ndarray, x: np.ndarray, s: float, tol: float = 1e-6) -> np.ndarray:
+        # padded rows (a = 0, b = -1) have a x + s - b >= 1: they are never active
         if not np.all(np.isfinite(x)):
             return np.zeros(0, int)
-        used = np.any(a != 0, axis=1)
-        return np.flatnonzero(used & (a @ x + s - b <= tol))
+        return np.flatnonzero(a @ x + s - b <= tol)

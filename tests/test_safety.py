@@ -8,6 +8,7 @@ import pytest
 import tasks
 from agents import GoalSeeker
 from safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
+from safety.cbf_qp import SOLVED
 from safety.nmpc import NMPCController
 from tasks import hydrodynamics
 
@@ -32,6 +33,18 @@ def test_fast_path_agrees_with_cvxpy_on_1000_problems():
         worst = max(worst, np.max(np.abs(fast.correction - ref.correction)), abs(fast.slack - ref.slack))
         np.testing.assert_array_equal(fast.active, ref.active)
     assert worst < 1e-6
+
+
+def test_a_feasible_nominal_action_is_returned_exactly_without_the_solver():
+    qp = CBFQP(5)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        a = rng.normal(size=(5, 2))
+        b = -rng.uniform(0.0, 1.0, 5)  # x = 0 satisfies every row
+        low, high = -rng.uniform(0.1, 1, 2), rng.uniform(0.1, 1, 2)
+        fast, ref = qp.solve(a, b, low, high), qp.solve_cvxpy(a, b, low, high)
+        assert fast.status == "NominalFeasible" and np.array_equal(fast.correction, [0.0, 0.0])
+        assert np.max(np.abs(ref.correction)) < 1e-6 and fast.slack == 0.0
 
 
 def test_qp_keeps_bounds_and_reports_infeasibility():
@@ -104,7 +117,7 @@ def test_one_hundred_constraints():
     angles = rng.uniform(0, 2 * np.pi, 85)
     areas = np.c_[2.0 * np.cos(angles), 2.0 * np.sin(angles), np.full(85, 0.3)]
     safe, info = filt.certify(obs(np.full(15, 0.8)), [0.2, 0.5], areas=areas)
-    assert info["constraints"] == 100 and info["status"] == "Solved" and np.all(np.isfinite(safe))
+    assert info["constraints"] == 100 and info["status"] in SOLVED and np.all(np.isfinite(safe))
     with pytest.raises(ValueError, match="at most 85"):
         filt.set_areas(np.zeros((86, 3)))
 
@@ -177,7 +190,7 @@ def test_gymnasium_wrapper_filters_any_policy():
         obs_, _, term, trunc, info = env.step(
             env.action_space.sample() if rng.random() < 0.5 else np.array([0.22, 0.0])
         )
-        assert "filter" in info and info["filter"]["status"] in ("Solved", "AlmostSolved")
+        assert "filter" in info and info["filter"]["status"] in SOLVED
         if term or trunc:
             break
 
@@ -242,4 +255,4 @@ def test_an_sb3_model_acts_and_learns_through_the_filter():
     obs_, info = env.reset(seed=1)
     action, _ = model.predict(obs_, deterministic=True)
     obs_, _, _, _, info = env.step(action)
-    assert info["filter"]["status"] in ("Solved", "AlmostSolved")
+    assert info["filter"]["status"] in SOLVED
