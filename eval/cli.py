@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -83,6 +84,36 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_SUITES = ("turtlebot3/goal:open_room", "aquatic_drone/monitoring:lake_buoys")
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """Evaluate policies with and without the filter on suites; print and write the tables."""
+    from eval.harness import RunConfig, execute
+    from eval.report import format_table, summarize, write_reports
+    from eval.suites import Suite
+
+    suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
+    filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
+    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites)
+    out = Path(args.out)
+    store = execute(config, out / "results.jsonl", workers=args.workers, progress=not args.quiet)
+    print(format_table(summarize(store.records)))
+    paths = write_reports(store.records, out)
+    print(f"wrote {out / 'results.jsonl'}, " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Rebuild tables from a stored results file."""
+    from eval.report import report_from_file
+
+    table, paths = report_from_file(args.results, args.out)
+    print(table)
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
@@ -98,6 +129,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/rollout", help="output folder (default: %(default)s)")
     p.add_argument("--frame", action="store_true", help="also write an RGB frame of episode 0")
     p.set_defaults(func=cmd_rollout)
+    p = sub.add_parser("eval", help="evaluate policies with and without the safety filter on standardized suites")
+    p.add_argument("--policies", nargs="+", default=["goal_seeker"], help="goal_seeker, random or module:callable")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0], help="policy seeds (default: %(default)s)")
+    p.add_argument(
+        "--suites", nargs="+", default=list(DEFAULT_SUITES), help="domain/task[:scene] (default: %(default)s)"
+    )
+    p.add_argument("--episodes", type=int, default=100, help="episodes per suite (default: %(default)s)")
+    p.add_argument("--suite-seed", type=int, default=0, help="suite seed (default: %(default)s)")
+    p.add_argument(
+        "--filter", choices=["both", "on", "off"], default="both", help="with the CBF filter, without, or both"
+    )
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
+    p.add_argument("--out", default="runs/eval", help="output folder; a rerun resumes it (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_eval)
+    p = sub.add_parser("report", help="rebuild tables from a results file without rerunning")
+    p.add_argument("results", help="a results.jsonl written by 'safenav eval'")
+    p.add_argument("--out", default=None, help="output folder (default: beside the results file)")
+    p.set_defaults(func=cmd_report)
     return parser
 
 
@@ -106,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, KeyError) as err:  # SceneError, UnknownTaskError and bad arguments
+    except (ValueError, KeyError, RuntimeError) as err:  # SceneError, UnknownTaskError, bad input, dead workers
         print(f"safenav: error: {err}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,50 @@
+"""Aggregates of per-episode records: rates per seed, mean +- std across seeds, Wilson intervals."""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial rate."""
+    if trials == 0:
+        return (0.0, 1.0)
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def seed_rates(records: list[dict]) -> dict:
+    """Per-seed success, episode-collision and step-collision rates of one method on one suite."""
+    by_seed: dict[int, list[dict]] = {}
+    for r in records:
+        by_seed.setdefault(r["policy_seed"], []).append(r)
+    rows = {}
+    for seed, rs in sorted(by_seed.items()):
+        steps = sum(r["steps"] for r in rs)
+        rows[seed] = {
+            "episodes": len(rs),
+            "success": float(np.mean([r["success"] for r in rs])),
+            "episode_collision": float(np.mean([r["collided"] for r in rs])),
+            "step_collision": sum(r["collision_steps"] for r in rs) / steps if steps else 0.0,
+        }
+    return rows
+
+
+def aggregate(records: list[dict], confidence: float = 0.95) -> dict:
+    """Mean and std across seeds of each rate, and Wilson intervals over all episodes."""
+    per_seed = seed_rates(records)
+    out = {"seeds": len(per_seed), "episodes": len(records), "per_seed": per_seed}
+    for key in ("success", "episode_collision", "step_collision"):
+        values = np.array([row[key] for row in per_seed.values()])
+        out[f"{key}_mean"] = float(values.mean()) if len(values) else float("nan")
+        out[f"{key}_std"] = float(values.std(ddof=0)) if len(values) else float("nan")
+    n = len(records)
+    out["success_ci"] = wilson_interval(sum(r["success"] for r in records), n, confidence)
+    out["episode_collision_ci"] = wilson_interval(sum(r["collided"] for r in records), n, confidence)
+    return out

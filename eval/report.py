@@ -1,0 +1,75 @@
+"""Tables in the paper's format (Method | Success (%) | Collision (%)) from stored records."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from eval.metrics import aggregate
+from eval.records import read_results
+
+
+def summarize(records: list[dict], confidence: float = 0.95) -> list[dict]:
+    """One row per (suite, method), in first-seen order, with mean +- std across seeds."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    suites = list(dict.fromkeys(r["suite"] for r in records))
+    # workers finish in any order: rows go by suite, then policy, the raw row before "+CBF"
+    for r in sorted(records, key=lambda r: (suites.index(r["suite"]), r["policy"], r["filtered"])):
+        groups.setdefault((r["suite"], r["method"]), []).append(r)
+    rows = []
+    for (suite, method), rs in groups.items():
+        agg = aggregate(rs, confidence)
+        rows.append({"suite": suite, "method": method, **{k: v for k, v in agg.items() if k != "per_seed"}})
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """Markdown, one table per suite: Method | Success (%) | Collision (%) | step collision (%)."""
+    out = []
+    for suite in dict.fromkeys(r["suite"] for r in rows):
+        out += [
+            f"### {suite}",
+            "",
+            "| Method | Success (%) | Collision (%) | Step collision (%) | episodes x seeds |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rows:
+            if r["suite"] != suite:
+                continue
+            out.append(
+                f"| {r['method']} | {100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f} "
+                f"| {100 * r['episode_collision_mean']:.1f} ± {100 * r['episode_collision_std']:.1f} "
+                f"| {100 * r['step_collision_mean']:.2f} ± {100 * r['step_collision_std']:.2f} "
+                f"| {r['episodes'] // max(r['seeds'], 1)} x {r['seeds']} |"
+            )
+        out.append("")
+    return "\n".join(out)
+
+
+def write_reports(records: list[dict], out_dir: Path | str) -> dict[str, Path]:
+    """Write ``report.md``, ``report.csv`` and ``report.json`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = summarize(records)
+    paths = {"md": out_dir / "report.md", "csv": out_dir / "report.csv", "json": out_dir / "report.json"}
+    paths["md"].write_text(format_table(rows))
+    paths["json"].write_text(json.dumps(rows, indent=2, default=list))
+    with open(paths["csv"], "w", newline="") as f:
+        keys = [k for k in rows[0] if not isinstance(rows[0][k], (list, tuple))] if rows else []
+        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    return paths
+
+
+def report_from_file(results: Path | str, out_dir: Path | str | None = None) -> tuple[str, dict[str, Path]]:
+    """Rebuild the tables of a stored results file without rerunning anything."""
+    header, records, corrupt = read_results(results)
+    if header is None:
+        raise ValueError(f"{results} is not a safenav results file (no header line)")
+    if corrupt:
+        print(f"note: skipped unreadable line(s) {corrupt} of {results}")
+    out_dir = Path(out_dir) if out_dir is not None else Path(results).parent
+    paths = write_reports(records, out_dir)
+    return format_table(summarize(records)), paths

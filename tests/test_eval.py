@@ -1,0 +1,168 @@
+"""The evaluation harness: suites, resumable results, executors, reports, regression checks."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import pytest
+
+import tasks
+from eval.harness import PolicyError, RunConfig, execute
+from eval.metrics import aggregate, wilson_interval
+from eval.records import ResultsMismatchError, read_results
+from eval.regression import CollisionRateError, assert_collision_rate
+from eval.report import format_table, report_from_file, summarize
+from eval.suites import Suite
+
+OPEN = Suite("turtlebot3", "goal", "open_room", episodes=4, seed=0)
+
+
+def strip(records):
+    return sorted(
+        ({k: v for k, v in r.items() if k not in ("wall_s", "qp_us_mean", "qp_us_p99")} for r in records),
+        key=lambda r: (r["filtered"], r["index"]),
+    )
+
+
+def test_wilson_interval_known_values():
+    low, high = wilson_interval(0, 100)
+    assert low == 0.0 and high == pytest.approx(0.037, abs=1e-3)
+    low, high = wilson_interval(50, 100)
+    assert (low, high) == (pytest.approx(0.4038, abs=1e-3), pytest.approx(0.5962, abs=1e-3))
+
+
+def test_aggregate_is_mean_and_std_across_seeds():
+    recs = [
+        {"policy_seed": s, "success": ok, "collided": c, "collision_steps": c * 5, "steps": 10}
+        for s, ok, c in [(0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 0)]
+    ]
+    agg = aggregate(recs)
+    assert agg["success_mean"] == 0.5 and agg["success_std"] == 0.5
+    assert agg["episode_collision_mean"] == pytest.approx(0.25) and agg["step_collision_mean"] == pytest.approx(0.125)
+
+
+def test_a_run_writes_records_and_the_paper_table(tmp_path):
+    config = RunConfig(("goal_seeker",), (0,), (False, True), (OPEN,))
+    store = execute(config, tmp_path / "r.jsonl", progress=False)
+    assert len(store.records) == 8
+    header, records, corrupt = read_results(tmp_path / "r.jsonl")
+    assert header["config_key"] == store.key and header["commit"] is not None and not corrupt
+    r = records[0]
+    for key in ("success", "collided", "collision_steps", "steps", "return", "cost", "path_length", "min_clearance"):
+        assert key in r
+    assert any("interventions" in r and "qp_us_mean" in r for r in records)
+    table = format_table(summarize(records))
+    assert "| goal_seeker |" in table and "| goal_seeker+CBF |" in table
+    assert table.index("| goal_seeker |") < table.index("| goal_seeker+CBF |")
+
+
+def test_rerun_changes_nothing_and_a_killed_run_resumes(tmp_path):
+    config = RunConfig(("goal_seeker",), (0,), (False,), (OPEN,))
+    path = tmp_path / "r.jsonl"
+    first = strip(execute(config, path, progress=False).records)
+    again = execute(config, path, progress=False)
+    assert strip(again.records) == first and len(path.read_text().splitlines()) == 1 + 4
+    # a kill in the middle of writing the last record: that line is cut short
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    with pytest.warns(RuntimeWarning, match="unreadable line"):
+        resumed = execute(config, path, progress=False)
+    assert strip(resumed.records) == first
+
+
+def test_two_workers_give_the_same_numbers_as_one(tmp_path):
+    config = RunConfig(("goal_seeker", "random"), (0, 1), (False,), (Suite("turtlebot3", "goal", "corridors", 2),))
+    one = execute(config, tmp_path / "a.jsonl", workers=1, progress=False).records
+    two = execute(config, tmp_path / "b.jsonl", workers=2, progress=False).records
+    key = lambda r: (r["policy"], r["policy_seed"], r["index"])  # noqa: E731
+    assert sorted(strip(one), key=key) == sorted(strip(two), key=key)
+
+
+def test_a_results_file_of_another_config_is_refused(tmp_path):
+    path = tmp_path / "r.jsonl"
+    execute(
+        RunConfig(("goal_seeker",), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 1),)),
+        path,
+        progress=False,
+    )
+    with pytest.raises(ResultsMismatchError, match="another configuration"):
+        execute(
+            RunConfig(("random",), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 1),)), path, progress=False
+        )
+
+
+def test_report_rebuilds_the_tables_from_the_file(tmp_path):
+    config = RunConfig(("goal_seeker",), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
+    store = execute(config, tmp_path / "r.jsonl", progress=False)
+    table, paths = report_from_file(tmp_path / "r.jsonl", tmp_path / "rep")
+    assert table == format_table(summarize(store.records))
+    assert json.loads(paths["json"].read_text())[0]["method"] == "goal_seeker"
+    assert paths["csv"].read_text().startswith("suite,method")
+
+
+def wrong_shape_policy(observation):
+    return [0.1, 0.2, 0.3]
+
+
+def dying_policy(observation):
+    os._exit(3)
+
+
+def test_bad_input_gets_clear_messages(tmp_path):
+    with pytest.raises(tasks.UnknownTaskError, match="registered"):
+        Suite.parse("turtlebot3/fly")
+    with pytest.raises(ValueError, match="domain/task"):
+        Suite.parse("turtlebot3")
+    with pytest.raises(tasks.SceneError, match="atlantis"):
+        execute(
+            RunConfig(("goal_seeker",), (0,), (False,), (Suite("turtlebot3", "goal", "atlantis", 1),)),
+            tmp_path / "a.jsonl",
+            progress=False,
+        )
+    with pytest.raises(PolicyError, match=r"shape \(3,\)"):
+        execute(
+            RunConfig(("test_eval:wrong_shape_policy",), (0,), (False,), (OPEN,)), tmp_path / "b.jsonl", progress=False
+        )
+    with pytest.raises(PolicyError, match="unknown policy"):
+        execute(RunConfig(("teleport",), (0,), (False,), (OPEN,)), tmp_path / "c.jsonl", progress=False)
+
+
+def test_a_worker_that_dies_loses_no_finished_episode(tmp_path):
+    path = tmp_path / "r.jsonl"
+    good = RunConfig(("goal_seeker", "test_eval:dying_policy"), (0,), (False,), (OPEN,))
+    with pytest.raises(RuntimeError, match="worker process died"):
+        execute(good, path, workers=2, progress=False)
+    _, records, _ = read_results(path)
+    assert all(r["policy"] == "goal_seeker" for r in records)  # whatever finished is kept
+
+
+def test_regression_check_passes_and_fails_readably(tmp_path):
+    suite = Suite("turtlebot3", "goal", "cluttered_room", episodes=3)
+    summary = assert_collision_rate("goal_seeker", suite, at_most=0.0, filtered=True, cache=tmp_path / "c.jsonl")
+    assert summary["colliding"] == []
+    with pytest.raises(CollisionRateError, match=r"goal_seeker on turtlebot3/goal:cluttered_room: \d/3 episodes"):
+        assert_collision_rate("goal_seeker", suite, at_most=0.0, filtered=False)
+
+
+def test_the_filtered_goal_seeker_keeps_zero_collisions(assert_collision_rate):
+    # shortened for CI; the full suites are test_full_suites_keep_zero_collisions (-m slow)
+    assert_collision_rate("goal_seeker", "turtlebot3/goal:cluttered_room", episodes=8)
+    assert_collision_rate("goal_seeker", "aquatic_drone/monitoring:lake_buoys", episodes=2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "suite",
+    [
+        "turtlebot3/goal:open_room",
+        "turtlebot3/goal:cluttered_room",
+        "turtlebot3/goal:corridors",
+        "aquatic_drone/monitoring:lake_buoys",
+        "aquatic_drone/monitoring:lake_island",
+    ],
+)
+def test_full_suites_keep_zero_collisions(assert_collision_rate, suite):
+    summary = assert_collision_rate("goal_seeker", suite, episodes=100, workers=os.cpu_count() or 1)
+    assert summary["episodes"] == 100 and math.isclose(summary["rate"], 0.0)
