@@ -97,7 +97,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites)
     out = Path(args.out)
-    store = execute(config, out / "results.jsonl", workers=args.workers, progress=not args.quiet)
+    store = execute(
+        config,
+        out / "results.jsonl",
+        workers=args.workers,
+        progress=not args.quiet,
+        executor=args.executor,
+        ray_address=args.ray_address,
+    )
     print(format_table(summarize(store.records)))
     paths = write_reports(store.records, out)
     print(f"wrote {out / 'results.jsonl'}, " + ", ".join(str(p) for p in paths.values()))
@@ -143,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     p.add_argument("--out", default="runs/eval", help="output folder; a rerun resumes it (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
+    p.add_argument("--ray-address", default=None, help="a Ray cluster to join (default: a local Ray instance)")
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("report", help="rebuild tables from a results file without rerunning")
     p.add_argument("results", help="a results.jsonl written by 'safenav eval'")

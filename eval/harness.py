@@ -148,6 +148,14 @@ def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int) ->
         "path_length": s["path_length"],
         "min_clearance": s["min_clearance"],
         "wall_s": wall,
+        # for the suite plots: every 5th position, and where collisions happened (at most 20)
+        "path": [[round(x, 3), round(y, 3)] for x, y in traj.positions[::5]] + [list(map(float, traj.positions[-1]))],
+        "collision_points": [
+            [round(traj.positions[k + 1][0], 3), round(traj.positions[k + 1][1], 3)]
+            for k in np.flatnonzero(traj.collisions)[:: max(1, int(np.sum(traj.collisions)) // 20)][:20]
+        ],
+        "start": list(traj.spec.start),
+        "goal": list(traj.spec.goal),
     }
     if filtered:
         st = env.safety_filter.stats
@@ -183,6 +191,27 @@ def _worker_init() -> None:
         pass
 
 
+def _context():
+    """How worker processes start: forked, without re-importing the simulator stack.
+
+    spawn re-imports MuJoCo, dm_control, cvxpy and the tasks in every worker (~1.1 s each here).
+    A caller with one Python thread is forked directly (workers run episodes in fresh
+    environments of their own and exit without finalizers, so nothing the caller holds is
+    touched); a caller with other threads gets a fork server that imported the stack once.
+    """
+    import multiprocessing
+    import threading
+
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and threading.active_count() == 1:
+        return get_context("fork")
+    if "forkserver" in methods:
+        ctx = get_context("forkserver")
+        ctx.set_forkserver_preload(["tasks", "safety", "agents", "eval.harness"])
+        return ctx
+    return get_context("spawn")
+
+
 class Progress:
     """A one-line progress report: episodes done, ETA, running success and collision rates."""
 
@@ -212,20 +241,80 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def execute(config: RunConfig, results: Path | str, workers: int = 1, progress: bool = True) -> ResultsStore:
-    """Run every episode of ``config`` not yet in ``results`` (resuming), writing each as it ends."""
+def _run_ray(todo, store: ResultsStore, bar: Progress, workers: int, address: str | None) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("the ray executor needs Ray: pip install 'safenav[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(
+            address=address,
+            num_cpus=None if address else workers,
+            include_dashboard=False,
+            log_to_driver=False,
+            configure_logging=False,
+        )
+
+    @ray.remote(num_cpus=1, max_retries=0)
+    def remote_episode(job):
+        _worker_init()
+        return run_one(*job)
+
+    try:
+        pending = [remote_episode.remote(job) for job in todo]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            try:
+                record = ray.get(done[0])
+            except ray.exceptions.RayTaskError as err:
+                raise err.as_instanceof_cause() from None
+            except ray.exceptions.RayError as err:
+                raise RuntimeError(
+                    f"a Ray worker failed mid-episode ({type(err).__name__}); the {len(store.records)} finished "
+                    f"episodes are saved in {store.path} and a rerun of the same command resumes from there"
+                ) from None
+            store.add(record)
+            bar.update(record)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def execute(
+    config: RunConfig,
+    results: Path | str,
+    workers: int = 1,
+    progress: bool = True,
+    executor: str = "local",
+    ray_address: str | None = None,
+    processes: bool | None = None,
+) -> ResultsStore:
+    """Run every episode of ``config`` not yet in ``results`` (resuming), writing each as it ends.
+
+    ``executor="local"`` uses ``workers`` processes on this machine (in this process for 1,
+    unless ``processes=True``);
+    ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray instance with
+    ``workers`` CPUs, or the cluster at ``ray_address``).
+    """
+    if executor not in ("local", "ray"):
+        raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")
+    for suite in config.suites:
+        suite.check()
     store = ResultsStore(results, config.as_dict())
     todo = [e for e in config.episodes() if (e[0], e[1], e[2], e[3].key(), e[4]) not in store.done]
     bar = Progress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
     try:
-        if workers <= 1:
+        if executor == "ray":
+            _run_ray(todo, store, bar, workers, ray_address)
+        elif workers <= 1 and not processes:
             _worker_init()
             for job in todo:
                 record = run_one(*job)
                 store.add(record)
                 bar.update(record)
         else:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+            with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init) as pool:
                 futures = {pool.submit(run_one, *job): job for job in todo}
                 try:
                     for future in as_completed(futures):

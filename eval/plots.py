@@ -33,6 +33,88 @@ def draw_footprints(ax: plt.Axes, footprints: Footprints, color: str = "0.35") -
         ax.add_patch(patch)
 
 
+def plot_suite_paths(scene: Scene, records: list[dict], path: Path | str, title: str) -> Path:
+    """Paths of a suite's stored records over the scene map (nominal layout), collisions in red."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_footprints(ax, scene.footprints)
+    for r in records:
+        pts = np.asarray(r["path"])
+        color = "tab:green" if r["success"] else "tab:blue"
+        ax.plot(pts[:, 0], pts[:, 1], color=color, lw=0.6, alpha=0.6)
+        ax.plot(*r["goal"][:2], "+", color="0.3", ms=4)
+        if r["collision_points"]:
+            hits = np.asarray(r["collision_points"])
+            ax.plot(hits[:, 0], hits[:, 1], "x", color="red", ms=3)
+    _frame(ax, scene, title)
+    return _save(fig, path)
+
+
+def plot_rates(rows: list[dict], path: Path | str) -> Path:
+    """Success and episode-collision rates per method and suite, error bars = std across seeds."""
+    suites = list(dict.fromkeys(r["suite"] for r in rows))
+    fig, axes = plt.subplots(1, len(suites), figsize=(4.5 * len(suites), 3.6), squeeze=False)
+    for ax, suite in zip(axes[0], suites, strict=True):
+        rs = [r for r in rows if r["suite"] == suite]
+        x = np.arange(len(rs))
+        ax.bar(
+            x - 0.2,
+            [100 * r["success_mean"] for r in rs],
+            0.4,
+            yerr=[100 * r["success_std"] for r in rs],
+            label="success",
+            color="tab:green",
+            capsize=3,
+        )
+        ax.bar(
+            x + 0.2,
+            [100 * r["episode_collision_mean"] for r in rs],
+            0.4,
+            yerr=[100 * r["episode_collision_std"] for r in rs],
+            label="collision (episodes)",
+            color="tab:red",
+            capsize=3,
+        )
+        ax.set_xticks(x, [r["method"] for r in rs], rotation=15)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("%")
+        ax.set_title(suite, fontsize=9)
+    axes[0][0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_clearance(records: list[dict], path: Path | str, title: str) -> Path:
+    """Histogram of each episode's minimum clearance, one series per method."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    methods = list(dict.fromkeys(r["method"] for r in records))
+    for method in methods:
+        values = [r["min_clearance"] for r in records if r["method"] == method]
+        ax.hist(values, bins=30, alpha=0.6, label=method)
+    ax.axvline(0.0, color="red", lw=1)
+    ax.set_xlabel("minimum clearance in the episode (m)")
+    ax.set_ylabel("episodes")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _frame(ax: plt.Axes, scene: Scene, title: str) -> None:
+    lo, hi = scene.bounds.low, scene.bounds.high
+    ax.set_xlim(lo[0] - 0.1, hi[0] + 0.1)
+    ax.set_ylim(lo[1] - 0.1, hi[1] + 0.1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title, fontsize=9)
+
+
+def _save(fig, path: Path | str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def plot_trajectories(
     scene: Scene,
     trajectories: Sequence[Trajectory],

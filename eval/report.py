@@ -47,8 +47,8 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def write_reports(records: list[dict], out_dir: Path | str) -> dict[str, Path]:
-    """Write ``report.md``, ``report.csv`` and ``report.json`` into ``out_dir``."""
+def write_reports(records: list[dict], out_dir: Path | str, plots: bool = True) -> dict[str, Path]:
+    """Write ``report.md``, ``report.csv``, ``report.json`` and the PNG plots into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = summarize(records)
@@ -60,6 +60,32 @@ def write_reports(records: list[dict], out_dir: Path | str) -> dict[str, Path]:
         writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
+    if plots and rows:
+        paths.update(write_plots(records, rows, out_dir))
+    return paths
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def write_plots(records: list[dict], rows: list[dict], out_dir: Path) -> dict[str, Path]:
+    """PNG plots: suite paths per method, rate bars, clearance histograms."""
+    from eval.plots import plot_clearance, plot_rates, plot_suite_paths
+    from tasks.scene import load_scene
+
+    paths = {"rates": plot_rates(rows, out_dir / "rates.png")}
+    for suite in dict.fromkeys(r["suite"] for r in records):
+        rs = [r for r in records if r["suite"] == suite]
+        scene_name = suite.partition(":")[2]
+        if scene_name and scene_name != "default" and all("path" in r for r in rs):
+            scene = load_scene(scene_name)
+            for method in dict.fromkeys(r["method"] for r in rs):
+                mine = [r for r in rs if r["method"] == method]
+                paths[f"paths {suite} {method}"] = plot_suite_paths(
+                    scene, mine, out_dir / f"paths_{_slug(suite)}_{_slug(method)}.png", f"{method} on {suite}"
+                )
+        paths[f"clearance {suite}"] = plot_clearance(rs, out_dir / f"clearance_{_slug(suite)}.png", suite)
     return paths
 
 

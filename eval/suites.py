@@ -30,6 +30,14 @@ class Suite:
         tasks.registry.constructor(domain, task)  # UnknownTaskError now, not in a worker
         return cls(domain, task, scene or None, episodes, seed)
 
+    def check(self) -> None:
+        """Raise now (UnknownTaskError, SceneError, ValueError) what a worker would raise later."""
+        tasks.registry.constructor(self.domain, self.task)
+        if self.scene is not None:
+            tasks.load_scene(self.scene)
+        if self.episodes < 1 or self.seed < 0:
+            raise ValueError(f"suite {self.name}: episodes must be >= 1 and seed >= 0")
+
     @property
     def name(self) -> str:
         """``domain/task:scene``."""

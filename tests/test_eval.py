@@ -166,3 +166,11 @@ def test_the_filtered_goal_seeker_keeps_zero_collisions(assert_collision_rate):
 def test_full_suites_keep_zero_collisions(assert_collision_rate, suite):
     summary = assert_collision_rate("goal_seeker", suite, episodes=100, workers=os.cpu_count() or 1)
     assert summary["episodes"] == 100 and math.isclose(summary["rate"], 0.0)
+
+
+def test_ray_executor_gives_the_local_numbers(tmp_path):
+    pytest.importorskip("ray")
+    config = RunConfig(("goal_seeker",), (0,), (False, True), (Suite("turtlebot3", "goal", "open_room", 3),))
+    ray_records = execute(config, tmp_path / "ray.jsonl", workers=2, progress=False, executor="ray").records
+    local = execute(config, tmp_path / "local.jsonl", workers=1, progress=False).records
+    assert strip(ray_records) == strip(local)
