@@ -45,7 +45,7 @@ class RunConfig:
     def as_dict(self) -> dict:
         """JSON form (the results header)."""
         return {
-            "policies": list(self.policies),
+            "policies": [policy_name(p) for p in self.policies],
             "policy_seeds": list(self.policy_seeds),
             "filters": list(self.filters),
             "suites": [asdict(s) for s in self.suites],
@@ -63,6 +63,11 @@ class RunConfig:
         ]
 
 
+def policy_name(spec) -> str:
+    """How a policy is named in records: its spec string, or an object's ``__name__``."""
+    return spec if isinstance(spec, str) else getattr(spec, "__name__", type(spec).__name__)
+
+
 def method_name(policy: str, filtered: bool) -> str:
     """The paper's row label: ``X`` or ``X+CBF``."""
     return f"{policy}+CBF" if filtered else policy
@@ -76,7 +81,7 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
     if isinstance(spec, str):
         if spec in SCRIPTED:
             a = env.action_spec()
-            return make_scripted(spec, a.minimum, a.maximum, seed=hash((seed, index)) % 2**32)
+            return make_scripted(spec, a.minimum, a.maximum, seed=seed * 1_000_003 + index)
         module, sep, attr = spec.partition(":")
         if not sep:
             raise PolicyError(f"unknown policy {spec!r}: use {', '.join(SCRIPTED)} or 'module:callable'")
@@ -123,7 +128,7 @@ def _checked(policy: Callable, name: str) -> Callable:
 def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int) -> dict:
     """Play one episode and return its record."""
     env = _environment(suite, filtered)
-    name = policy_spec if isinstance(policy_spec, str) else getattr(policy_spec, "__name__", repr(policy_spec))
+    name = policy_name(policy_spec)
     policy = _checked(make_policy(policy_spec, env, seed, index), name)
     t0 = time.perf_counter()
     traj = run_episode(env, policy, env.task.episode_spec(suite.seed, index))
@@ -302,7 +307,7 @@ def execute(
     for suite in config.suites:
         suite.check()
     store = ResultsStore(results, config.as_dict())
-    todo = [e for e in config.episodes() if (e[0], e[1], e[2], e[3].key(), e[4]) not in store.done]
+    todo = [e for e in config.episodes() if (policy_name(e[0]), e[1], e[2], e[3].key(), e[4]) not in store.done]
     bar = Progress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
     try:
         if executor == "ray":

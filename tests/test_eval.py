@@ -174,3 +174,21 @@ def test_ray_executor_gives_the_local_numbers(tmp_path):
     ray_records = execute(config, tmp_path / "ray.jsonl", workers=2, progress=False, executor="ray").records
     local = execute(config, tmp_path / "local.jsonl", workers=1, progress=False).records
     assert strip(ray_records) == strip(local)
+
+
+def test_a_plain_function_is_a_policy(tmp_path):
+    from agents import GoalSeeker
+
+    seeker = GoalSeeker()
+    calls = []
+
+    def cautious(observation):
+        calls.append(1)
+        return seeker(observation) * [0.5, 1.0]
+
+    config = RunConfig((cautious,), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
+    store = execute(config, tmp_path / "r.jsonl", progress=False)
+    assert [r["policy"] for r in store.records] == ["cautious", "cautious"]
+    played = len(calls)
+    assert execute(config, tmp_path / "r.jsonl", progress=False).records == store.records  # resumed by name
+    assert len(calls) == played  # and nothing was played again
