@@ -56,24 +56,11 @@ def plot_rates(rows: list[dict], path: Path | str) -> Path:
     for ax, suite in zip(axes[0], suites, strict=True):
         rs = [r for r in rows if r["suite"] == suite]
         x = np.arange(len(rs))
-        ax.bar(
-            x - 0.2,
-            [100 * r["success_mean"] for r in rs],
-            0.4,
-            yerr=[100 * r["success_std"] for r in rs],
-            label="success",
-            color="tab:green",
-            capsize=3,
-        )
-        ax.bar(
-            x + 0.2,
-            [100 * r["episode_collision_mean"] for r in rs],
-            0.4,
-            yerr=[100 * r["episode_collision_std"] for r in rs],
-            label="collision (episodes)",
-            color="tab:red",
-            capsize=3,
-        )
+        series = (("success", "success", "tab:green"), ("episode_collision", "collision (episodes)", "tab:red"))
+        for shift, (key, label, color) in zip((-0.2, 0.2), series, strict=True):
+            means = [100 * r[f"{key}_mean"] for r in rs]
+            stds = [100 * r[f"{key}_std"] for r in rs]
+            ax.bar(x + shift, means, 0.4, yerr=stds, label=label, color=color, capsize=3)
         ax.set_xticks(x, [r["method"] for r in rs], rotation=15)
         ax.set_ylim(0, 105)
         ax.set_ylabel("%")
@@ -141,15 +128,5 @@ def plot_trajectories(
         hits = np.flatnonzero(traj.collisions) + 1  # positions[k+1] follows step k
         if len(hits):
             ax.plot(pos[hits, 0], pos[hits, 1], "x", color="red", ms=4)
-    lo, hi = scene.bounds.low, scene.bounds.high
-    ax.set_xlim(lo[0] - 0.1, hi[0] + 0.1)
-    ax.set_ylim(lo[1] - 0.1, hi[1] + 0.1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title or f"{scene.name}: {len(trajectories)} episode(s), red x = collision step")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    _frame(ax, scene, title or f"{scene.name}: {len(trajectories)} episode(s), red x = collision step")
+    return _save(fig, path)
