@@ -121,6 +121,19 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one policy (ppo or ppo_penalty) and export its policy file."""
+    from agents.train import TrainConfig, train
+
+    domain, task = _split_task(args.task)
+    cfg = TrainConfig(domain=domain, task=task, scene=args.scene, algo=args.algo, seed=args.seed, steps=args.steps)
+    run_dir = Path(args.out) / f"{domain}_{args.scene or 'default'}_{args.algo}_seed{args.seed}"
+    print(f"training {cfg.algo} on {args.task} for {cfg.steps} steps; progress in {run_dir / 'logs' / 'progress.csv'}")
+    path = train(cfg, run_dir)
+    print(f"wrote {path} (logs, checkpoints and unsafe pairs in {run_dir})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
@@ -153,6 +166,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster to join (default: a local Ray instance)")
     p.set_defaults(func=cmd_eval)
+    p = sub.add_parser("train", help="train a policy on stable-baselines3 (ppo, ppo_penalty); a rerun resumes")
+    p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
+    p.add_argument("--scene", default=None, help="scene (default: the task's own)")
+    p.add_argument("--algo", choices=["ppo", "ppo_penalty"], default="ppo")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=200_000)
+    p.add_argument("--out", default="runs/train", help="runs folder (default: %(default)s)")
+    p.set_defaults(func=cmd_train)
     p = sub.add_parser("report", help="rebuild tables from a results file without rerunning")
     p.add_argument("results", help="a results.jsonl written by 'safenav eval'")
     p.add_argument("--out", default=None, help="output folder (default: beside the results file)")

@@ -15,9 +15,9 @@ import hashlib
 
 import pytest
 
-from eval.records import _git_commit
 from eval.regression import assert_collision_rate as _assert
 from eval.suites import Suite
+from tasks.provenance import git_commit
 
 
 def pytest_addoption(parser):
@@ -38,7 +38,7 @@ def assert_collision_rate(request, tmp_path):
         if isinstance(suite, str):
             suite = Suite.parse(suite, episodes=episodes or 100)
         # the commit is in the key: results from other code are never read back
-        blob = f"{policy}|{suite.key()}|{sorted(kwargs.items())}|{_git_commit()}".encode()
+        blob = f"{policy}|{suite.key()}|{sorted(kwargs.items())}|{git_commit()}".encode()
         name = hashlib.sha1(blob).hexdigest()[:16]
         if request.config.getoption("--safenav-fresh") or request.config.cache is None:
             cache = tmp_path / f"{name}.jsonl"

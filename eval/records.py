@@ -11,10 +11,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import subprocess
 import warnings
-from importlib import metadata
 from pathlib import Path
+
+from tasks.provenance import git_commit, version
 
 FORMAT = 1
 
@@ -31,22 +31,6 @@ def episode_key(record: dict) -> tuple:
 def config_key(config: dict) -> str:
     """A stable hash of a run configuration."""
     return hashlib.sha1(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _git_commit() -> str | None:
-    try:
-        root = Path(__file__).resolve().parent.parent
-        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def _version() -> str:
-    try:
-        return metadata.version("safenav")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def read_results(path: Path | str) -> tuple[dict | None, list[dict], list[int]]:
@@ -106,8 +90,8 @@ class ResultsStore:
             header = {
                 "type": "header",
                 "format": FORMAT,
-                "safenav": _version(),
-                "commit": _git_commit(),
+                "safenav": version(),
+                "commit": git_commit(),
                 "config": config,
                 "config_key": self.key,
             }

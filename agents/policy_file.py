@@ -1,0 +1,122 @@
+"""Policy files: an actor's weights and metadata, loadable without running code from the file.
+
+The file is a ``torch.save`` of plain tensors and strings, read back with
+``torch.load(weights_only=True)`` (no pickle of arbitrary objects). Metadata (architecture,
+observation layout and normalisation, action bounds, task, training config) is JSON inside it,
+and a SHA-256 over metadata and tensors catches tampering; a truncated file fails to load.
+Both are refused with :class:`PolicyFileError`, as is a file for another observation layout.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+FORMAT = "safenav-policy-1"
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+class PolicyFileError(ValueError):
+    """A policy file that is unreadable, tampered with, or made for something else."""
+
+
+def _digest(metadata: str, tensors: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha256(metadata.encode())
+    for name in sorted(tensors):
+        h.update(name.encode())
+        h.update(tensors[name].detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def build_actor(obs_dim: int, act_dim: int, hidden: list[int], activation: str) -> nn.Sequential:
+    """The MLP ``obs -> mean action`` (SB3's MlpPolicy actor: hidden layers, then a linear head)."""
+    layers, last = [], obs_dim
+    for width in hidden:
+        layers += [nn.Linear(last, width), ACTIVATIONS[activation]()]
+        last = width
+    layers.append(nn.Linear(last, act_dim))
+    return nn.Sequential(*layers)
+
+
+@dataclass
+class Policy:
+    """A loaded deterministic actor: normalise the observation, forward, clip to the bounds."""
+
+    actor: nn.Sequential
+    metadata: dict
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+
+    def __post_init__(self):
+        meta = self.metadata
+        self.low = np.asarray(meta["action_low"], dtype=np.float64)
+        self.high = np.asarray(meta["action_high"], dtype=np.float64)
+        self.clip_obs = float(meta.get("clip_obs", 10.0))
+        self.epsilon = float(meta.get("obs_epsilon", 1e-8))
+        self.actor.eval()
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of the flat observation the actor reads."""
+        return int(self.metadata["obs_dim"])
+
+    def __call__(self, observation) -> np.ndarray:
+        """``[v, omega]`` for a dict observation or the flat policy vector."""
+        import tasks
+
+        vec = tasks.policy_vector(observation) if isinstance(observation, dict) else np.asarray(observation, float)
+        if vec.shape != (self.obs_dim,):
+            raise ValueError(f"policy expects an observation of {self.obs_dim} values, got shape {vec.shape}")
+        z = np.clip((vec - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs)
+        with torch.no_grad():
+            action = self.actor(torch.as_tensor(z, dtype=torch.float32)).numpy().astype(np.float64)
+        return np.clip(action, self.low, self.high)
+
+
+def save_policy(path: Path | str, actor: nn.Sequential, metadata: dict, obs_mean, obs_var) -> Path:
+    """Write a policy file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {f"actor.{k}": v.detach().cpu().clone() for k, v in actor.state_dict().items()}
+    tensors["obs_mean"] = torch.as_tensor(np.asarray(obs_mean, dtype=np.float64))
+    tensors["obs_var"] = torch.as_tensor(np.asarray(obs_var, dtype=np.float64))
+    meta = json.dumps({"format": FORMAT, **metadata}, sort_keys=True)
+    torch.save({"metadata": meta, "tensors": tensors, "sha256": _digest(meta, tensors)}, path)
+    return path
+
+
+def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
+    """Read and check a policy file; PolicyFileError if it is unfit."""
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: no such policy file")
+    try:
+        blob = torch.load(path, weights_only=True, map_location="cpu")
+        meta_text, tensors, digest = blob["metadata"], blob["tensors"], blob["sha256"]
+        metadata = json.loads(meta_text)
+    except Exception as err:  # truncated zip, foreign pickle, missing keys: all unreadable
+        raise PolicyFileError(f"{path}: not a readable safenav policy file ({type(err).__name__}: {err})") from None
+    if metadata.get("format") != FORMAT:
+        raise PolicyFileError(f"{path}: format {metadata.get('format')!r}, expected {FORMAT!r}")
+    if _digest(meta_text, tensors) != digest:
+        raise PolicyFileError(f"{path}: checksum mismatch: the file was modified after it was written")
+    if expect_obs_dim is not None and int(metadata["obs_dim"]) != expect_obs_dim:
+        raise PolicyFileError(
+            f"{path}: made for {metadata['obs_dim']} observation values ({metadata.get('task')}), "
+            f"this task gives {expect_obs_dim}"
+        )
+    actor = build_actor(
+        int(metadata["obs_dim"]), int(metadata["act_dim"]), list(metadata["hidden"]), metadata["activation"]
+    )
+    state = {k[len("actor.") :]: v for k, v in tensors.items() if k.startswith("actor.")}
+    try:
+        actor.load_state_dict(state)
+    except RuntimeError as err:
+        raise PolicyFileError(f"{path}: weights do not fit the stated architecture: {err}") from None
+    return Policy(actor, metadata, tensors["obs_mean"].numpy(), tensors["obs_var"].numpy())

@@ -1,0 +1,173 @@
+"""Training on stable-baselines3: PPO and PPO_penalty (PPO-Lagrangian: not yet, see the note).
+
+A run folder holds ``config.json`` (config, seed, package version, git commit), SB3's CSV
+log (reward, cost, success and collision rates), periodic checkpoints with the observation
+normalisation, ``unsafe_pairs.npz`` and, at the end, ``policy.pt`` (a policy file). A run that
+is started again in the same folder resumes from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+
+ALGOS = ("ppo", "ppo_penalty")
+GYM_IDS = {
+    ("turtlebot3", "goal"): "safenav/Turtlebot3Goal-v0",
+    ("aquatic_drone", "monitoring"): "safenav/AquaticMonitoring-v0",
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    domain: str = "turtlebot3"
+    task: str = "goal"
+    scene: str | None = None
+    algo: str = "ppo"
+    seed: int = 0
+    steps: int = 200_000
+    n_envs: int = 4
+    n_steps: int = 512
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    penalty: float = 0.01  # ppo_penalty: reward - penalty * cost
+    time_limit: float | None = 40.0
+    checkpoint_every: int = 20_000
+    hidden: tuple[int, ...] = (64, 64)
+
+
+def _gym_ids() -> dict[tuple[str, str], str]:
+    from tasks.gym_env import GYM_IDS
+
+    return {pair: gym_id for gym_id, pair in GYM_IDS.items()}
+
+
+def _make_env(cfg: TrainConfig, rank: int):
+    from agents.wrappers import CostPenaltyWrapper
+
+    def make():
+        kwargs = {"scene": cfg.scene} if cfg.scene else {}
+        if cfg.time_limit is not None:
+            kwargs["time_limit"] = cfg.time_limit
+        env = gymnasium.make(_gym_ids()[(cfg.domain, cfg.task)], **kwargs)
+        if cfg.algo == "ppo_penalty":
+            env = CostPenaltyWrapper(env, cfg.penalty)
+        env.reset(seed=cfg.seed * 1000 + rank)
+        return env
+
+    return make
+
+
+def _latest_checkpoint(folder: Path) -> tuple[Path, Path] | None:
+    found = []
+    for zip_path in folder.glob("checkpoint_*_steps.zip"):
+        steps = int(re.search(r"checkpoint_(\d+)_steps", zip_path.name).group(1))
+        norm = folder / f"checkpoint_vecnormalize_{steps}_steps.pkl"
+        if norm.exists():
+            found.append((steps, zip_path, norm))
+    if not found:
+        return None
+    _, zip_path, norm = max(found)
+    return zip_path, norm
+
+
+def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
+    """Train (or resume) one run; returns the path of the exported policy file."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+    import tasks  # noqa: F401  (registers the Gymnasium ids)
+    from agents.unsafe_pairs import UnsafePairLogger
+    from tasks.provenance import git_commit, version
+
+    if cfg.algo not in ALGOS:
+        raise ValueError(f"unknown algo {cfg.algo!r}; available: {', '.join(ALGOS)} (ppo_lag is not implemented yet)")
+    if (cfg.domain, cfg.task) not in _gym_ids():
+        raise ValueError(f"no Gymnasium id for {cfg.domain}/{cfg.task}")
+    torch.set_num_threads(1)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config_path = run_dir / "config.json"
+    record = {"config": json.loads(json.dumps(asdict(cfg))), "safenav": version(), "commit": git_commit()}
+    if config_path.exists():
+        previous = json.loads(config_path.read_text())
+        if previous["config"] != record["config"]:
+            raise ValueError(f"{run_dir} holds a run of another config: {previous['config']}")
+    else:
+        config_path.write_text(json.dumps(record, indent=2))
+
+    venv = VecMonitor(
+        DummyVecEnv([_make_env(cfg, i) for i in range(cfg.n_envs)]), info_keywords=("success", "collision")
+    )
+    latest = _latest_checkpoint(run_dir)
+    if latest:
+        venv = VecNormalize.load(str(latest[1]), venv)
+        model = PPO.load(str(latest[0]), env=venv, device="cpu")
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            learning_rate=cfg.learning_rate,
+            gamma=cfg.gamma,
+            seed=cfg.seed,
+            device="cpu",
+            policy_kwargs={"net_arch": {"pi": list(cfg.hidden), "vf": list(cfg.hidden)}},
+        )
+    model.set_logger(configure(str(run_dir / "logs"), ["csv"]))
+    callbacks = CallbackList(
+        [
+            CheckpointCallback(
+                max(cfg.checkpoint_every // cfg.n_envs, 1), str(run_dir), "checkpoint", save_vecnormalize=True
+            ),
+            UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
+        ]
+    )
+    remaining = cfg.steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+    return export_policy(model, venv, cfg, run_dir / "policy.pt")
+
+
+def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
+    """Write the trained actor and its observation normalisation as a policy file."""
+    from agents.policy_file import build_actor, save_policy
+
+    policy = model.policy
+    obs_dim = int(np.prod(venv.observation_space.shape))
+    act_dim = int(np.prod(venv.action_space.shape))
+    actor = build_actor(obs_dim, act_dim, list(cfg.hidden), "tanh")
+    linears = [m for m in policy.mlp_extractor.policy_net if hasattr(m, "weight")] + [policy.action_net]
+    ours = [m for m in actor if hasattr(m, "weight")]
+    for src, dst in zip(linears, ours, strict=True):
+        dst.load_state_dict(src.state_dict())
+    metadata = {
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "hidden": list(cfg.hidden),
+        "activation": "tanh",
+        "observation_layout": ["ranges", "odometry", "goal"],
+        "action_low": venv.action_space.low.tolist(),
+        "action_high": venv.action_space.high.tolist(),
+        "clip_obs": float(venv.clip_obs),
+        "obs_epsilon": float(venv.epsilon),
+        "task": f"{cfg.domain}/{cfg.task}",
+        "scene": cfg.scene,
+        "algo": cfg.algo,
+        "seed": cfg.seed,
+        "steps": int(model.num_timesteps),
+    }
+    return save_policy(path, actor, metadata, venv.obs_rms.mean, venv.obs_rms.var)

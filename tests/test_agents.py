@@ -1,0 +1,136 @@
+"""Agents: the penalty wrapper, policy files, unsafe-pair logging and a training smoke test."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+import tasks  # noqa: F401  (registers the Gymnasium ids)
+from agents.policy_file import PolicyFileError, build_actor, load_policy, save_policy
+from agents.train import TrainConfig, train
+from agents.wrappers import CostPenaltyWrapper
+
+
+def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
+    base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
+    env = CostPenaltyWrapper(gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room"), 0.01)
+    spec = base.unwrapped.task.episode_spec(0, 0)
+    base.reset(options={"episode": spec})
+    env.reset(options={"episode": spec})
+    saw_cost = False
+    for _ in range(300):
+        a = np.array([0.22, 0.0], dtype=np.float32)
+        _, r0, *_, i0 = base.step(a)
+        _, r1, *_, i1 = env.step(a)
+        assert r1 == r0 - 0.01 * i0["cost"] and i1["reward_raw"] == r0
+        saw_cost |= i0["cost"] > 0
+    assert saw_cost  # the episode did hit something
+    with pytest.raises(ValueError):
+        CostPenaltyWrapper(base, -1.0)
+
+
+def make_file(path, obs_dim=20):
+    torch.manual_seed(0)
+    actor = build_actor(obs_dim, 2, [16, 16], "tanh")
+    meta = {
+        "obs_dim": obs_dim,
+        "act_dim": 2,
+        "hidden": [16, 16],
+        "activation": "tanh",
+        "action_low": [0.0, -2.84],
+        "action_high": [0.22, 2.84],
+        "task": "turtlebot3/goal",
+    }
+    save_policy(path, actor, meta, np.zeros(obs_dim), np.ones(obs_dim))
+    return actor
+
+
+def test_saved_then_loaded_policy_acts_identically(tmp_path):
+    actor = make_file(tmp_path / "p.pt")
+    policy = load_policy(tmp_path / "p.pt", expect_obs_dim=20)
+    x = np.random.default_rng(0).normal(size=20)
+    with torch.no_grad():
+        expected = np.clip(actor(torch.as_tensor(x, dtype=torch.float32)).numpy(), [0, -2.84], [0.22, 2.84])
+    np.testing.assert_allclose(policy(x), expected, atol=1e-7)
+    assert np.array_equal(policy(x), load_policy(tmp_path / "p.pt")(x))
+
+
+def test_bad_policy_files_are_refused(tmp_path):
+    make_file(tmp_path / "p.pt")
+    data = (tmp_path / "p.pt").read_bytes()
+    (tmp_path / "truncated.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(PolicyFileError, match="not a readable"):
+        load_policy(tmp_path / "truncated.pt")
+    blob = torch.load(tmp_path / "p.pt", weights_only=True)
+    blob["tensors"]["actor.0.weight"][0, 0] += 1.0
+    torch.save(blob, tmp_path / "tampered.pt")
+    with pytest.raises(PolicyFileError, match="checksum"):
+        load_policy(tmp_path / "tampered.pt")
+    with pytest.raises(PolicyFileError, match="23 observation values|this task gives 23"):
+        load_policy(tmp_path / "p.pt", expect_obs_dim=23)
+    torch.save({"something": "else"}, tmp_path / "foreign.pt")
+    with pytest.raises(PolicyFileError):
+        load_policy(tmp_path / "foreign.pt")
+    with pytest.raises(PolicyFileError, match="no such"):
+        load_policy(tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppo_penalty"])
+def test_training_smoke_save_load_evaluate(tmp_path, algo):
+    cfg = TrainConfig(
+        scene="open_room",
+        algo=algo,
+        steps=1024,
+        n_envs=2,
+        n_steps=256,
+        batch_size=128,
+        checkpoint_every=512,
+        time_limit=10.0,
+    )
+    path = train(cfg, tmp_path / algo)
+    policy = load_policy(path, expect_obs_dim=20)
+    env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "open_room", "random": 0})
+    ts = env.reset()
+    for _ in range(20):
+        ts = env.step(policy(ts.observation))
+    assert (tmp_path / algo / "config.json").exists() and (tmp_path / algo / "logs" / "progress.csv").exists()
+    assert list((tmp_path / algo).glob("checkpoint_*_steps.zip"))
+    pairs = np.load(tmp_path / algo / "unsafe_pairs.npz")
+    assert pairs["obs"].shape[1:] == (20,) and pairs["actions"].shape[1:] == (2,)
+
+
+def test_same_seed_same_first_update_and_resume(tmp_path):
+    cfg = TrainConfig(
+        scene="open_room", steps=512, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=256, time_limit=10.0
+    )
+    a = load_policy(train(cfg, tmp_path / "a"))
+    b = load_policy(train(cfg, tmp_path / "b"))
+    for pa, pb in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    longer = TrainConfig(**{**cfg.__dict__, "steps": 1024})
+    with pytest.raises(ValueError, match="another config"):
+        train(longer, tmp_path / "a")  # a different config in the same folder is refused
+
+
+def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    from agents import unsafe_pairs
+
+    cfg = TrainConfig(
+        scene="open_room", steps=1024, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
+    )
+    original = unsafe_pairs.UnsafePairLogger._on_step
+
+    def dies_late(self):
+        if self.num_timesteps >= 800:
+            raise KeyboardInterrupt("killed")
+        return original(self)
+
+    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", dies_late)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "policy.pt").exists()
+    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
+    policy = load_policy(train(cfg, tmp_path / "run"))
+    assert policy.metadata["steps"] == 1024
