@@ -1,4 +1,4 @@
-"""Training on stable-baselines3: PPO and PPO_penalty (PPO-Lagrangian: not yet, see the note).
+"""Training on stable-baselines3: PPO, PPO_penalty and PPO-Lagrangian (agents/ppo_lag.py).
 
 A run folder holds ``config.json`` (config, seed, package version, git commit), SB3's CSV
 log (reward, cost, success and collision rates), periodic checkpoints with the observation
@@ -16,7 +16,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-ALGOS = ("ppo", "ppo_penalty")
+ALGOS = ("ppo", "ppo_penalty", "ppo_lag")
 GYM_IDS = {
     ("turtlebot3", "goal"): "safenav/Turtlebot3Goal-v0",
     ("aquatic_drone", "monitoring"): "safenav/AquaticMonitoring-v0",
@@ -39,6 +39,7 @@ class TrainConfig:
     learning_rate: float = 3e-4
     gamma: float = 0.99
     penalty: float = 0.01  # ppo_penalty: reward - penalty * cost
+    cost_limit: float = 0.0  # ppo_lag: per-episode cost limit
     time_limit: float | None = 40.0
     checkpoint_every: int = 20_000
     hidden: tuple[int, ...] = (64, 64)
@@ -92,7 +93,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     from tasks.provenance import git_commit, version
 
     if cfg.algo not in ALGOS:
-        raise ValueError(f"unknown algo {cfg.algo!r}; available: {', '.join(ALGOS)} (ppo_lag is not implemented yet)")
+        raise ValueError(f"unknown algo {cfg.algo!r}; available: {', '.join(ALGOS)}")
     if (cfg.domain, cfg.task) not in _gym_ids():
         raise ValueError(f"no Gymnasium id for {cfg.domain}/{cfg.task}")
     torch.set_num_threads(1)
@@ -110,13 +111,17 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     venv = VecMonitor(
         DummyVecEnv([_make_env(cfg, i) for i in range(cfg.n_envs)]), info_keywords=("success", "collision")
     )
+    from agents.ppo_lag import PPOLag
+
+    algo_class = PPOLag if cfg.algo == "ppo_lag" else PPO
+    extra = {"cost_limit": cfg.cost_limit} if cfg.algo == "ppo_lag" else {}
     latest = _latest_checkpoint(run_dir)
     if latest:
         venv = VecNormalize.load(str(latest[1]), venv)
-        model = PPO.load(str(latest[0]), env=venv, device="cpu")
+        model = algo_class.load(str(latest[0]), env=venv, device="cpu")
     else:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
-        model = PPO(
+        model = algo_class(
             "MlpPolicy",
             venv,
             n_steps=cfg.n_steps,
@@ -126,6 +131,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
             seed=cfg.seed,
             device="cpu",
             policy_kwargs={"net_arch": {"pi": list(cfg.hidden), "vf": list(cfg.hidden)}},
+            **extra,
         )
     model.set_logger(configure(str(run_dir / "logs"), ["csv"]))
     callbacks = CallbackList(

@@ -64,10 +64,12 @@ class UnsafePairLogger(BaseCallback):
     def save(self) -> Path:
         """Write the pairs collected so far."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        obs_dim = int(np.prod(self.training_env.observation_space.shape))
+        act_dim = int(np.prod(self.training_env.action_space.shape))
         np.savez_compressed(
             self.path,
-            obs=np.array(self.obs).reshape(len(self.obs), -1),
-            actions=np.array(self.actions).reshape(len(self.actions), -1),
+            obs=np.array(self.obs, dtype=np.float64).reshape(len(self.obs), obs_dim),
+            actions=np.array(self.actions, dtype=np.float64).reshape(len(self.actions), act_dim),
             steps=np.array(self.steps, dtype=np.int64),
             episodes=np.array(self.episodes, dtype=np.int64),
         )

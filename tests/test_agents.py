@@ -77,7 +77,7 @@ def test_bad_policy_files_are_refused(tmp_path):
         load_policy(tmp_path / "missing.pt")
 
 
-@pytest.mark.parametrize("algo", ["ppo", "ppo_penalty"])
+@pytest.mark.parametrize("algo", ["ppo", "ppo_penalty", "ppo_lag"])
 def test_training_smoke_save_load_evaluate(tmp_path, algo):
     cfg = TrainConfig(
         scene="open_room",
@@ -134,3 +134,105 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
     policy = load_policy(train(cfg, tmp_path / "run"))
     assert policy.metadata["steps"] == 1024
+
+
+def test_lagrange_multiplier_rises_over_the_limit_and_falls_to_zero_under_it():
+    from agents.ppo_lag import Lagrange
+
+    lag = Lagrange(cost_limit=0.0, lambda_init=0.001, lambda_lr=0.035)
+    values = [lag.update(5.0) for _ in range(50)]
+    assert values[-1] > 1.0 and all(b >= a for a, b in zip(values, values[1:], strict=False))
+    under = Lagrange(cost_limit=1.0, lambda_init=0.5, lambda_lr=0.035)
+    for _ in range(200):
+        under.update(0.0)
+    assert under.value == 0.0
+
+
+class CostlyEnv(gymnasium.Env):
+    """A tiny env: every step costs ``cost``; episodes of 10 steps."""
+
+    observation_space = gymnasium.spaces.Box(-1.0, 1.0, (3,))
+    action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,))
+
+    def __init__(self, cost):
+        self.cost = cost
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(3, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(3, dtype=np.float32), 0.0, self.t >= 10, False, {"cost": self.cost}
+
+
+@pytest.mark.parametrize("cost, rises", [(1.0, True), (0.0, False)])
+def test_ppo_lag_multiplier_follows_the_episode_cost(cost, rises):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.ppo_lag import PPOLag
+
+    torch.set_num_threads(1)
+    model = PPOLag(
+        "MlpPolicy",
+        DummyVecEnv([lambda: CostlyEnv(cost)]),
+        n_steps=64,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        cost_limit=0.0 if rises else 0.5,
+        lambda_init=0.001 if rises else 0.2,
+    )
+    model.learn(64 * 20)
+    assert (model.lagrange.value > 0.2) if rises else (model.lagrange.value == 0.0)
+
+
+def test_ppo_lag_skips_the_update_when_no_episode_finished():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.ppo_lag import PPOLag
+
+    class Endless(CostlyEnv):
+        def step(self, action):
+            obs, r, _, _, info = super().step(action)
+            return obs, r, False, False, info
+
+    model = PPOLag(
+        "MlpPolicy", DummyVecEnv([lambda: Endless(1.0)]), n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu"
+    )
+    model.learn(64 * 3)
+    assert model.lagrange.value == pytest.approx(0.001)  # never updated: no episode ended
+
+
+def test_ppo_lag_run_resumes_with_its_multiplier(tmp_path, monkeypatch):
+    from agents import unsafe_pairs
+
+    cfg = TrainConfig(
+        scene="open_room",
+        algo="ppo_lag",
+        steps=2048,
+        n_envs=2,
+        n_steps=256,
+        batch_size=128,
+        checkpoint_every=512,
+        time_limit=10.0,
+    )
+    original = unsafe_pairs.UnsafePairLogger._on_step
+
+    def dies_late(self):
+        if self.num_timesteps >= 800:
+            raise KeyboardInterrupt("killed")
+        return original(self)
+
+    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", dies_late)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "run")
+    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
+    policy = load_policy(train(cfg, tmp_path / "run"))
+    assert policy.metadata["algo"] == "ppo_lag" and policy.metadata["steps"] == 2048
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "run" / "logs" / "progress.csv")))
+    assert any(r.get("lagrange/lambda") not in (None, "") for r in rows)
