@@ -34,7 +34,8 @@ class UnsafePairLogger(BaseCallback):
         self._current = np.arange(first, first + n)  # episode id running in each env
         self._next_id = first + n
         env = self.training_env
-        self._last_raw = np.array(env.get_original_obs() if hasattr(env, "get_original_obs") else env.reset())
+        # the observations the first actions will be taken on (never reset the env here)
+        self._last_raw = np.array(env.get_original_obs() if hasattr(env, "get_original_obs") else self.model._last_obs)
 
     def _add(self, obs, action, step: int, episode: int) -> None:
         key = np.round(np.concatenate([obs, action]), self.decimals).tobytes()
