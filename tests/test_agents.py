@@ -236,3 +236,28 @@ def test_ppo_lag_run_resumes_with_its_multiplier(tmp_path, monkeypatch):
 
     rows = list(csv.DictReader(open(tmp_path / "run" / "logs" / "progress.csv")))
     assert any(r.get("lagrange/lambda") not in (None, "") for r in rows)
+
+
+def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.unsafe_pairs import UnsafePairLogger
+
+    class Counting(CostlyEnv):
+        def step(self, action):
+            obs, r, term, trunc, info = super().step(action)
+            return np.full(3, self.t / 10, dtype=np.float32), r, term, trunc, info
+
+    model = PPO(
+        "MlpPolicy", DummyVecEnv([lambda: Counting(1.0)]), n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu"
+    )
+    logger = UnsafePairLogger(tmp_path / "pairs.npz", capacity=50)
+    model.learn(128, callback=logger)
+    data = np.load(tmp_path / "pairs.npz")
+    assert len(data["obs"]) == 50 and data["actions"].shape == (50, 2)
+    keys = {np.round(np.concatenate([o, a]), 3).tobytes() for o, a in zip(data["obs"], data["actions"], strict=True)}
+    assert len(keys) == 50  # no duplicates
+    assert np.all(np.diff(data["steps"]) >= 0) and data["episodes"].max() >= 4  # 10-step episodes
+    # the observation is the one the action was taken on: the first pair is the reset observation
+    np.testing.assert_array_equal(data["obs"][0], np.zeros(3))
