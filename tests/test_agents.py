@@ -114,12 +114,10 @@ def test_same_seed_same_first_update_and_resume(tmp_path):
         train(longer, tmp_path / "a")  # a different config in the same folder is refused
 
 
-def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+def kill_then_resume(cfg, run_dir, monkeypatch):
+    """Train until a 'kill' at step 800, check nothing was exported, then start again."""
     from agents import unsafe_pairs
 
-    cfg = TrainConfig(
-        scene="open_room", steps=1024, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
-    )
     original = unsafe_pairs.UnsafePairLogger._on_step
 
     def dies_late(self):
@@ -129,11 +127,17 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
 
     monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", dies_late)
     with pytest.raises(KeyboardInterrupt):
-        train(cfg, tmp_path / "run")
-    assert not (tmp_path / "run" / "policy.pt").exists()
+        train(cfg, run_dir)
+    assert not (run_dir / "policy.pt").exists()
     monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
-    policy = load_policy(train(cfg, tmp_path / "run"))
-    assert policy.metadata["steps"] == 1024
+    return load_policy(train(cfg, run_dir))
+
+
+def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    cfg = TrainConfig(
+        scene="open_room", steps=1024, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
+    )
+    assert kill_then_resume(cfg, tmp_path / "run", monkeypatch).metadata["steps"] == 1024
 
 
 def test_lagrange_multiplier_rises_over_the_limit_and_falls_to_zero_under_it():
@@ -207,8 +211,6 @@ def test_ppo_lag_skips_the_update_when_no_episode_finished():
 
 
 def test_ppo_lag_run_resumes_with_its_multiplier(tmp_path, monkeypatch):
-    from agents import unsafe_pairs
-
     cfg = TrainConfig(
         scene="open_room",
         algo="ppo_lag",
@@ -219,18 +221,7 @@ def test_ppo_lag_run_resumes_with_its_multiplier(tmp_path, monkeypatch):
         checkpoint_every=512,
         time_limit=10.0,
     )
-    original = unsafe_pairs.UnsafePairLogger._on_step
-
-    def dies_late(self):
-        if self.num_timesteps >= 800:
-            raise KeyboardInterrupt("killed")
-        return original(self)
-
-    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", dies_late)
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, tmp_path / "run")
-    monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
-    policy = load_policy(train(cfg, tmp_path / "run"))
+    policy = kill_then_resume(cfg, tmp_path / "run", monkeypatch)
     assert policy.metadata["algo"] == "ppo_lag" and policy.metadata["steps"] == 2048
     import csv
 
