@@ -91,9 +91,24 @@ def save_policy(path: Path | str, actor: nn.Sequential, metadata: dict, obs_mean
     return path
 
 
+ZOO = Path(__file__).resolve().parent / "zoo"
+
+
+def resolve_policy_path(spec: str | Path) -> Path:
+    """A policy file path, or a zoo name ``zoo:robot/algo/seedN`` (``agents/zoo/robot/algo/seedN.pt``)."""
+    text = str(spec)
+    if text.startswith("zoo:"):
+        path = ZOO / f"{text[4:]}.pt"
+        if not path.is_file():
+            shipped = sorted(str(p.relative_to(ZOO).with_suffix("")) for p in ZOO.rglob("*.pt"))
+            raise PolicyFileError(f"no zoo policy {text!r}; the zoo has: {', '.join(shipped) or 'nothing yet'}")
+        return path
+    return Path(text).expanduser()
+
+
 def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
-    """Read and check a policy file; PolicyFileError if it is unfit."""
-    path = Path(path)
+    """Read and check a policy file (a path or ``zoo:`` name); PolicyFileError if it is unfit."""
+    path = resolve_policy_path(path)
     if not path.is_file():
         raise PolicyFileError(f"{path}: no such policy file")
     try:

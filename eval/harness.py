@@ -82,9 +82,17 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
         if spec in SCRIPTED:
             a = env.action_spec()
             return make_scripted(spec, a.minimum, a.maximum, seed=seed * 1_000_003 + index)
+        if spec.startswith("zoo:") or spec.endswith(".pt"):
+            from agents.policy_file import load_policy
+
+            observation = env.task.get_observation(env.physics) if env.task.episode else env.reset().observation
+            return load_policy(spec, expect_obs_dim=len(tasks.policy_vector(observation)))
         module, sep, attr = spec.partition(":")
         if not sep:
-            raise PolicyError(f"unknown policy {spec!r}: use {', '.join(SCRIPTED)} or 'module:callable'")
+            raise PolicyError(
+                f"unknown policy {spec!r}: use {', '.join(SCRIPTED)}, a policy file (.pt), zoo:NAME "
+                "or 'module:callable'"
+            )
         try:
             obj = getattr(__import__(module, fromlist=[attr]), attr)
         except (ImportError, AttributeError) as err:

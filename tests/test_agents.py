@@ -252,3 +252,19 @@ def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
     assert np.all(np.diff(data["steps"]) >= 0) and data["episodes"].max() >= 4  # 10-step episodes
     # the observation is the one the action was taken on: the first pair is the reset observation
     np.testing.assert_array_equal(data["obs"][0], np.zeros(3))
+
+
+def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
+    from eval.harness import RunConfig, execute
+    from eval.suites import Suite
+
+    make_file(tmp_path / "p.pt")
+    config = RunConfig((str(tmp_path / "p.pt"),), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
+    records = execute(config, tmp_path / "r.jsonl", progress=False).records
+    assert len(records) == 2
+    with pytest.raises(PolicyFileError, match="no zoo policy"):
+        load_policy("zoo:turtlebot3/ppo/seed9")
+    make_file(tmp_path / "boat.pt", obs_dim=20)
+    wrong = RunConfig((str(tmp_path / "boat.pt"),), (0,), (False,), (Suite("aquatic_drone", "monitoring", None, 1),))
+    with pytest.raises(PolicyFileError, match="this task gives 23"):
+        execute(wrong, tmp_path / "w.jsonl", progress=False)
