@@ -89,6 +89,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     import tasks  # noqa: F401  (registers the Gymnasium ids)
+    from agents.callbacks import EpisodeStatsCallback
     from agents.unsafe_pairs import UnsafePairLogger
     from tasks.provenance import git_commit, version
 
@@ -140,6 +141,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
                 max(cfg.checkpoint_every // cfg.n_envs, 1), str(run_dir), "checkpoint", save_vecnormalize=True
             ),
             UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
+            EpisodeStatsCallback(),
         ]
     )
     remaining = cfg.steps - model.num_timesteps

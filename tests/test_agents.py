@@ -97,6 +97,10 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
         ts = env.step(policy(ts.observation))
     assert (tmp_path / algo / "config.json").exists() and (tmp_path / algo / "logs" / "progress.csv").exists()
     assert list((tmp_path / algo).glob("checkpoint_*_steps.zip"))
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / algo / "logs" / "progress.csv")))
+    assert any(r.get("rollout/success_rate") not in (None, "") for r in rows)
     pairs = np.load(tmp_path / algo / "unsafe_pairs.npz")
     assert pairs["obs"].shape[1:] == (20,) and pairs["actions"].shape[1:] == (2,)
 
