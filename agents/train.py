@@ -134,7 +134,14 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
             policy_kwargs={"net_arch": {"pi": list(cfg.hidden), "vf": list(cfg.hidden)}},
             **extra,
         )
-    model.set_logger(configure(str(run_dir / "logs"), ["csv"]))
+    remaining = cfg.steps - model.num_timesteps
+    if remaining <= 0:  # finished already: keep its logs as they are
+        return export_policy(model, venv, cfg, run_dir / "policy.pt")
+    logs = run_dir / "logs"
+    if (logs / "progress.csv").exists():  # SB3 rewrites progress.csv: keep each segment's log
+        segment = len(list(logs.glob("progress_*.csv")))
+        (logs / "progress.csv").rename(logs / f"progress_{segment:03d}.csv")
+    model.set_logger(configure(str(logs), ["csv"]))
     callbacks = CallbackList(
         [
             CheckpointCallback(
@@ -144,9 +151,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
             EpisodeStatsCallback(),
         ]
     )
-    remaining = cfg.steps - model.num_timesteps
-    if remaining > 0:
-        model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+    model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
     return export_policy(model, venv, cfg, run_dir / "policy.pt")
 
 

@@ -33,9 +33,13 @@ def run_dir(runs: Path, domain: str, scene: str, algo: str, seed: int = 0) -> Pa
 
 
 def read_log(folder: Path) -> list[dict]:
-    """SB3's progress.csv as a list of dicts (empty fields dropped)."""
-    with open(folder / "logs" / "progress.csv") as f:
-        return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(f)]
+    """SB3's CSV log of every training segment (a resumed run has several), empty fields dropped."""
+    rows = []
+    for path in sorted((folder / "logs").glob("progress_*.csv")) + [folder / "logs" / "progress.csv"]:
+        if path.exists():
+            with open(path) as f:
+                rows += [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(f)]
+    return rows
 
 
 def main() -> None:

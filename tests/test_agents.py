@@ -142,6 +142,11 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
         scene="open_room", steps=1024, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
     )
     assert kill_then_resume(cfg, tmp_path / "run", monkeypatch).metadata["steps"] == 1024
+    logs = tmp_path / "run" / "logs"
+    assert (logs / "progress_000.csv").stat().st_size > 0  # the killed segment's log is kept
+    before = (logs / "progress.csv").read_text()
+    train(cfg, tmp_path / "run")  # finished: exports again, touches no log
+    assert (logs / "progress.csv").read_text() == before
 
 
 def test_lagrange_multiplier_rises_over_the_limit_and_falls_to_zero_under_it():
