@@ -44,6 +44,7 @@ def read_log(folder: Path) -> list[dict]:
 
 def main() -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -90,6 +91,7 @@ def main() -> None:
                 }
             )
         ax.set_title(f"{domain}/{task}:{scene}", fontsize=9)
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         ax.set_xlabel("environment steps")
         ax.set_ylabel("mean episode return (training)")
         ax.legend(fontsize=8)
