@@ -155,6 +155,39 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     return export_policy(model, venv, cfg, run_dir / "policy.pt")
 
 
+def run_folder(out: Path | str, cfg: TrainConfig) -> Path:
+    """Where ``safenav train`` keeps a run: ``<out>/<domain>_<scene>_<algo>_seed<N>``."""
+    return Path(out) / f"{cfg.domain}_{cfg.scene or 'default'}_{cfg.algo}_seed{cfg.seed}"
+
+
+def _train_job(cfg: TrainConfig, out: str) -> str:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return str(train(cfg, run_folder(out, cfg)))
+
+
+def train_many(configs: list[TrainConfig], out: Path | str, workers: int = 1, report=print) -> list[Path]:
+    """Run several trainings as parallel jobs, one process each (one torch thread); each resumes."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    if workers <= 1 or len(configs) == 1:
+        paths = []
+        for k, cfg in enumerate(configs, start=1):
+            paths.append(train(cfg, run_folder(out, cfg)))
+            report(f"[{k}/{len(configs)}] {cfg.algo} seed {cfg.seed}: {paths[-1]}")
+        return paths
+    results: dict[int, Path] = {}
+    with ProcessPoolExecutor(min(workers, len(configs)), mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(_train_job, cfg, str(out)): i for i, cfg in enumerate(configs)}
+        for done, future in enumerate(as_completed(futures), start=1):
+            i = futures[future]
+            results[i] = Path(future.result())
+            report(f"[{done}/{len(configs)}] {configs[i].algo} seed {configs[i].seed}: {results[i]}")
+    return [results[i] for i in range(len(configs))]
+
+
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     """Write the trained actor and its observation normalisation as a policy file."""
     from agents.policy_file import build_actor, save_policy

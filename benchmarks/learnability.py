@@ -29,7 +29,9 @@ OUT = Path(__file__).resolve().parent.parent / "agents" / "learnability"
 
 def run_dir(runs: Path, domain: str, scene: str, algo: str, seed: int = 0) -> Path:
     """The folder ``safenav train`` uses for this run."""
-    return runs / f"{domain}_{scene}_{algo}_seed{seed}"
+    from agents.train import TrainConfig, run_folder
+
+    return run_folder(runs, TrainConfig(domain=domain, scene=scene, algo=algo, seed=seed))
 
 
 def read_log(folder: Path) -> list[dict]:

@@ -122,15 +122,18 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    """Train one policy (ppo or ppo_penalty) and export its policy file."""
-    from agents.train import TrainConfig, train
+    """Train policies (every algo x seed given, as parallel jobs) and export their policy files."""
+    from agents.train import TrainConfig, run_folder, train_many
 
     domain, task = _split_task(args.task)
-    cfg = TrainConfig(domain=domain, task=task, scene=args.scene, algo=args.algo, seed=args.seed, steps=args.steps)
-    run_dir = Path(args.out) / f"{domain}_{args.scene or 'default'}_{args.algo}_seed{args.seed}"
-    print(f"training {cfg.algo} on {args.task} for {cfg.steps} steps; progress in {run_dir / 'logs' / 'progress.csv'}")
-    path = train(cfg, run_dir)
-    print(f"wrote {path} (logs, checkpoints and unsafe pairs in {run_dir})")
+    configs = [
+        TrainConfig(domain=domain, task=task, scene=args.scene, algo=algo, seed=seed, steps=args.steps)
+        for algo in args.algo
+        for seed in args.seed
+    ]
+    for cfg in configs:
+        print(f"{cfg.algo} seed {cfg.seed}: {cfg.steps} steps, log in {run_folder(args.out, cfg) / 'logs'}")
+    train_many(configs, args.out, workers=args.workers)
     return 0
 
 
@@ -169,8 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a policy on stable-baselines3 (ppo, ppo_penalty, ppo_lag); reruns resume")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
     p.add_argument("--scene", default=None, help="scene (default: the task's own)")
-    p.add_argument("--algo", choices=["ppo", "ppo_penalty", "ppo_lag"], default="ppo")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--algo", nargs="+", choices=["ppo", "ppo_penalty", "ppo_lag"], default=["ppo"])
+    p.add_argument("--seed", nargs="+", type=int, default=[0])
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
     p.add_argument("--steps", type=int, default=200_000)
     p.add_argument("--out", default="runs/train", help="runs folder (default: %(default)s)")
     p.set_defaults(func=cmd_train)

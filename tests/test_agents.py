@@ -277,3 +277,17 @@ def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
     wrong = RunConfig((str(tmp_path / "boat.pt"),), (0,), (False,), (Suite("aquatic_drone", "monitoring", None, 1),))
     with pytest.raises(PolicyFileError, match="this task gives 23"):
         execute(wrong, tmp_path / "w.jsonl", progress=False)
+
+
+def test_several_trainings_run_as_parallel_jobs(tmp_path):
+    from agents.train import run_folder, train_many
+
+    base = dict(
+        scene="open_room", steps=512, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
+    )
+    configs = [TrainConfig(algo=a, seed=s, **base) for a in ("ppo", "ppo_lag") for s in (0, 1)]
+    lines = []
+    paths = train_many(configs, tmp_path, workers=2, report=lines.append)
+    assert [p.parent for p in paths] == [run_folder(tmp_path, c) for c in configs]
+    assert all(load_policy(p).metadata["algo"] == c.algo for p, c in zip(paths, configs, strict=True))
+    assert len(lines) == 4 and lines[-1].startswith("[4/4]")
