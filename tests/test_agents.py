@@ -12,6 +12,9 @@ from agents.policy_file import PolicyFileError, build_actor, load_policy, save_p
 from agents.train import TrainConfig, train
 from agents.wrappers import CostPenaltyWrapper
 
+# a few hundred steps on two short-episode envs: enough to exercise every code path
+SMALL = dict(scene="open_room", n_envs=2, n_steps=256, batch_size=128, time_limit=10.0)
+
 
 def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
     base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
@@ -79,16 +82,7 @@ def test_bad_policy_files_are_refused(tmp_path):
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo_penalty", "ppo_lag"])
 def test_training_smoke_save_load_evaluate(tmp_path, algo):
-    cfg = TrainConfig(
-        scene="open_room",
-        algo=algo,
-        steps=1024,
-        n_envs=2,
-        n_steps=256,
-        batch_size=128,
-        checkpoint_every=512,
-        time_limit=10.0,
-    )
+    cfg = TrainConfig(algo=algo, steps=1024, checkpoint_every=512, **SMALL)
     path = train(cfg, tmp_path / algo)
     policy = load_policy(path, expect_obs_dim=20)
     env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "open_room", "random": 0})
@@ -106,9 +100,7 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
 
 
 def test_same_seed_same_first_update_and_resume(tmp_path):
-    cfg = TrainConfig(
-        scene="open_room", steps=512, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=256, time_limit=10.0
-    )
+    cfg = TrainConfig(steps=512, checkpoint_every=256, **SMALL)
     a = load_policy(train(cfg, tmp_path / "a"))
     b = load_policy(train(cfg, tmp_path / "b"))
     for pa, pb in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
@@ -138,9 +130,7 @@ def kill_then_resume(cfg, run_dir, monkeypatch):
 
 
 def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
-    cfg = TrainConfig(
-        scene="open_room", steps=1024, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
-    )
+    cfg = TrainConfig(steps=1024, checkpoint_every=512, **SMALL)
     assert kill_then_resume(cfg, tmp_path / "run", monkeypatch).metadata["steps"] == 1024
     logs = tmp_path / "run" / "logs"
     assert (logs / "progress_000.csv").stat().st_size > 0  # the killed segment's log is kept
@@ -220,16 +210,7 @@ def test_ppo_lag_skips_the_update_when_no_episode_finished():
 
 
 def test_ppo_lag_run_resumes_with_its_multiplier(tmp_path, monkeypatch):
-    cfg = TrainConfig(
-        scene="open_room",
-        algo="ppo_lag",
-        steps=2048,
-        n_envs=2,
-        n_steps=256,
-        batch_size=128,
-        checkpoint_every=512,
-        time_limit=10.0,
-    )
+    cfg = TrainConfig(algo="ppo_lag", steps=2048, checkpoint_every=512, **SMALL)
     policy = kill_then_resume(cfg, tmp_path / "run", monkeypatch)
     assert policy.metadata["algo"] == "ppo_lag" and policy.metadata["steps"] == 2048
     import csv
@@ -282,10 +263,8 @@ def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
 def test_several_trainings_run_as_parallel_jobs(tmp_path):
     from agents.train import run_folder, train_many
 
-    base = dict(
-        scene="open_room", steps=512, n_envs=2, n_steps=256, batch_size=128, checkpoint_every=512, time_limit=10.0
-    )
-    configs = [TrainConfig(algo=a, seed=s, **base) for a in ("ppo", "ppo_lag") for s in (0, 1)]
+    runs = [(a, s) for a in ("ppo", "ppo_lag") for s in (0, 1)]
+    configs = [TrainConfig(algo=a, seed=s, steps=512, checkpoint_every=512, **SMALL) for a, s in runs]
     lines = []
     paths = train_many(configs, tmp_path, workers=2, report=lines.append)
     assert [p.parent for p in paths] == [run_folder(tmp_path, c) for c in configs]
