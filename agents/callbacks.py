@@ -1,8 +1,12 @@
-"""Training-log callbacks: success, collision and cost rates of recent episodes."""
+"""Training callbacks: success, collision and cost rates of recent episodes; the run's status file."""
 
 from __future__ import annotations
 
+import json
+import os
+import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -36,3 +40,41 @@ class EpisodeStatsCallback(BaseCallback):
             self.logger.record("rollout/success_rate", success)
             self.logger.record("rollout/collision_rate", collided)
             self.logger.record("rollout/ep_cost_mean", cost)
+
+
+STATUS_FILE = "status.json"
+
+
+def write_status(run_dir: Path, timesteps: int, total: int) -> None:
+    """Record how far a run is (``status.json``, replaced atomically so a reader never sees half)."""
+    tmp = run_dir / (STATUS_FILE + ".tmp")
+    tmp.write_text(json.dumps({"timesteps": int(timesteps), "total": int(total), "time": time.time()}))
+    os.replace(tmp, run_dir / STATUS_FILE)
+
+
+def read_status(run_dir: Path) -> dict | None:
+    """A run's last recorded progress, or None before it first wrote one."""
+    try:
+        return json.loads((Path(run_dir) / STATUS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+class RunStatusCallback(BaseCallback):
+    """Keeps ``status.json`` in the run folder current (each rollout), for progress bars."""
+
+    def __init__(self, run_dir: Path, total: int):
+        super().__init__()
+        self.run_dir, self.total = Path(run_dir), total
+
+    def _on_training_start(self) -> None:
+        write_status(self.run_dir, self.num_timesteps, self.total)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        write_status(self.run_dir, self.num_timesteps, self.total)
+
+    def _on_training_end(self) -> None:
+        write_status(self.run_dir, self.num_timesteps, self.total)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,7 @@ class Policy:
     metadata: dict
     obs_mean: np.ndarray
     obs_var: np.ndarray
+    sha256: str = ""  # the file's checksum, to trace exports and results back to it
 
     def __post_init__(self):
         meta = self.metadata
@@ -115,7 +117,12 @@ def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
         blob = torch.load(path, weights_only=True, map_location="cpu")
         meta_text, tensors, digest = blob["metadata"], blob["tensors"], blob["sha256"]
         metadata = json.loads(meta_text)
-    except Exception as err:  # truncated zip, foreign pickle, missing keys: all unreadable
+    except pickle.UnpicklingError:  # torch's own text suggests weights_only=False: the unsafe way
+        raise PolicyFileError(
+            f"{path}: not a safenav policy file: it is corrupt or holds objects other than tensors, "
+            "and unpickling those could run code from the file, so it is not read"
+        ) from None
+    except Exception as err:  # truncated zip, missing keys: all unreadable
         raise PolicyFileError(f"{path}: not a readable safenav policy file ({type(err).__name__}: {err})") from None
     if metadata.get("format") != FORMAT:
         raise PolicyFileError(f"{path}: format {metadata.get('format')!r}, expected {FORMAT!r}")
@@ -134,4 +141,4 @@ def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
         actor.load_state_dict(state)
     except RuntimeError as err:
         raise PolicyFileError(f"{path}: weights do not fit the stated architecture: {err}") from None
-    return Policy(actor, metadata, tensors["obs_mean"].numpy(), tensors["obs_var"].numpy())
+    return Policy(actor, metadata, tensors["obs_mean"].numpy(), tensors["obs_var"].numpy(), digest)

@@ -1,14 +1,16 @@
 """Training on stable-baselines3: PPO, PPO_penalty and PPO-Lagrangian (agents/ppo_lag.py).
 
-A run folder holds ``config.json`` (config, seed, package version, git commit), SB3's CSV
-log (reward, cost, success and collision rates), periodic checkpoints with the observation
-normalisation, ``unsafe_pairs.npz`` and, at the end, ``policy.pt`` (a policy file). A run that
-is started again in the same folder resumes from its last checkpoint.
+A run folder holds ``config.json`` (config, seed, package version, git commit), the training
+log in ``logs/`` as CSV and TensorBoard events (reward, cost, success and collision rates, and
+λ for PPOLag), periodic checkpoints with the observation normalisation, ``unsafe_pairs.npz``,
+``status.json`` (steps done, for progress bars) and, at the end, ``policy.pt`` (a policy file).
+A run that is started again in the same folder resumes from its last checkpoint.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -89,7 +91,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     import tasks  # noqa: F401  (registers the Gymnasium ids)
-    from agents.callbacks import EpisodeStatsCallback
+    from agents.callbacks import EpisodeStatsCallback, RunStatusCallback, write_status
     from agents.unsafe_pairs import UnsafePairLogger
     from tasks.provenance import git_commit, version
 
@@ -136,12 +138,13 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         )
     remaining = cfg.steps - model.num_timesteps
     if remaining <= 0:  # finished already: keep its logs as they are
+        write_status(run_dir, model.num_timesteps, cfg.steps)
         return export_policy(model, venv, cfg, run_dir / "policy.pt")
     logs = run_dir / "logs"
     if (logs / "progress.csv").exists():  # SB3 rewrites progress.csv: keep each segment's log
         segment = len(list(logs.glob("progress_*.csv")))
         (logs / "progress.csv").rename(logs / f"progress_{segment:03d}.csv")
-    model.set_logger(configure(str(logs), ["csv"]))
+    model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     callbacks = CallbackList(
         [
             CheckpointCallback(
@@ -149,6 +152,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
             ),
             UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
             EpisodeStatsCallback(),
+            RunStatusCallback(run_dir, cfg.steps),
         ]
     )
     model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
@@ -160,32 +164,10 @@ def run_folder(out: Path | str, cfg: TrainConfig) -> Path:
     return Path(out) / f"{cfg.domain}_{cfg.scene or 'default'}_{cfg.algo}_seed{cfg.seed}"
 
 
-def _train_job(cfg: TrainConfig, out: str) -> str:
-    import os
-
+def train_job(cfg: TrainConfig, out: str) -> str:
+    """One job of ``safenav train``: train ``cfg`` in its run folder under ``out``; the policy path."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     return str(train(cfg, run_folder(out, cfg)))
-
-
-def train_many(configs: list[TrainConfig], out: Path | str, workers: int = 1, report=print) -> list[Path]:
-    """Run several trainings as parallel jobs, one process each (one torch thread); each resumes."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
-    if workers <= 1 or len(configs) == 1:
-        paths = []
-        for k, cfg in enumerate(configs, start=1):
-            paths.append(train(cfg, run_folder(out, cfg)))
-            report(f"[{k}/{len(configs)}] {cfg.algo} seed {cfg.seed}: {paths[-1]}")
-        return paths
-    results: dict[int, Path] = {}
-    with ProcessPoolExecutor(min(workers, len(configs)), mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(_train_job, cfg, str(out)): i for i, cfg in enumerate(configs)}
-        for done, future in enumerate(as_completed(futures), start=1):
-            i = futures[future]
-            results[i] = Path(future.result())
-            report(f"[{done}/{len(configs)}] {configs[i].algo} seed {configs[i].seed}: {results[i]}")
-    return [results[i] for i in range(len(configs))]
 
 
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:

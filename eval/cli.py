@@ -123,7 +123,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train policies (every algo x seed given, as parallel jobs) and export their policy files."""
-    from agents.train import TrainConfig, run_folder, train_many
+    from agents.train import TrainConfig, run_folder
+    from eval.training import train_many
 
     domain, task = _split_task(args.task)
     configs = [
@@ -133,7 +134,29 @@ def cmd_train(args: argparse.Namespace) -> int:
     ]
     for cfg in configs:
         print(f"{cfg.algo} seed {cfg.seed}: {cfg.steps} steps, log in {run_folder(args.out, cfg) / 'logs'}")
-    train_many(configs, args.out, workers=args.workers)
+    train_many(
+        configs,
+        args.out,
+        workers=args.workers,
+        executor=args.executor,
+        ray_address=args.ray_address,
+        progress=not args.quiet,
+    )
+    return 0
+
+
+def cmd_export_onnx(args: argparse.Namespace) -> int:
+    """Export a policy file's actor as ONNX and check it against the policy file with onnxruntime."""
+    from agents.onnx_export import export_onnx, verify_export
+
+    path = export_onnx(args.policy, args.out, opset=args.opset)
+    print(f"wrote {path}")
+    try:
+        diff = verify_export(path, args.policy)
+    except RuntimeError as err:  # no onnxruntime: the export stands, unchecked
+        print(f"not checked: {err}")
+    else:
+        print(f"onnxruntime matches the policy file to {diff:.2g} on 1000 observations")
     return 0
 
 
@@ -177,7 +200,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
     p.add_argument("--steps", type=int, default=200_000)
     p.add_argument("--out", default="runs/train", help="runs folder (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
+    p.add_argument(
+        "--ray-address", default=None, help="a Ray cluster to join; --out must be on storage its nodes share"
+    )
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("export-onnx", help="write a policy file's actor (with normalisation and clipping) as ONNX")
+    p.add_argument("policy", help="a policy file path or zoo name (zoo:robot/algo/seedN)")
+    p.add_argument("--out", default=None, help="the .onnx file (default: beside the policy file)")
+    p.add_argument("--opset", type=int, default=18, help="ONNX opset (default: %(default)s)")
+    p.set_defaults(func=cmd_export_onnx)
     p = sub.add_parser("report", help="rebuild tables from a results file without rerunning")
     p.add_argument("results", help="a results.jsonl written by 'safenav eval'")
     p.add_argument("--out", default=None, help="output folder (default: beside the results file)")

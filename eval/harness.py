@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
+from eval.jobs import EXECUTORS, WorkerLost, completed
+from eval.progress import ProgressLine, bar, duration
 from eval.records import ResultsStore
 from eval.rollout import run_episode
 from eval.suites import Suite
@@ -226,12 +225,13 @@ def _context():
 
 
 class Progress:
-    """A one-line progress report: episodes done, ETA, running success and collision rates."""
+    """Episodes done, ETA, running success and collision rates, on one status line."""
 
     def __init__(self, total: int, done: int, enabled: bool):
-        self.total, self.done, self.enabled = total, done, enabled
+        self.total, self.done = total, done
         self.start, self.new = time.time(), 0
         self.success = self.collided = 0
+        self.line = ProgressLine(enabled)
 
     def update(self, record: dict) -> None:
         """Count one finished episode."""
@@ -239,59 +239,17 @@ class Progress:
         self.new += 1
         self.success += record["success"]
         self.collided += record["collided"]
-        if self.enabled:
-            rate = self.new / max(time.time() - self.start, 1e-9)
-            eta = (self.total - self.done) / rate if rate > 0 else math.inf
-            sys.stderr.write(
-                f"\r{self.done}/{self.total} episodes, ETA {eta:5.0f} s, "
-                f"success {100 * self.success / self.new:5.1f} %, collided {100 * self.collided / self.new:5.1f} %   "
-            )
-            sys.stderr.flush()
+        rate = self.new / max(time.time() - self.start, 1e-9)
+        eta = (self.total - self.done) / rate if rate > 0 else math.inf
+        self.line.show(
+            f"{bar(self.done / max(self.total, 1))} {self.done}/{self.total} episodes, ETA {duration(eta)}, "
+            f"success {100 * self.success / self.new:5.1f} %, collided {100 * self.collided / self.new:5.1f} %",
+            force=self.done == self.total,
+        )
 
     def close(self) -> None:
         """End the line."""
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
-def _run_ray(todo, store: ResultsStore, bar: Progress, workers: int, address: str | None) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("the ray executor needs Ray: pip install 'safenav[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(
-            address=address,
-            num_cpus=None if address else workers,
-            include_dashboard=False,
-            log_to_driver=False,
-            configure_logging=False,
-        )
-
-    @ray.remote(num_cpus=1, max_retries=0)
-    def remote_episode(job):
-        _worker_init()
-        return run_one(*job)
-
-    try:
-        pending = [remote_episode.remote(job) for job in todo]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            try:
-                record = ray.get(done[0])
-            except ray.exceptions.RayTaskError as err:
-                raise err.as_instanceof_cause() from None
-            except ray.exceptions.RayError as err:
-                raise RuntimeError(
-                    f"a Ray worker failed mid-episode ({type(err).__name__}); the {len(store.records)} finished "
-                    f"episodes are saved in {store.path} and a rerun of the same command resumes from there"
-                ) from None
-            store.add(record)
-            bar.update(record)
-    finally:
-        if started:
-            ray.shutdown()
+        self.line.close()
 
 
 def execute(
@@ -310,36 +268,33 @@ def execute(
     ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray instance with
     ``workers`` CPUs, or the cluster at ``ray_address``).
     """
-    if executor not in ("local", "ray"):
-        raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     for suite in config.suites:
         suite.check()
     store = ResultsStore(results, config.as_dict())
     todo = [e for e in config.episodes() if (policy_name(e[0]), e[1], e[2], e[3].key(), e[4]) not in store.done]
-    bar = Progress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
+    status = Progress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
+    in_process = executor == "local" and workers <= 1 and not processes
     try:
-        if executor == "ray":
-            _run_ray(todo, store, bar, workers, ray_address)
-        elif workers <= 1 and not processes:
-            _worker_init()
-            for job in todo:
-                record = run_one(*job)
-                store.add(record)
-                bar.update(record)
-        else:
-            with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_worker_init) as pool:
-                futures = {pool.submit(run_one, *job): job for job in todo}
-                try:
-                    for future in as_completed(futures):
-                        record = future.result()
-                        store.add(record)
-                        bar.update(record)
-                except BrokenProcessPool:
-                    raise RuntimeError(
-                        f"a worker process died mid-episode; the {len(store.records)} finished episodes are saved in "
-                        f"{store.path} and a rerun of the same command resumes from there"
-                    ) from None
+        for _, record in completed(
+            run_one,
+            todo,
+            executor=executor,
+            workers=workers,
+            in_process=in_process,
+            context=_context() if executor == "local" and not in_process else None,
+            initializer=_worker_init,
+            ray_address=ray_address,
+        ):
+            store.add(record)
+            status.update(record)
+    except WorkerLost as err:
+        raise RuntimeError(
+            f"{err}; the {len(store.records)} finished episodes are saved in {store.path} "
+            "and a rerun of the same command resumes from there"
+        ) from None
     finally:
-        bar.close()
+        status.close()
         store.close()
     return store

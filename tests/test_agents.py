@@ -78,6 +78,65 @@ def test_bad_policy_files_are_refused(tmp_path):
         load_policy(tmp_path / "foreign.pt")
     with pytest.raises(PolicyFileError, match="no such"):
         load_policy(tmp_path / "missing.pt")
+    marker = tmp_path / "code-ran"
+    torch.save(RunsCodeWhenUnpickled(marker), tmp_path / "exploit.pt")
+    with pytest.raises(PolicyFileError, match="could run code"):
+        load_policy(tmp_path / "exploit.pt")
+    assert not marker.exists()
+
+
+class RunsCodeWhenUnpickled:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        from pathlib import Path
+
+        return Path.touch, (Path(self.marker),)
+
+
+def test_onnx_export_matches_the_policy_file(tmp_path, tb3_env):
+    pytest.importorskip("onnxruntime")
+    import onnx
+
+    from agents.onnx_export import export_onnx, onnx_actions, verify_export
+    from eval.cli import main
+
+    rng = np.random.default_rng(1)
+    torch.manual_seed(1)
+    actor = build_actor(20, 2, [32, 32], "tanh")
+    meta = {"obs_dim": 20, "act_dim": 2, "hidden": [32, 32], "activation": "tanh", "clip_obs": 5.0}
+    meta.update(action_low=[0.0, -2.84], action_high=[0.22, 2.84], task="turtlebot3/goal")
+    save_policy(tmp_path / "p.pt", actor, meta, rng.normal(size=20), rng.uniform(0.1, 4.0, size=20))
+    path = export_onnx(tmp_path / "p.pt")
+    assert path == tmp_path / "p.onnx"
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model, full_check=True)
+    policy = load_policy(tmp_path / "p.pt")
+    props = {p.key: p.value for p in model.metadata_props}
+    assert props["safenav_policy_sha256"] == policy.sha256 and len(policy.sha256) == 64
+    # observations the robot really sees, then a batch far out, where both clips act
+    env = tb3_env()
+    ts = env.reset()
+    seen = []
+    for _ in range(40):
+        seen.append(tasks.policy_vector(ts.observation))
+        ts = env.step(policy(ts.observation))
+    far = policy.obs_mean + 10 * np.sqrt(policy.obs_var) * rng.standard_normal((64, 20))
+    for batch in (np.array(seen), far, np.array(seen[:1])):
+        expected = np.stack([policy(row) for row in batch])
+        got = onnx_actions(path, batch)
+        assert got.shape == expected.shape
+        np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)
+    assert np.any(np.isin(np.stack([policy(r) for r in far]), policy.high))  # the action clip was exercised
+    assert verify_export(path, tmp_path / "p.pt") < 1e-5
+    assert main(["export-onnx", str(tmp_path / "p.pt"), "--out", str(tmp_path / "cli" / "a.onnx")]) == 0
+    assert (tmp_path / "cli" / "a.onnx").is_file()
+    blob = torch.load(tmp_path / "p.pt", weights_only=True)
+    blob["tensors"]["obs_mean"][0] += 1.0
+    torch.save(blob, tmp_path / "tampered.pt")
+    assert main(["export-onnx", str(tmp_path / "tampered.pt")]) == 2
+    assert not (tmp_path / "tampered.onnx").exists()
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo_penalty", "ppo_lag"])
@@ -97,6 +156,13 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
     assert any(r.get("rollout/success_rate") not in (None, "") for r in rows)
     pairs = np.load(tmp_path / algo / "unsafe_pairs.npz")
     assert pairs["obs"].shape[1:] == (20,) and pairs["actions"].shape[1:] == (2,)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / algo / "logs")).Reload()
+    scalars = set(events.Tags()["scalars"])
+    assert {"rollout/success_rate", "rollout/collision_rate", "rollout/ep_cost_mean"} <= scalars
+    assert ("lagrange/lambda" in scalars) == (algo == "ppo_lag")
+    assert [e.step for e in events.Scalars("rollout/success_rate")][-1] == 1024
 
 
 def test_same_seed_same_first_update_and_resume(tmp_path):
@@ -260,8 +326,10 @@ def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
         execute(wrong, tmp_path / "w.jsonl", progress=False)
 
 
-def test_several_trainings_run_as_parallel_jobs(tmp_path):
-    from agents.train import run_folder, train_many
+def test_several_trainings_run_as_parallel_jobs_with_a_progress_bar(tmp_path, capsys):
+    from agents.callbacks import read_status
+    from agents.train import run_folder
+    from eval.training import train_many
 
     runs = [(a, s) for a in ("ppo", "ppo_lag") for s in (0, 1)]
     configs = [TrainConfig(algo=a, seed=s, steps=512, checkpoint_every=512, **SMALL) for a, s in runs]
@@ -270,3 +338,18 @@ def test_several_trainings_run_as_parallel_jobs(tmp_path):
     assert [p.parent for p in paths] == [run_folder(tmp_path, c) for c in configs]
     assert all(load_policy(p).metadata["algo"] == c.algo for p, c in zip(paths, configs, strict=True))
     assert len(lines) == 4 and lines[-1].startswith("[4/4]")
+    assert all((read_status(p.parent)["timesteps"], read_status(p.parent)["total"]) == (512, 512) for p in paths)
+    bar_lines = [line for line in capsys.readouterr().err.splitlines() if "steps/s" in line]
+    assert bar_lines and bar_lines[-1].startswith("[" + "#" * 24 + "] 2,048/2,048 steps, 4/4 runs done")
+
+
+def test_training_jobs_on_ray_give_the_local_weights(tmp_path):
+    pytest.importorskip("ray")
+    from eval.training import train_many
+
+    configs = [TrainConfig(algo=a, steps=512, checkpoint_every=512, **SMALL) for a in ("ppo", "ppo_lag")]
+    local = train_many(configs, tmp_path / "local", workers=2, progress=False)
+    remote = train_many(configs, tmp_path / "ray", workers=2, executor="ray", progress=False)
+    for a, b in zip(local, remote, strict=True):
+        for pa, pb in zip(load_policy(a).actor.parameters(), load_policy(b).actor.parameters(), strict=True):
+            assert torch.equal(pa, pb)

@@ -1,0 +1,104 @@
+"""Several trainings as parallel jobs (local processes or Ray tasks), with a progress bar.
+
+Each job is :func:`agents.train.train_job`: it trains one config in its own run folder and
+resumes from that folder's checkpoints, so a stopped ``safenav train`` is rerun to go on. The
+bar sums the steps every run has written to its ``status.json``; with Ray on a cluster, the
+output folder must be on storage that the nodes share (the policy files are written there too).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from multiprocessing import get_context
+from pathlib import Path
+
+from agents.callbacks import read_status
+from agents.train import TrainConfig, run_folder, train_job
+from eval.jobs import WorkerLost, completed
+from eval.progress import ProgressLine, bar, duration
+
+
+class TrainingProgress:
+    """Steps done over all runs, jobs finished, throughput and ETA, on one status line."""
+
+    def __init__(self, configs: list[TrainConfig], out: Path | str, enabled: bool = True, stream=None):
+        self.folders = [run_folder(out, cfg) for cfg in configs]
+        self.total = sum(cfg.steps for cfg in configs)
+        self.finished = 0
+        self.line = ProgressLine(enabled, stream)
+        self.start_time, self.start_steps = time.monotonic(), self.steps()
+
+    def steps(self) -> int:
+        """Environment steps done so far, over all runs (each capped at its own target)."""
+        done = 0
+        for folder in self.folders:
+            status = read_status(folder)
+            if status:
+                done += min(int(status["timesteps"]), int(status["total"]))
+        return done
+
+    def refresh(self, force: bool = False) -> None:
+        """Re-read the runs' status files and redraw."""
+        steps = self.steps()
+        elapsed = time.monotonic() - self.start_time
+        rate = (steps - self.start_steps) / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - steps) / rate if rate > 0 else float("inf")
+        self.line.show(
+            f"{bar(steps / max(self.total, 1))} {steps:,}/{self.total:,} steps, "
+            f"{self.finished}/{len(self.folders)} runs done, {rate:,.0f} steps/s, ETA {duration(eta)}",
+            force=force,
+        )
+
+    def job_done(self, message: str) -> None:
+        """Count a finished run and print ``message`` above the bar."""
+        self.finished += 1
+        self.line.say(message)
+        self.refresh(force=self.finished == len(self.folders))
+
+    def close(self) -> None:
+        """End the status line."""
+        self.line.close()
+
+
+def train_many(
+    configs: list[TrainConfig],
+    out: Path | str,
+    workers: int = 1,
+    executor: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    report: Callable[[str], None] | None = None,
+) -> list[Path]:
+    """Train every config (one process or Ray task each, one torch thread); policy paths in order.
+
+    Local jobs run in spawned worker processes even for one run, so the bar can follow it.
+    Finished runs are not retrained; interrupted ones resume from their last checkpoint.
+    """
+    status = TrainingProgress(configs, out, enabled=progress)
+    results: dict[int, Path] = {}
+    jobs = [(cfg, str(out)) for cfg in configs]
+    try:
+        for index, path in completed(
+            train_job,
+            jobs,
+            executor=executor,
+            workers=workers,
+            context=get_context("spawn"),
+            ray_address=ray_address,
+            tick=status.refresh,
+        ):
+            results[index] = Path(path)
+            cfg = configs[index]
+            message = f"[{len(results)}/{len(configs)}] {cfg.algo} seed {cfg.seed}: {path}"
+            status.job_done(message)
+            if report is not None:
+                report(message)
+    except WorkerLost as err:
+        raise RuntimeError(
+            f"{err}; finished runs are kept and the others resume from their last checkpoint "
+            f"when the same command is run again (runs folder {out})"
+        ) from None
+    finally:
+        status.close()
+    return [results[i] for i in range(len(configs))]
