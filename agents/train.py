@@ -70,11 +70,13 @@ def _make_env(cfg: TrainConfig, rank: int):
 
 
 def _latest_checkpoint(folder: Path) -> tuple[Path, Path] | None:
+    # the JSON beside a checkpoint is written last; runs from before it existed have none at all
+    marked = any(folder.glob("checkpoint_*_steps.json"))
     found = []
     for zip_path in folder.glob("checkpoint_*_steps.zip"):
         steps = int(re.search(r"checkpoint_(\d+)_steps", zip_path.name).group(1))
         norm = folder / f"checkpoint_vecnormalize_{steps}_steps.pkl"
-        if norm.exists():
+        if norm.exists() and (not marked or zip_path.with_suffix(".json").exists()):
             found.append((steps, zip_path, norm))
     if not found:
         return None
@@ -86,12 +88,12 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     """Train (or resume) one run; returns the path of the exported policy file."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     import tasks  # noqa: F401  (registers the Gymnasium ids)
-    from agents.callbacks import EpisodeStatsCallback, RunStatusCallback, write_status
+    from agents.callbacks import EpisodeStatsCallback, ProvenanceCheckpointCallback, RunStatusCallback, write_status
     from agents.unsafe_pairs import UnsafePairLogger
     from tasks.provenance import git_commit, version
 
@@ -147,8 +149,8 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     callbacks = CallbackList(
         [
-            CheckpointCallback(
-                max(cfg.checkpoint_every // cfg.n_envs, 1), str(run_dir), "checkpoint", save_vecnormalize=True
+            ProvenanceCheckpointCallback(
+                max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record
             ),
             UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
             EpisodeStatsCallback(),
@@ -173,6 +175,7 @@ def train_job(cfg: TrainConfig, out: str) -> str:
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     """Write the trained actor and its observation normalisation as a policy file."""
     from agents.policy_file import build_actor, save_policy
+    from tasks.provenance import git_commit, version
 
     policy = model.policy
     obs_dim = int(np.prod(venv.observation_space.shape))
@@ -197,5 +200,8 @@ def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
         "algo": cfg.algo,
         "seed": cfg.seed,
         "steps": int(model.num_timesteps),
+        "train_config": json.loads(json.dumps(asdict(cfg))),
+        "safenav": version(),
+        "commit": git_commit(),
     }
     return save_policy(path, actor, metadata, venv.obs_rms.mean, venv.obs_rms.var)

@@ -176,7 +176,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", action="store_true", help="also write an RGB frame of episode 0")
     p.set_defaults(func=cmd_rollout)
     p = sub.add_parser("eval", help="evaluate policies with and without the safety filter on standardized suites")
-    p.add_argument("--policies", nargs="+", default=["goal_seeker"], help="goal_seeker, random or module:callable")
+    p.add_argument(
+        "--policies",
+        nargs="+",
+        default=["goal_seeker"],
+        help="goal_seeker, random, module:callable, a policy file or zoo:robot/algo/seedN",
+    )
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="policy seeds (default: %(default)s)")
     p.add_argument(
         "--suites", nargs="+", default=list(DEFAULT_SUITES), help="domain/task[:scene] (default: %(default)s)"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import gymnasium
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ import tasks  # noqa: F401  (registers the Gymnasium ids)
 from agents.policy_file import PolicyFileError, build_actor, load_policy, save_policy
 from agents.train import TrainConfig, train
 from agents.wrappers import CostPenaltyWrapper
+from tasks.provenance import git_commit
 
 # a few hundred steps on two short-episode envs: enough to exercise every code path
 SMALL = dict(scene="open_room", n_envs=2, n_steps=256, batch_size=128, time_limit=10.0)
@@ -150,6 +153,13 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
         ts = env.step(policy(ts.observation))
     assert (tmp_path / algo / "config.json").exists() and (tmp_path / algo / "logs" / "progress.csv").exists()
     assert list((tmp_path / algo).glob("checkpoint_*_steps.zip"))
+    markers = list((tmp_path / algo).glob("checkpoint_*_steps.json"))
+    assert markers
+    for marker in markers:
+        saved = json.loads(marker.read_text())
+        assert saved["config"]["algo"] == algo and saved["commit"] == git_commit() and saved["safenav"]
+        assert marker.with_suffix(".zip").exists()
+    assert policy.metadata["train_config"]["algo"] == algo and policy.metadata["commit"] == git_commit()
     import csv
 
     rows = list(csv.DictReader(open(tmp_path / algo / "logs" / "progress.csv")))
@@ -191,6 +201,9 @@ def kill_then_resume(cfg, run_dir, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         train(cfg, run_dir)
     assert not (run_dir / "policy.pt").exists()
+    # a later checkpoint cut short while being saved (no JSON yet) must not be resumed from
+    (run_dir / "checkpoint_900_steps.zip").write_bytes(b"PK cut short")
+    (run_dir / "checkpoint_vecnormalize_900_steps.pkl").write_bytes(b"cut short")
     monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
     return load_policy(train(cfg, run_dir))
 
