@@ -149,9 +149,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     callbacks = CallbackList(
         [
-            ProvenanceCheckpointCallback(
-                max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record
-            ),
+            ProvenanceCheckpointCallback(max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record),
             UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
             EpisodeStatsCallback(),
             RunStatusCallback(run_dir, cfg.steps),

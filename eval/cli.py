@@ -127,8 +127,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     from eval.training import train_many
 
     domain, task = _split_task(args.task)
+    settings = {
+        name: getattr(args, name)
+        for name in ("n_envs", "learning_rate", "penalty", "cost_limit", "checkpoint_every")
+        if getattr(args, name) is not None
+    }
     configs = [
-        TrainConfig(domain=domain, task=task, scene=args.scene, algo=algo, seed=seed, steps=args.steps)
+        TrainConfig(domain=domain, task=task, scene=args.scene, algo=algo, seed=seed, steps=args.steps, **settings)
         for algo in args.algo
         for seed in args.seed
     ]
@@ -162,6 +167,8 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
+    from agents.train import TrainConfig
+
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("tasks", help="list registered tasks and shipped scenes")
@@ -203,7 +210,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", nargs="+", choices=["ppo", "ppo_penalty", "ppo_lag"], default=["ppo"])
     p.add_argument("--seed", nargs="+", type=int, default=[0])
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
-    p.add_argument("--steps", type=int, default=200_000)
+    p.add_argument("--steps", type=int, default=200_000, help="environment steps per run (default: %(default)s)")
+    defaults = TrainConfig()
+    p.add_argument("--n-envs", type=int, default=None, help=f"environments per run (default: {defaults.n_envs})")
+    p.add_argument("--learning-rate", type=float, default=None, help=f"(default: {defaults.learning_rate})")
+    p.add_argument(
+        "--penalty", type=float, default=None, help=f"ppo_penalty's cost weight (default: {defaults.penalty})"
+    )
+    p.add_argument(
+        "--cost-limit", type=float, default=None, help=f"ppo_lag's episode cost limit (default: {defaults.cost_limit})"
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help=f"steps between checkpoints (default: {defaults.checkpoint_every})",
+    )
     p.add_argument("--out", default="runs/train", help="runs folder (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")

@@ -366,3 +366,16 @@ def test_training_jobs_on_ray_give_the_local_weights(tmp_path):
     for a, b in zip(local, remote, strict=True):
         for pa, pb in zip(load_policy(a).actor.parameters(), load_policy(b).actor.parameters(), strict=True):
             assert torch.equal(pa, pb)
+
+
+def test_safenav_train_cli_passes_its_settings_on(tmp_path):
+    from eval.cli import main
+
+    out = tmp_path / "runs"
+    argv = ["train", "--scene", "open_room", "--algo", "ppo_lag", "--steps", "1024", "--n-envs", "2"]
+    assert main([*argv, "--cost-limit", "0.5", "--checkpoint-every", "1024", "--out", str(out), "--quiet"]) == 0
+    (run,) = out.iterdir()
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert (config["algo"], config["n_envs"], config["cost_limit"], config["steps"]) == ("ppo_lag", 2, 0.5, 1024)
+    assert load_policy(run / "policy.pt").metadata["train_config"] == config
+    assert main(["train", "--task", "turtlebot3/nope", "--out", str(out), "--quiet"]) == 2
