@@ -339,6 +339,24 @@ def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
         execute(wrong, tmp_path / "w.jsonl", progress=False)
 
 
+def test_zoo_names_load_in_the_harness_and_the_cli(tmp_path, monkeypatch):
+    from agents import policy_file
+    from eval.cli import main
+
+    monkeypatch.setattr(policy_file, "ZOO", tmp_path / "zoo")
+    make_file(tmp_path / "zoo" / "turtlebot3" / "ppo" / "seed3.pt")
+    assert load_policy("zoo:turtlebot3/ppo/seed3").obs_dim == 20
+    argv = ["eval", "--policies", "zoo:turtlebot3/ppo/seed3", "--suites", "turtlebot3/goal:open_room"]
+    assert (
+        main([*argv, "--episodes", "2", "--filter", "off", "--workers", "1", "--out", str(tmp_path / "e"), "--quiet"])
+        == 0
+    )
+    records = [json.loads(line) for line in (tmp_path / "e" / "results.jsonl").read_text().splitlines()[1:]]
+    assert len(records) == 2 and all(r["policy"] == "zoo:turtlebot3/ppo/seed3" for r in records)
+    with pytest.raises(PolicyFileError, match="the zoo has: turtlebot3/ppo/seed3"):
+        load_policy("zoo:turtlebot3/ppo/seed9")
+
+
 def test_several_trainings_run_as_parallel_jobs_with_a_progress_bar(tmp_path, capsys):
     from agents.callbacks import read_status
     from agents.train import run_folder
