@@ -1,0 +1,383 @@
+"""Probabilistic enumeration of a policy's unsafe input regions (ε-ProVe style), batched by level.
+
+A :class:`Property` is an input box and an output condition: the action is *unsafe* where
+every row of ``A a > b`` holds, i.e. where ``g(x) = min_j (A N(x) − b)_j > 0``. The
+enumeration splits the box breadth first. Each frontier box is first bounded soundly by
+interval propagation (IBP): ``g > 0`` on all of it marks it unsafe with certainty, ``g ≤ 0``
+on all of it drops it. The rest get ``n`` uniform samples: all unsafe → accepted, with
+Wilks' order-statistics guarantee that with probability ≥ 1 − Rⁿ at least a fraction R of it
+is unsafe; unsafe fraction below ``p_min`` → dropped as safe; otherwise it is split in two
+(rule "distr": cut where the unsafe samples stop short of the box, else halve the widest
+side at their median) and goes on, up to ``max_depth``. Boxes still open when the depth,
+box or time budget runs out are reported as *undecided* with their sampled unsafe fraction,
+so a conservative user can treat them as unsafe too (design-notes §5).
+
+Each level is one batched forward pass (in chunks), not one box at a time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def _identity(x):
+    return x
+
+
+def _relu(x):
+    return np.maximum(x, 0.0)
+
+
+ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: _relu, nn.Identity: _identity}
+TORCH_ACTIVATIONS = {np.tanh: torch.tanh, _relu: torch.relu, _identity: _identity}
+
+
+@dataclass
+class Network:
+    """A feed-forward policy as the enumeration sees it: input normalisation, MLP, action clip.
+
+    ``action = clip(mlp(clip((x − mean) · scale, ±clip_obs)), low, high)``; the MLP is Linear
+    layers with Tanh/ReLU/Identity between them. Samples are evaluated in float32 (as the
+    deployed policy is, and 3× faster here than float64); interval bounds in float64.
+    """
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    activations: list  # after each Linear but the last
+    mean: np.ndarray
+    scale: np.ndarray
+    clip_obs: float = math.inf
+    low: np.ndarray | None = None
+    high: np.ndarray | None = None
+
+    @classmethod
+    def from_sequential(cls, mlp: nn.Sequential, mean=None, scale=None, clip_obs=math.inf, low=None, high=None):
+        """Read an ``nn.Sequential`` of Linear and Tanh/ReLU/Identity layers."""
+        weights, biases, acts = [], [], []
+        for layer in mlp:
+            if isinstance(layer, nn.Linear):
+                if len(weights) > len(acts):
+                    acts.append(ACTIVATIONS[nn.Identity])
+                weights.append(layer.weight.detach().double().numpy().copy())
+                biases.append(layer.bias.detach().double().numpy().copy())
+            elif type(layer) in ACTIVATIONS and weights and len(acts) < len(weights):
+                acts.append(ACTIVATIONS[type(layer)])
+            else:
+                raise ValueError(f"cannot enumerate through {layer!r}: Linear layers with Tanh/ReLU between them only")
+        if not weights:
+            raise ValueError("the network has no Linear layer")
+        if len(acts) == len(weights):
+            raise ValueError("the network ends with an activation; the enumeration expects a Linear output layer")
+        d = weights[0].shape[1]
+        mean = np.zeros(d) if mean is None else np.asarray(mean, dtype=np.float64)
+        scale = np.ones(d) if scale is None else np.asarray(scale, dtype=np.float64)
+        if mean.shape != (d,) or scale.shape != (d,) or np.any(scale <= 0):
+            raise ValueError(f"mean and scale must be ({d},), scale > 0")
+        low = None if low is None else np.asarray(low, dtype=np.float64)
+        high = None if high is None else np.asarray(high, dtype=np.float64)
+        return cls(weights, biases, acts, mean, scale, float(clip_obs), low, high)
+
+    @classmethod
+    def from_policy(cls, policy) -> Network:
+        """From a loaded policy file (:class:`agents.policy_file.Policy`, read by its attributes)."""
+        scale = 1.0 / np.sqrt(np.asarray(policy.obs_var, dtype=np.float64) + policy.epsilon)
+        return cls.from_sequential(policy.actor, policy.obs_mean, scale, policy.clip_obs, policy.low, policy.high)
+
+    @property
+    def input_dim(self) -> int:
+        """Length of the input vector."""
+        return self.weights[0].shape[1]
+
+    @property
+    def output_dim(self) -> int:
+        """Length of the action."""
+        return self.weights[-1].shape[0]
+
+    def __post_init__(self):
+        self._torch = [
+            (torch.as_tensor(w, dtype=torch.float32), torch.as_tensor(b, dtype=torch.float32))
+            for w, b in zip(self.weights, self.biases, strict=True)
+        ]
+        self._torch_acts = [TORCH_ACTIVATIONS[f] for f in self.activations]
+        self._mean32 = torch.as_tensor(self.mean, dtype=torch.float32)
+        self._scale32 = torch.as_tensor(self.scale, dtype=torch.float32)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Actions for a batch of inputs ``(k, d)``, in float32 like the deployed policy."""
+        x = torch.as_tensor(np.asarray(x, dtype=np.float32))
+        with torch.no_grad():
+            z = torch.clamp((x - self._mean32) * self._scale32, -self.clip_obs, self.clip_obs)
+            for i, (w, b) in enumerate(self._torch):
+                z = torch.addmm(b, z, w.T)
+                if i < len(self._torch_acts):
+                    z = self._torch_acts[i](z)
+        return self._clip_action(z.numpy().astype(np.float64))
+
+    def _clip_action(self, a):
+        if self.low is not None:
+            a = np.maximum(a, self.low)
+        if self.high is not None:
+            a = np.minimum(a, self.high)
+        return a
+
+    def bounds(self, lows: np.ndarray, highs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sound interval bounds of the actions over boxes ``[lows, highs]`` (each ``(k, d)``)."""
+        lo = np.clip((lows - self.mean) * self.scale, -self.clip_obs, self.clip_obs)
+        hi = np.clip((highs - self.mean) * self.scale, -self.clip_obs, self.clip_obs)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            mid, rad = (lo + hi) / 2, (hi - lo) / 2
+            centre, spread = mid @ w.T + b, rad @ np.abs(w).T
+            lo, hi = centre - spread, centre + spread
+            if i < len(self.activations):  # monotone activations map bounds to bounds
+                lo, hi = self.activations[i](lo), self.activations[i](hi)
+        return self._clip_action(lo), self._clip_action(hi)
+
+
+@dataclass
+class Property:
+    """An input box ``[low, high]`` and the unsafe-output condition ``A a > b`` (all rows)."""
+
+    low: np.ndarray
+    high: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.low, self.high = np.asarray(self.low, np.float64), np.asarray(self.high, np.float64)
+        self.A, self.b = np.atleast_2d(np.asarray(self.A, np.float64)), np.atleast_1d(np.asarray(self.b, np.float64))
+        if self.low.shape != self.high.shape or self.low.ndim != 1:
+            raise ValueError("low and high must be vectors of one length")
+        if not (np.all(np.isfinite(self.low)) and np.all(np.isfinite(self.high)) and np.all(self.low <= self.high)):
+            raise ValueError(f"property {self.name!r}: the input box must be finite with low <= high")
+        if self.A.shape[0] != self.b.shape[0] or not np.all(np.isfinite(self.A)) or not np.all(np.isfinite(self.b)):
+            raise ValueError(f"property {self.name!r}: A (m, act_dim) and b (m,) must be finite and match")
+
+    def margin(self, actions: np.ndarray) -> np.ndarray:
+        """``g = min_j (A a − b)_j`` per action row; > 0 where the action is unsafe."""
+        return np.min(actions @ self.A.T - self.b, axis=-1)
+
+    def margin_bounds(self, a_lo: np.ndarray, a_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interval bounds of ``g`` for actions within ``[a_lo, a_hi]``."""
+        pos, neg = np.maximum(self.A, 0), np.minimum(self.A, 0)
+        row_lo = a_lo @ pos.T + a_hi @ neg.T - self.b
+        row_hi = a_hi @ pos.T + a_lo @ neg.T - self.b
+        return row_lo.min(axis=-1), row_hi.min(axis=-1)
+
+
+@dataclass(frozen=True)
+class EnumerationConfig:
+    """ε-ProVe's parameters (paper defaults) and this implementation's budgets."""
+
+    R: float = 0.995
+    samples: int = 3500
+    p_min: float = 0.01
+    max_depth: int = 18
+    interval_bounds: bool = True
+    screen: int = 500  # samples that first decide if a box can still be accepted (0: all, as ε-ProVe)
+    max_boxes: int = 200_000  # boxes examined in all, a budget
+    time_budget: float | None = None  # seconds
+    chunk: int = 1 << 18  # samples per forward pass
+    seed: int = 0
+
+    def __post_init__(self):
+        if not 0 < self.R < 1 or self.samples < 1 or not 0 <= self.p_min < 1 or self.max_depth < 0:
+            raise ValueError("need 0 < R < 1, samples >= 1, 0 <= p_min < 1, max_depth >= 0")
+        if self.screen < 0 or self.chunk < 1:
+            raise ValueError("need screen >= 0 and chunk >= 1")
+
+    @property
+    def per_box_delta(self) -> float:
+        """``Rⁿ``: the chance that a box less than R unsafe passes all ``n`` samples."""
+        return self.R**self.samples
+
+
+@dataclass
+class EnumerationResult:
+    """Unsafe boxes (sampled or proven), undecided ones, and what the guarantee is."""
+
+    prop: Property
+    config: EnumerationConfig
+    unsafe_low: np.ndarray  # (k, d)
+    unsafe_high: np.ndarray
+    proven: np.ndarray  # (k,) bool: unsafe on all of the box, by interval bounds
+    undecided_low: np.ndarray
+    undecided_high: np.ndarray
+    undecided_fraction: np.ndarray  # sampled unsafe fraction of each undecided box
+    boxes_examined: int
+    levels: int
+    seconds: float
+    stopped_by: str  # "done", "max_boxes" or "time_budget" (depth limits make undecided boxes, not a stop)
+
+    def _volume(self, lows, highs) -> float:
+        width = self.prop.high - self.prop.low
+        free = width > 0
+        if len(lows) == 0:
+            return 0.0
+        return float(np.sum(np.prod((highs[:, free] - lows[:, free]) / width[free], axis=1)))
+
+    @property
+    def unsafe_fraction(self) -> float:
+        """Volume of the unsafe boxes over the property's box (free dimensions): a lower estimate."""
+        return self._volume(self.unsafe_low, self.unsafe_high)
+
+    @property
+    def undecided_volume(self) -> float:
+        """Volume fraction left undecided."""
+        return self._volume(self.undecided_low, self.undecided_high)
+
+    @property
+    def confidence(self) -> float:
+        """Probability (union bound) that every sampled unsafe box is at least R unsafe."""
+        k = int(np.sum(~self.proven))
+        return max(0.0, 1.0 - k * self.config.per_box_delta)
+
+    def summary(self) -> dict:
+        """The figures of the result as plain JSON-able values."""
+        return {
+            "property": self.prop.name,
+            "unsafe_boxes": len(self.unsafe_low),
+            "proven_boxes": int(np.sum(self.proven)),
+            "unsafe_fraction": self.unsafe_fraction,
+            "undecided_boxes": len(self.undecided_low),
+            "undecided_fraction": self.undecided_volume,
+            "confidence": self.confidence,
+            "R": self.config.R,
+            "boxes_examined": self.boxes_examined,
+            "levels": self.levels,
+            "seconds": self.seconds,
+            "stopped_by": self.stopped_by,
+        }
+
+
+def _split(lows, highs, points, unsafe, prop_width):
+    """Two children per box by the "distr" rule, from each box's samples and their labels."""
+    k, n, d = points.shape
+    width = highs - lows
+    safe_width = np.where(width > 0, width, 1.0)
+    u = (points - lows[:, None, :]) / safe_width[:, None, :]
+    big = np.where(unsafe[:, :, None], u, np.nan)
+    with np.errstate(all="ignore"):
+        umin, umax = np.nanmin(big, axis=1), np.nanmax(big, axis=1)
+    free = width > 0
+    gap_hi = np.where(free, 1.0 - umax, -1.0)  # empty room above the unsafe samples
+    gap_lo = np.where(free, umin, -1.0)
+    gap = np.maximum(gap_hi, gap_lo)
+    dim_gap = np.argmax(gap, axis=1)
+    rows = np.arange(k)
+    use_gap = gap[rows, dim_gap] > 0.1  # the unsafe samples' max < 0.9 or min > 0.1
+    cut_u = np.where(gap_hi[rows, dim_gap] >= gap_lo[rows, dim_gap], umax[rows, dim_gap], umin[rows, dim_gap])
+    # otherwise: the widest side (relative to the property's box) at the unsafe samples' median
+    rel = np.where(free, width / np.where(prop_width > 0, prop_width, 1.0), -1.0)
+    dim_wide = np.argmax(rel, axis=1)
+    with np.errstate(all="ignore"):
+        median = np.nanmedian(big[rows, :, dim_wide], axis=1)
+    median = np.clip(np.nan_to_num(median, nan=0.5), 0.05, 0.95)  # never a sliver
+    dim = np.where(use_gap, dim_gap, dim_wide)
+    cut = np.where(use_gap, cut_u, median)
+    at = lows[rows, dim] + cut * width[rows, dim]
+    left_high, right_low = highs.copy(), lows.copy()
+    left_high[rows, dim] = at
+    right_low[rows, dim] = at
+    return np.concatenate([lows, right_low]), np.concatenate([left_high, highs])
+
+
+def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig | None = None) -> EnumerationResult:
+    """Enumerate the regions of ``prop``'s box where ``network``'s action is unsafe."""
+    config = config or EnumerationConfig()
+    d = network.input_dim
+    if prop.low.shape != (d,):
+        raise ValueError(f"property {prop.name!r} has {prop.low.size} inputs, the network takes {d}")
+    if prop.A.shape[1] != network.output_dim:
+        raise ValueError(
+            f"property {prop.name!r} constrains {prop.A.shape[1]} outputs, the network has {network.output_dim}"
+        )
+    rng = np.random.default_rng(config.seed)
+    start = time.perf_counter()
+    prop_width = prop.high - prop.low
+    lows, highs = prop.low[None, :].copy(), prop.high[None, :].copy()
+    found_lo, found_hi, found_proven = [], [], []
+    open_lo, open_hi, open_frac = [], [], []
+    examined, depth, stopped = 0, 0, "done"
+    n = config.samples
+    m = min(n, config.screen) if config.screen else n
+    per_pass = max(1, config.chunk // m)  # boxes whose samples go through one forward pass
+
+    def unsafe_at(lo, hi, count):
+        points = lo[:, None, :] + (hi - lo)[:, None, :] * rng.random((len(lo), count, d))
+        flat = points.reshape(-1, d)
+        margins = np.concatenate(
+            [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
+        )
+        return points, (margins > 0).reshape(len(lo), count)
+
+    while len(lows):
+        over_time = config.time_budget is not None and time.perf_counter() - start > config.time_budget
+        if over_time or examined + len(lows) > config.max_boxes:
+            stopped = "time_budget" if over_time else "max_boxes"
+            open_lo.append(lows)
+            open_hi.append(highs)
+            open_frac.append(np.full(len(lows), np.nan))
+            break
+        examined += len(lows)
+        if config.interval_bounds:
+            g_lo, g_hi = prop.margin_bounds(*network.bounds(lows, highs))
+            sure = g_lo > 0
+            found_lo.append(lows[sure])
+            found_hi.append(highs[sure])
+            found_proven.append(np.ones(int(sure.sum()), dtype=bool))
+            keep = ~sure & (g_hi > 0)  # g_hi <= 0: not one unsafe point in the box
+            lows, highs = lows[keep], highs[keep]
+        last = depth >= config.max_depth
+        children_lo, children_hi = [], []
+        for s in range(0, len(lows), per_pass):
+            lo, hi = lows[s : s + per_pass], highs[s : s + per_pass]
+            points, unsafe = unsafe_at(lo, hi, m)
+            fraction = unsafe.mean(axis=1)
+            accept = fraction == 1.0
+            if m < n and accept.any():  # only candidates for acceptance need every sample
+                idx = np.flatnonzero(accept)
+                _, more = unsafe_at(lo[idx], hi[idx], n - m)
+                fraction[idx] = (m + more.sum(axis=1)) / n
+                accept[idx] = more.all(axis=1)
+            found_lo.append(lo[accept])
+            found_hi.append(hi[accept])
+            found_proven.append(np.zeros(int(accept.sum()), dtype=bool))
+            go_on = ~accept & (fraction >= config.p_min) & (fraction > 0)
+            if last:
+                open_lo.append(lo[go_on])
+                open_hi.append(hi[go_on])
+                open_frac.append(fraction[go_on])
+            elif go_on.any():
+                c_lo, c_hi = _split(lo[go_on], hi[go_on], points[go_on], unsafe[go_on], prop_width)
+                children_lo.append(c_lo)
+                children_hi.append(c_hi)
+        if last or not children_lo:
+            break
+        lows, highs = np.concatenate(children_lo), np.concatenate(children_hi)
+        depth += 1
+
+    def stack(parts, shape):
+        return np.concatenate(parts) if parts else np.zeros(shape)
+
+    return EnumerationResult(
+        prop,
+        config,
+        stack(found_lo, (0, d)),
+        stack(found_hi, (0, d)),
+        stack(found_proven, (0,)).astype(bool),
+        stack(open_lo, (0, d)),
+        stack(open_hi, (0, d)),
+        stack(open_frac, (0,)),
+        examined,
+        depth + 1,
+        time.perf_counter() - start,
+        stopped,
+    )

@@ -1,0 +1,166 @@
+"""Probabilistic enumeration: interval bounds, the ε-ProVe loop, its guarantee and budgets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from safety.enumeration import EnumerationConfig, Network, Property, _split, enumerate_unsafe
+
+
+def linear_net(w, b=0.0):
+    mlp = nn.Sequential(nn.Linear(len(w), 1))
+    with torch.no_grad():
+        mlp[0].weight[:] = torch.tensor([w], dtype=torch.float32)
+        mlp[0].bias[:] = b
+    return Network.from_sequential(mlp)
+
+
+def random_net(d, act=nn.Tanh, seed=0, **kwargs):
+    torch.manual_seed(seed)
+    mlp = nn.Sequential(nn.Linear(d, 32), act(), nn.Linear(32, 32), act(), nn.Linear(32, 2))
+    return mlp, Network.from_sequential(mlp, **kwargs)
+
+
+def inside(points, lows, highs):
+    """(points, boxes) membership."""
+    return np.all((points[:, None, :] >= lows[None]) & (points[:, None, :] <= highs[None]), axis=2)
+
+
+@pytest.mark.parametrize("act", [nn.Tanh, nn.ReLU])
+def test_interval_bounds_contain_every_sampled_action(act):
+    rng = np.random.default_rng(0)
+    mean, scale = rng.normal(size=6), rng.uniform(0.5, 2.0, size=6)
+    _, net = random_net(6, act, mean=mean, scale=scale, clip_obs=2.0, low=[-0.5, -1.0], high=[0.5, 1.0])
+    centres = rng.normal(size=(50, 6)) * 2
+    widths = rng.uniform(0.0, 1.5, size=(50, 6))
+    lo, hi = centres - widths, centres + widths
+    a_lo, a_hi = net.bounds(lo, hi)
+    for k in range(50):
+        x = lo[k] + (hi[k] - lo[k]) * rng.random((2000, 6))
+        a = net(x)
+        assert np.all(a >= a_lo[k] - 1e-5) and np.all(a <= a_hi[k] + 1e-5)
+    point = net.bounds(centres, centres)  # a box of one point is bounded by its own action
+    np.testing.assert_allclose(point[0], net(centres), atol=1e-5)
+    np.testing.assert_allclose(point[1], net(centres), atol=1e-5)
+
+
+def test_network_reads_a_torch_mlp_and_a_policy_file(tmp_path):
+    from agents.policy_file import build_actor, load_policy, save_policy
+
+    mlp, net = random_net(5)
+    x = np.random.default_rng(1).normal(size=(100, 5))
+    with torch.no_grad():
+        np.testing.assert_allclose(net(x), mlp(torch.as_tensor(x, dtype=torch.float32)).numpy(), atol=1e-6)
+    torch.manual_seed(2)
+    actor = build_actor(20, 2, [16, 16], "tanh")
+    meta = {"obs_dim": 20, "act_dim": 2, "hidden": [16, 16], "activation": "tanh", "clip_obs": 3.0}
+    meta.update(action_low=[0.0, -2.84], action_high=[0.22, 2.84], task="turtlebot3/goal")
+    rng = np.random.default_rng(3)
+    save_policy(tmp_path / "p.pt", actor, meta, rng.normal(size=20), rng.uniform(0.2, 3.0, size=20))
+    policy = load_policy(tmp_path / "p.pt")
+    net = Network.from_policy(policy)
+    x = policy.obs_mean + 4 * np.sqrt(policy.obs_var) * rng.normal(size=(200, 20))
+    np.testing.assert_allclose(net(x), np.stack([policy(row) for row in x]), atol=1e-5)
+    with pytest.raises(ValueError, match="cannot enumerate through"):
+        Network.from_sequential(nn.Sequential(nn.Linear(3, 3), nn.Softmax(dim=-1), nn.Linear(3, 1)))
+    with pytest.raises(ValueError, match="ends with an activation"):
+        Network.from_sequential(nn.Sequential(nn.Linear(3, 3), nn.Tanh()))
+
+
+def test_a_half_plane_is_enumerated_soundly_and_covered():
+    net = linear_net([1.0, 1.0])  # unsafe where x0 + x1 > 1 on the unit square: half of it
+    prop = Property([0, 0], [1, 1], [[1.0]], [1.0], name="diagonal")
+    result = enumerate_unsafe(net, prop, EnumerationConfig(samples=800, max_depth=12))
+    assert result.stopped_by == "done" and result.proven.any()
+    proven_low = result.unsafe_low[result.proven]  # linear: the box minimum is its low corner
+    assert np.all(proven_low.sum(axis=1) > 1.0)  # proven boxes are wholly unsafe
+    rng = np.random.default_rng(4)
+    for lo, hi in zip(result.unsafe_low, result.unsafe_high, strict=True):  # sampled ones at least R
+        assert np.mean((lo + (hi - lo) * rng.random((20_000, 2))).sum(axis=1) > 1.0) >= 0.995
+    assert 0.4 < result.unsafe_fraction <= 0.5
+    x = np.random.default_rng(5).random((50_000, 2))
+    truly = x.sum(axis=1) > 1.0
+    listed = inside(x, np.concatenate([result.unsafe_low, result.undecided_low]),
+                    np.concatenate([result.unsafe_high, result.undecided_high])).any(axis=1)  # fmt: skip
+    missed = np.mean(truly & ~listed)  # unsafe points in boxes dropped as < p_min unsafe
+    assert missed < 0.01
+    assert np.mean((~truly) & inside(x, result.unsafe_low, result.unsafe_high).any(axis=1)) < 0.005 * 0.5
+
+
+def test_sampled_boxes_meet_the_guarantee_on_a_curved_boundary():
+    _, net = random_net(2, seed=4)
+    prop = Property([-2, -2], [2, 2], [[0.0, 1.0]], [0.0], name="second output positive")
+    result = enumerate_unsafe(net, prop, EnumerationConfig(max_depth=10, interval_bounds=False))
+    assert len(result.unsafe_low) > 5 and not result.proven.any()
+    assert result.confidence == pytest.approx(1 - len(result.unsafe_low) * 0.995**3500)
+    rng = np.random.default_rng(6)
+    for lo, hi in zip(result.unsafe_low, result.unsafe_high, strict=True):
+        x = lo + (hi - lo) * rng.random((20_000, 2))
+        assert np.mean(prop.margin(net(x)) > 0) >= 0.995
+    with_ibp = enumerate_unsafe(net, prop, EnumerationConfig(max_depth=10))
+    assert with_ibp.unsafe_fraction == pytest.approx(result.unsafe_fraction, abs=0.05)
+    for lo, hi in zip(with_ibp.unsafe_low[with_ibp.proven], with_ibp.unsafe_high[with_ibp.proven], strict=True):
+        assert np.all(prop.margin(net(lo + (hi - lo) * rng.random((5000, 2)))) > 0)
+
+
+def test_boxes_are_disjoint_inside_the_property_and_fixed_inputs_stay_fixed():
+    _, net = random_net(4, seed=7)
+    x = np.random.default_rng(0).uniform(-1, 1, size=(10_000, 4))
+    x[:, 2] = 0.5
+    prop = Property([-1, -1, 0.5, -1], [1, 1, 0.5, 1], [[1.0, 0.0]], [np.median(net(x)[:, 0])])
+    result = enumerate_unsafe(net, prop, EnumerationConfig(samples=400, max_depth=8))
+    lows = np.concatenate([result.unsafe_low, result.undecided_low])
+    highs = np.concatenate([result.unsafe_high, result.undecided_high])
+    assert len(lows) > 2
+    assert np.all(lows >= prop.low) and np.all(highs <= prop.high)
+    assert np.all(lows[:, 2] == 0.5) and np.all(highs[:, 2] == 0.5)
+    free = [0, 1, 3]
+    top = np.minimum(highs[:, None, free], highs[None, :, free])
+    bottom = np.maximum(lows[:, None, free], lows[None, :, free])
+    overlap = np.prod(np.clip(top - bottom, 0, None), axis=2)
+    np.fill_diagonal(overlap, 0)
+    assert overlap.max() < 1e-12
+    assert 0 < result.unsafe_fraction + result.undecided_volume <= 1
+
+
+def test_the_distr_rule_cuts_where_the_unsafe_samples_stop():
+    rng = np.random.default_rng(8)
+    lows, highs = np.zeros((1, 3)), np.ones((1, 3))
+    points = rng.random((1, 1000, 3))
+    unsafe = points[:, :, 1] < 0.3  # unsafe only in the lower 30 % of dimension 1
+    new_lows, new_highs = _split(lows, highs, points, unsafe, np.ones(3))
+    assert new_highs[0, 1] == pytest.approx(points[0, unsafe[0], 1].max()) and new_lows[1, 1] == new_highs[0, 1]
+    mixed = rng.random((1, 1000)) < 0.5  # unsafe samples everywhere: halve the widest side at their median
+    wide = np.array([[1.0, 2.0, 1.0]])
+    new_lows, new_highs = _split(lows, wide, points * wide, mixed, np.ones(3))
+    assert new_highs[0, 1] == pytest.approx(np.median(points[0, mixed[0], 1] * 2)) and new_highs[0, 0] == 1.0
+
+
+def test_budgets_leave_the_rest_undecided_and_results_repeat_by_seed():
+    _, net = random_net(3, seed=9)
+    prop = Property([-2] * 3, [2] * 3, [[0.0, 1.0]], [0.0])
+    small = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_boxes=20))
+    assert small.stopped_by == "max_boxes" and small.boxes_examined <= 20 and small.undecided_volume > 0
+    a = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_depth=6, seed=1))
+    b = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_depth=6, seed=1))
+    assert np.array_equal(a.unsafe_low, b.unsafe_low) and np.array_equal(a.undecided_high, b.undecided_high)
+    timed = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_depth=30, time_budget=0.0))
+    assert timed.stopped_by == "time_budget"
+    assert set(a.summary()) >= {"unsafe_boxes", "unsafe_fraction", "confidence", "undecided_fraction"}
+
+
+def test_bad_properties_are_refused():
+    net = linear_net([1.0, 1.0])
+    with pytest.raises(ValueError, match="low <= high"):
+        Property([0, 1], [1, 0], [[1.0]], [0.0])
+    with pytest.raises(ValueError, match="finite"):
+        Property([0, np.nan], [1, 1], [[1.0]], [0.0])
+    with pytest.raises(ValueError, match="3 inputs"):
+        enumerate_unsafe(net, Property([0, 0, 0], [1, 1, 1], [[1.0]], [0.0]))
+    with pytest.raises(ValueError, match="constrains 2 outputs"):
+        enumerate_unsafe(net, Property([0, 0], [1, 1], [[1.0, 0.0]], [0.0]))
+    with pytest.raises(ValueError):
+        EnumerationConfig(R=1.0)
