@@ -95,13 +95,21 @@ class CBFSafetyFilter:
         self.reset()
 
     def set_areas(self, areas) -> None:
-        """Unsafe areas as rows ``(cx, cy, radius)`` (at most ``max_areas``)."""
+        """Unsafe areas as rows ``(cx, cy, radius)``, any number: each step uses the nearest
+        ``max_areas`` whose edge is within the horizon of the look-ahead point."""
         areas = np.asarray(areas, dtype=float).reshape(-1, 3)
-        if len(areas) > self.config.max_areas:
-            raise ValueError(f"{len(areas)} unsafe areas, the filter was built for at most {self.config.max_areas}")
         if not np.all(np.isfinite(areas)) or np.any(areas[:, 2] < 0):
             raise ValueError("unsafe areas must be finite with radius >= 0")
         self.areas = areas
+
+    def nearby_areas(self, point: np.ndarray) -> np.ndarray:
+        """The areas that get a barrier row for a look-ahead point at ``point``."""
+        if not len(self.areas):
+            return self.areas
+        radii = np.maximum(self.areas[:, 2], self.config.safe_distance)
+        edge = np.hypot(self.areas[:, 0] - point[0], self.areas[:, 1] - point[1]) - radii
+        near = np.flatnonzero(edge < self.config.horizon)
+        return self.areas[near[np.argsort(edge[near], kind="stable")[: self.config.max_areas]]]
 
     def reset(self) -> None:
         """Forget the deadlock side and the counters (start of an episode)."""
@@ -166,10 +174,11 @@ class CBFSafetyFilter:
         near = np.flatnonzero(ranges < cfg.horizon)
         centres = sector_points(x, y, yaw, ranges[near], cfg.bearings[near], self._offset)
         radii = np.full(len(near), cfg.safe_distance)
-        if len(self.areas):
-            centres = np.vstack([centres, self.areas[:, :2]])
-            radii = np.concatenate([radii, np.maximum(self.areas[:, 2], cfg.safe_distance)])
         point = lookahead_point(x, y, yaw, cfg.lookahead)
+        areas = self.nearby_areas(point)
+        if len(areas):
+            centres = np.vstack([centres, areas[:, :2]])
+            radii = np.concatenate([radii, np.maximum(areas[:, 2], cfg.safe_distance)])
         g = input_matrix(yaw, cfg.lookahead)
         drift = np.zeros(2)
 

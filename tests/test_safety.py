@@ -115,11 +115,24 @@ def test_one_hundred_constraints():
     filt = CBFSafetyFilter(turtlebot3_config(max_areas=85))  # 15 sectors + 85 areas
     rng = np.random.default_rng(1)
     angles = rng.uniform(0, 2 * np.pi, 85)
-    areas = np.c_[2.0 * np.cos(angles), 2.0 * np.sin(angles), np.full(85, 0.3)]
+    areas = np.c_[1.0 * np.cos(angles), 1.0 * np.sin(angles), np.full(85, 0.3)]
     safe, info = filt.certify(obs(np.full(15, 0.8)), [0.2, 0.5], areas=areas)
     assert info["constraints"] == 100 and info["status"] in SOLVED and np.all(np.isfinite(safe))
-    with pytest.raises(ValueError, match="at most 85"):
-        filt.set_areas(np.zeros((86, 3)))
+
+
+def test_the_filter_uses_the_nearest_areas_of_a_large_map():
+    filt = CBFSafetyFilter(turtlebot3_config(max_areas=3))
+    far = np.c_[np.linspace(5, 50, 200), np.zeros(200), np.full(200, 0.3)]  # beyond the horizon
+    near = np.array([[0.9, 0.0, 0.2], [0.0, 0.8, 0.3], [-0.7, 0.0, 0.3], [0.0, -1.0, 0.3]])
+    filt.set_areas(np.vstack([far, near]))
+    chosen = filt.nearby_areas(np.array([0.08, 0.0]))
+    edge = np.hypot(*(near[:, :2] - [0.08, 0.0]).T) - np.maximum(near[:, 2], 0.27)
+    np.testing.assert_array_equal(chosen, near[np.argsort(edge)[:3]])
+    _, info = filt.certify(obs(np.full(15, 3.5)), [0.2, 0.0])
+    assert info["constraints"] == 3  # no lidar return in range: the three nearest areas only
+    filt.set_areas(far)
+    _, info = filt.certify(obs(np.full(15, 3.5)), [0.2, 0.0])
+    assert info["constraints"] == 0 and np.array_equal(info["nominal"], [0.2, 0.0])
 
 
 def test_infeasible_set_uses_the_slack(tb3_filter):

@@ -1,0 +1,99 @@
+"""Safety properties around the unsafe (observation, action) pairs met in training.
+
+The paper defines one property per unsafe pair by hand: an input region around the unsafe
+state and the output that is unsafe there. Here that is automated, per pair:
+
+* **input box**: the observation ± a :class:`Neighbourhood` (each range sector, position,
+  yaw, the boat's other odometry, goal distance and bearing), ranges kept inside the lidar's
+  limits;
+* **unsafe output** ("approach"): the action moves the robot's look-ahead point towards the
+  closest return of the pair (the obstacle it hit) faster than ``approach_speed``. In the robot
+  frame the obstacle is at ``d = r [cos β, sin β] + lidar offset − [l, 0]`` from the look-ahead
+  point, which moves at ``[v, l ω]``, so the condition is the linear row
+  ``d_x v + l d_y ω > approach_speed |d|`` — one row of a :class:`~safety.enumeration.Property`.
+
+Pairs are thinned before enumeration: one per cell of ``cell`` metres and per sector of the
+closest return (the first met), at most ``max_properties``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety.enumeration import Property
+from safety.filter import FilterConfig
+
+
+@dataclass(frozen=True)
+class Neighbourhood:
+    """Half-widths of the input box around an unsafe observation."""
+
+    ranges: float = 0.1  # m, every sector
+    position: float = 0.25  # m, x and y
+    yaw: float = 0.2  # rad
+    other_odometry: float = 0.05  # z (m), roll, pitch (rad): the boat only
+    goal_distance: float = 0.25  # m
+    goal_bearing: float = 0.2  # rad
+    range_limits: tuple[float, float] = (0.12, 3.5)  # the lidar's, m
+    approach_speed: float = 0.02  # m/s towards the obstacle that counts as unsafe
+
+
+def half_widths(config: FilterConfig, hood: Neighbourhood) -> np.ndarray:
+    """The box half-width of every entry of the flat observation ``[ranges, odometry, goal]``."""
+    odometry = np.full(config.odometry_size, hood.other_odometry)
+    odometry[:2] = hood.position
+    odometry[-1] = hood.yaw
+    return np.concatenate([np.full(config.sectors, hood.ranges), odometry, [hood.goal_distance, hood.goal_bearing]])
+
+
+def approach_property(
+    observation: np.ndarray, config: FilterConfig, hood: Neighbourhood | None = None, name: str = ""
+) -> Property:
+    """The property "around this observation, never approach its closest return"."""
+    hood = hood or Neighbourhood()
+    obs = np.asarray(observation, dtype=np.float64).ravel()
+    expected = config.sectors + config.odometry_size + 2
+    if obs.shape != (expected,) or not np.all(np.isfinite(obs)):
+        raise ValueError(f"an unsafe observation must be {expected} finite values, got shape {obs.shape}")
+    widths = half_widths(config, hood)
+    low, high = obs - widths, obs + widths
+    lo_r, hi_r = hood.range_limits
+    s = config.sectors
+    low[:s], high[:s] = np.clip(low[:s], lo_r, hi_r), np.clip(high[:s], lo_r, hi_r)
+    low[-2] = max(low[-2], 0.0)  # a distance
+    sector = int(np.argmin(obs[:s]))
+    r, bearing = obs[sector], config.bearings[sector]
+    d = r * np.array([np.cos(bearing), np.sin(bearing)]) + np.asarray(config.lidar_offset) - [config.lookahead, 0.0]
+    A = np.array([[d[0], config.lookahead * d[1]]])
+    b = np.array([hood.approach_speed * float(np.linalg.norm(d))])
+    meta = {"sector": sector, "range": float(r), "x": float(obs[s]), "y": float(obs[s + 1])}
+    return Property(low, high, A, b, name=name, meta=meta)
+
+
+def representative_pairs(
+    observations: np.ndarray, config: FilterConfig, cell: float = 0.25, max_properties: int | None = None
+) -> np.ndarray:
+    """Indices of the pairs to enumerate: the first per (x cell, y cell, closest sector)."""
+    obs = np.asarray(observations, dtype=np.float64)
+    s = config.sectors
+    finite = np.flatnonzero(np.all(np.isfinite(obs), axis=1))
+    keys = np.column_stack(
+        [np.floor(obs[finite, s] / cell), np.floor(obs[finite, s + 1] / cell), np.argmin(obs[finite, :s], axis=1)]
+    )
+    _, first = np.unique(keys, axis=0, return_index=True)
+    chosen = finite[np.sort(first)]
+    return chosen if max_properties is None else chosen[:max_properties]
+
+
+def properties_from_pairs(
+    observations: np.ndarray,
+    config: FilterConfig,
+    hood: Neighbourhood | None = None,
+    cell: float = 0.25,
+    max_properties: int | None = None,
+) -> list[Property]:
+    """One approach property per representative unsafe pair (see :func:`representative_pairs`)."""
+    chosen = representative_pairs(observations, config, cell, max_properties)
+    return [approach_property(observations[i], config, hood, name=f"pair{i}") for i in chosen]
