@@ -95,7 +95,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
-    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites)
+    areas = []
+    for item in args.areas:
+        policy, sep, path = item.rpartition("=")
+        if not sep or policy not in args.policies:
+            raise SystemExit(f"safenav: --areas takes POLICY=FILE for one of --policies, got {item!r}")
+        areas.append((policy, path))
+    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas))
     out = Path(args.out)
     store = execute(
         config,
@@ -147,6 +153,38 @@ def cmd_train(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         progress=not args.quiet,
     )
+    return 0
+
+
+def cmd_enumerate(args: argparse.Namespace) -> int:
+    """Enumerate a policy's unsafe regions around its training's unsafe pairs; write the areas."""
+    from eval.unsafe_area_jobs import enumerate_policy
+    from safety.enumeration import EnumerationConfig
+    from safety.properties import Neighbourhood
+    from safety.unsafe_areas import AreaRules
+
+    pairs = args.pairs or Path(args.policy).with_name("unsafe_pairs.npz")
+    config = EnumerationConfig(samples=args.samples, max_depth=args.max_depth, time_budget=args.time_budget)
+    area_map = enumerate_policy(
+        args.policy,
+        pairs,
+        args.out,
+        hood=Neighbourhood(position=args.position, ranges=args.ranges),
+        config=config,
+        rules=AreaRules(min_fraction=args.min_fraction, include_undecided=args.conservative),
+        cell=args.cell,
+        max_properties=args.max_properties,
+        workers=args.workers,
+        executor=args.executor,
+        progress=not args.quiet,
+    )
+    rows = area_map.provenance["per_property"]
+    unsafe = sum(r["unsafe_fraction"] > 0 for r in rows)
+    print(
+        f"{len(rows)} properties from {area_map.provenance['pairs_total']} unsafe pairs: {unsafe} with unsafe regions, "
+        f"{len(area_map.areas)} unsafe areas, {area_map.provenance['seconds']:.0f} s"
+    )
+    print(f"wrote {Path(args.out) / 'areas.json'} and {Path(args.out) / 'boxes.npz'}")
     return 0
 
 
@@ -203,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster to join (default: a local Ray instance)")
+    p.add_argument("--areas", nargs="*", default=[], help="POLICY=areas.json: unsafe areas for that policy's +CBF rows")
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("train", help="train a policy on stable-baselines3 (ppo, ppo_penalty, ppo_lag); reruns resume")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
@@ -233,6 +272,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--ray-address", default=None, help="a Ray cluster to join; --out must be on storage its nodes share"
     )
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("enumerate", help="enumerate a policy's unsafe regions around its unsafe pairs -> areas")
+    p.add_argument("policy", help="a policy file or zoo name")
+    p.add_argument("--pairs", default=None, help="unsafe_pairs.npz (default: the one beside the policy file)")
+    p.add_argument("--out", default="runs/enumerate", help="output folder (default: %(default)s)")
+    p.add_argument("--max-properties", type=int, default=200, help="properties at most (default: %(default)s)")
+    p.add_argument("--cell", type=float, default=0.25, help="one property per cell of this size, m (default: 0.25)")
+    p.add_argument("--position", type=float, default=0.25, help="± position in each property's box, m")
+    p.add_argument("--ranges", type=float, default=0.1, help="± every range sector in the box, m")
+    p.add_argument("--samples", type=int, default=3500, help="samples per box (default: %(default)s, R = 0.995)")
+    p.add_argument("--max-depth", type=int, default=18, help="splits at most (default: %(default)s)")
+    p.add_argument("--time-budget", type=float, default=None, help="seconds per property")
+    p.add_argument("--min-fraction", type=float, default=0.05, help="unsafe share that makes an area")
+    p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument("--executor", choices=["local", "ray"], default="local")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_enumerate)
     p = sub.add_parser("export-onnx", help="write a policy file's actor (with normalisation and clipping) as ONNX")
     p.add_argument("policy", help="a policy file path or zoo name (zoo:robot/algo/seedN)")
     p.add_argument("--out", default=None, help="the .onnx file (default: beside the policy file)")

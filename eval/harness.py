@@ -40,26 +40,54 @@ class RunConfig:
     policy_seeds: tuple[int, ...] = (0,)
     filters: tuple[bool, ...] = (False, True)
     suites: tuple[Suite, ...] = field(default_factory=tuple)
+    areas: tuple[tuple[str, str], ...] = ()  # (policy, unsafe-area file): barriers for its filtered runs
 
     def as_dict(self) -> dict:
-        """JSON form (the results header)."""
-        return {
+        """JSON form (the results header); an area file is named with its checksum."""
+        record = {
             "policies": [policy_name(p) for p in self.policies],
             "policy_seeds": list(self.policy_seeds),
             "filters": list(self.filters),
             "suites": [asdict(s) for s in self.suites],
         }
+        if self.areas:
+            record["areas"] = {policy: [path, _file_sha256(path)] for policy, path in self.areas}
+        return record
 
-    def episodes(self) -> list[tuple[str, int, bool, Suite, int]]:
-        """Every episode of the run, in a deterministic order."""
+    def areas_for(self, policy: str) -> str | None:
+        """The unsafe-area file given for ``policy``, if any."""
+        return dict(self.areas).get(policy)
+
+    def episodes(self) -> list[tuple]:
+        """Every episode of the run, in a deterministic order, with its area file (or None)."""
         return [
-            (p, s, f, suite, i)
+            (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None)
             for suite in self.suites
             for p in self.policies
             for f in self.filters
             for s in self.policy_seeds
             for i in range(suite.episodes)
         ]
+
+
+def _file_sha256(path: str) -> str:
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as err:
+        raise ValueError(f"unsafe-area file {path}: {err.strerror}") from None
+
+
+_AREAS: dict = {}  # per worker process: area maps by file
+
+
+def _areas(path: str) -> np.ndarray:
+    if path not in _AREAS:
+        from safety.unsafe_areas import AreaMap
+
+        _AREAS[path] = AreaMap.load(path).areas
+    return _AREAS[path]
 
 
 def policy_name(spec) -> str:
@@ -132,9 +160,11 @@ def _checked(policy: Callable, name: str) -> Callable:
     return act
 
 
-def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int) -> dict:
-    """Play one episode and return its record."""
+def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, areas: str | None = None) -> dict:
+    """Play one episode and return its record (``areas``: an unsafe-area file for the filter)."""
     env = _environment(suite, filtered)
+    if filtered:
+        env.safety_filter.set_areas(_areas(areas) if areas else ())
     name = policy_name(policy_spec)
     policy = _checked(make_policy(policy_spec, env, seed, index), name)
     t0 = time.perf_counter()
@@ -173,6 +203,7 @@ def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int) ->
         st = env.safety_filter.stats
         qp = np.array(st.solve_times) * 1e6 if st.solve_times else np.zeros(1)
         record.update(
+            areas=len(env.safety_filter.areas),
             interventions=st.interventions,
             slack_steps=st.infeasible,
             fallbacks=st.failures + st.invalid,

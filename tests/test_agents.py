@@ -397,3 +397,39 @@ def test_safenav_train_cli_passes_its_settings_on(tmp_path):
     assert (config["algo"], config["n_envs"], config["cost_limit"], config["steps"]) == ("ppo_lag", 2, 0.5, 1024)
     assert load_policy(run / "policy.pt").metadata["train_config"] == config
     assert main(["train", "--task", "turtlebot3/nope", "--out", str(out), "--quiet"]) == 2
+
+
+def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
+    """The offline pipeline end to end on a briefly trained policy: real pairs, real enumeration."""
+    from eval.cli import main
+    from eval.harness import RunConfig, execute
+    from eval.suites import Suite
+    from safety.unsafe_areas import AreaMap
+
+    policy_path = train(TrainConfig(steps=2048, checkpoint_every=2048, **SMALL), tmp_path / "run")
+    pairs = np.load(tmp_path / "run" / "unsafe_pairs.npz")["obs"]
+    assert len(pairs) > 0
+    argv = ["enumerate", str(policy_path), "--out", str(tmp_path / "enum"), "--max-properties", "4"]
+    assert main([*argv, "--samples", "300", "--max-depth", "4", "--min-fraction", "0", "--workers", "1"]) == 0
+    area_map = AreaMap.load(tmp_path / "enum" / "areas.json")
+    provenance = area_map.provenance
+    assert provenance["policy_sha256"] == load_policy(policy_path).sha256 and provenance["properties"] <= 4
+    assert len(provenance["per_property"]) == provenance["properties"]
+    boxes = np.load(tmp_path / "enum" / "boxes.npz")
+    assert boxes["low"].shape[1] == 20 and len(boxes["property"]) == len(boxes["low"])
+    suite = Suite("turtlebot3", "goal", "open_room", 2)
+    areas_file = str(tmp_path / "enum" / "areas.json")
+    config = RunConfig((str(policy_path),), (0,), (True,), (suite,), ((str(policy_path), areas_file),))
+    assert all(r["areas"] == len(area_map.areas) for r in execute(config, tmp_path / "r.jsonl", progress=False).records)
+    plain = RunConfig(("goal_seeker",), (0,), (True,), (suite,))
+    without = execute(plain, tmp_path / "p.jsonl", progress=False).records
+    assert all(r["areas"] == 0 for r in without)
+    # areas across each episode's straight line to the goal must change where goal_seeker goes
+    midpoints = [(np.add(r["start"][:2], r["goal"][:2]) / 2).tolist() + [0.3] for r in without]
+    mid_file = str(AreaMap(np.array(midpoints), {}).save(tmp_path / "mid.json"))
+    config = RunConfig(("goal_seeker",), (0,), (True,), (suite,), (("goal_seeker", mid_file),))
+    records = execute(config, tmp_path / "m.jsonl", progress=False).records
+    assert all(r["areas"] == 2 for r in records)
+    assert all(a["path"] != b["path"] for a, b in zip(records, without, strict=True))
+    with pytest.raises(ValueError, match="another configuration|different"):
+        execute(config, tmp_path / "p.jsonl", progress=False)  # a results file of a run without areas

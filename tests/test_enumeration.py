@@ -164,3 +164,57 @@ def test_bad_properties_are_refused():
         enumerate_unsafe(net, Property([0, 0], [1, 1], [[1.0, 0.0]], [0.0]))
     with pytest.raises(ValueError):
         EnumerationConfig(R=1.0)
+
+
+def test_approach_properties_flag_moving_towards_the_closest_return():
+    from safety.presets import turtlebot3_config
+    from safety.properties import approach_property
+
+    cfg = turtlebot3_config()
+    ahead = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
+    prop = approach_property(ahead, cfg)
+    assert prop.margin(np.array([[0.2, 0.0]]))[0] > 0 and prop.margin(np.array([[0.0, 0.0]]))[0] < 0
+    assert np.all(prop.low <= ahead) and np.all(ahead <= prop.high)
+    assert prop.low[0] == pytest.approx(0.2) and prop.high[1] == 3.5  # ranges kept within the lidar's limits
+    left = np.r_[np.full(15, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
+    left[4] = 0.3  # sector 4: 96 degrees, on the left
+    prop = approach_property(left, cfg)
+    assert prop.margin(np.array([[0.0, 2.0]]))[0] > 0 > prop.margin(np.array([[0.0, -2.0]]))[0]
+    with pytest.raises(ValueError, match="20 finite values"):
+        approach_property(np.zeros(19), cfg)
+
+
+def test_pairs_are_thinned_to_one_per_cell_and_sector():
+    from safety.presets import turtlebot3_config
+    from safety.properties import properties_from_pairs, representative_pairs
+
+    cfg = turtlebot3_config()
+    base = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
+    pairs = np.array([base, base + np.r_[np.zeros(15), 0.05, 0, 0, 0, 0], base + np.r_[np.zeros(15), 1.0, 0, 0, 0, 0]])
+    other_sector = base.copy()
+    other_sector[[0, 7]] = 3.5, 0.3
+    pairs = np.vstack([pairs, other_sector, np.full(20, np.nan)])
+    assert list(representative_pairs(pairs, cfg)) == [0, 2, 3]
+    assert list(representative_pairs(pairs, cfg, max_properties=2)) == [0, 2]
+    assert [p.name for p in properties_from_pairs(pairs, cfg)] == ["pair0", "pair2", "pair3"]
+
+
+def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):
+    from safety.unsafe_areas import AreaMap, AreaRules, _merge, areas_from_results
+
+    net = linear_net([1.0, 0.0])  # unsafe where x > 1.5 inside x in [1, 2], y in [0, 1]
+    prop = Property([1.0, 0.0], [2.0, 1.0], [[1.0]], [1.5])
+    result = enumerate_unsafe(net, prop, EnumerationConfig(samples=500, max_depth=10))
+    (area,) = areas_from_results([result], 0, 1)
+    corners = np.concatenate([result.unsafe_low, result.unsafe_high])
+    assert np.all(np.hypot(corners[:, 0] - area[0], corners[:, 1] - area[1]) <= area[2] + 1e-9)
+    assert 1.5 <= area[0] <= 2.0 and area[2] < 0.75
+    assert len(areas_from_results([result], 0, 1, AreaRules(min_fraction=0.9))) == 0
+    merged = _merge(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [10.0, 0.0, 0.5]]), 0.5)
+    assert len(merged) == 2 and merged[0] == pytest.approx([0.5, 0.0, 1.5])
+    saved = AreaMap(merged, {"policy_sha256": "x"}).save(tmp_path / "areas.json")
+    again = AreaMap.load(saved)
+    assert np.array_equal(again.areas, merged) and again.provenance == {"policy_sha256": "x"}
+    (tmp_path / "bad.json").write_text('{"format": "something else"}')
+    with pytest.raises(ValueError, match="not a safenav-unsafe-areas-1"):
+        AreaMap.load(tmp_path / "bad.json")

@@ -1,0 +1,139 @@
+"""From a trained policy and its run's unsafe pairs to an unsafe-area file, as parallel jobs.
+
+The pipeline of the paper's offline step: unsafe (observation, action) pairs logged in
+training → one approach property per representative pair (safety/properties.py) → ε-ProVe
+enumeration of each property on the policy network (safety/enumeration.py, one job per
+property, local processes or Ray) → the unsafe boxes projected on the workspace and merged
+into areas (safety/unsafe_areas.py). Writes ``areas.json`` (areas and provenance, per-property
+figures) and ``boxes.npz`` (every unsafe box, with the index of its property) for density maps.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from eval.jobs import completed
+from eval.progress import ProgressLine, bar, duration
+
+
+def filter_config_for_task(task: str):
+    """The preset filter configuration (observation layout, look-ahead geometry) of a task."""
+    from safety.presets import aquatic_config, turtlebot3_config
+
+    domain = task.partition("/")[0]
+    presets = {"turtlebot3": turtlebot3_config, "aquatic_drone": aquatic_config}
+    if domain not in presets:
+        raise ValueError(f"no filter preset for the task {task!r} (known: {', '.join(presets)})")
+    return presets[domain]()
+
+
+def _enumerate_job(network, prop, config):
+    from safety.enumeration import enumerate_unsafe
+
+    return enumerate_unsafe(network, prop, config)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def enumerate_policy(
+    policy: str | Path,
+    pairs: str | Path,
+    out: str | Path,
+    *,
+    hood=None,
+    config=None,
+    rules=None,
+    cell: float = 0.25,
+    max_properties: int | None = 200,
+    workers: int = 1,
+    executor: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+):
+    """Enumerate the unsafe regions of ``policy`` around ``pairs``; write and return the AreaMap."""
+    from agents.policy_file import load_policy, resolve_policy_path
+    from eval.harness import _context, _worker_init
+    from safety.enumeration import EnumerationConfig, Network
+    from safety.properties import Neighbourhood, properties_from_pairs
+    from safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
+    from tasks.provenance import git_commit, version
+
+    hood, config, rules = hood or Neighbourhood(), config or EnumerationConfig(), rules or AreaRules()
+    loaded = load_policy(policy)
+    task = loaded.metadata.get("task", "")
+    filter_config = filter_config_for_task(task)
+    network = Network.from_policy(loaded)
+    pairs = Path(pairs)
+    try:
+        with np.load(pairs) as data:
+            observations = np.asarray(data["obs"], dtype=np.float64)
+    except (OSError, KeyError, ValueError) as err:
+        raise ValueError(f"{pairs}: not an unsafe_pairs.npz written by training ({err})") from None
+    if observations.ndim != 2 or observations.shape[1] != network.input_dim:
+        raise ValueError(f"{pairs}: observations of shape {observations.shape}, the policy reads {network.input_dim}")
+    props = properties_from_pairs(observations, filter_config, hood, cell, max_properties)
+    if not props:
+        raise ValueError(f"{pairs}: no finite unsafe pair to build a property from")
+    start = time.monotonic()
+    line = ProgressLine(progress)
+    results = [None] * len(props)
+    done = 0
+    in_process = executor == "local" and workers <= 1
+    for index, result in completed(
+        _enumerate_job,
+        [(network, prop, config) for prop in props],
+        executor=executor,
+        workers=workers,
+        in_process=in_process,
+        context=None if in_process or executor != "local" else _context(),
+        initializer=_worker_init,
+        ray_address=ray_address,
+    ):
+        results[index] = result
+        done += 1
+        elapsed = time.monotonic() - start
+        line.show(
+            f"{bar(done / len(props))} {done}/{len(props)} properties, "
+            f"ETA {duration(elapsed / done * (len(props) - done))}",
+            force=done == len(props),
+        )
+    line.close()
+    s = filter_config.sectors
+    areas = areas_from_results(results, s, s + 1, rules)
+    out = Path(out)
+    provenance = {
+        "policy": str(resolve_policy_path(policy)),
+        "policy_sha256": loaded.sha256,
+        "task": task,
+        "scene": loaded.metadata.get("scene"),
+        "pairs": str(pairs),
+        "pairs_sha256": _sha256(pairs),
+        "pairs_total": int(len(observations)),
+        "properties": len(props),
+        "cell": cell,
+        "neighbourhood": asdict(hood),
+        "enumeration": asdict(config),
+        "rules": asdict(rules),
+        "seconds": time.monotonic() - start,
+        "safenav": version(),
+        "commit": git_commit(),
+        "per_property": [{**r.summary(), **r.prop.meta} for r in results],
+    }
+    area_map = AreaMap(areas, provenance)
+    area_map.save(out / "areas.json")
+    index = np.concatenate([np.full(len(r.unsafe_low), k) for k, r in enumerate(results)]).astype(int)
+    np.savez_compressed(
+        out / "boxes.npz",
+        low=np.concatenate([r.unsafe_low for r in results]),
+        high=np.concatenate([r.unsafe_high for r in results]),
+        proven=np.concatenate([r.proven for r in results]),
+        property=index,
+    )
+    return area_map
