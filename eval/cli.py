@@ -282,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ranges", type=float, default=0.1, help="± every range sector in the box, m")
     p.add_argument("--samples", type=int, default=3500, help="samples per box (default: %(default)s, R = 0.995)")
     p.add_argument("--max-depth", type=int, default=18, help="splits at most (default: %(default)s)")
-    p.add_argument("--time-budget", type=float, default=None, help="seconds per property")
+    p.add_argument("--time-budget", type=float, default=30.0, help="seconds per property (default: %(default)s)")
     p.add_argument("--min-fraction", type=float, default=0.05, help="unsafe share that makes an area")
     p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")

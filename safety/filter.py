@@ -222,6 +222,7 @@ class CBFSafetyFilter:
         if sol.ok and sol.slack > 1e-7:
             self.stats.infeasible += 1
         info.update(
+            action=safe.copy(),
             status=sol.status,
             intervened=intervened,
             slack=float(sol.slack) if sol.ok else float("nan"),

@@ -1,0 +1,105 @@
+"""Enumeration speed: milliseconds per box, one box at a time (ε-ProVe) vs batched, screened, IBP.
+
+The workload is real: a TurtleBot3 PPO policy trained here for ``--train-steps`` (seed 0, the
+TrainConfig defaults on open_room), and approach properties built from the unsafe pairs of
+that training (safety/properties.py). Every variant enumerates the same ``--properties``
+properties with the same box budget per property (``--boxes``), in one process with one torch
+thread; the figure is wall time over boxes examined. Also timed: interval bounds of 10,000
+boxes, and the whole ``enumerate_policy`` pipeline on 2 workers with the default settings.
+
+    python -m benchmarks.enumeration_bench [--properties 10] [--boxes 1000]
+
+Writes benchmarks/results/enumeration.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+VARIANTS = {
+    # name: EnumerationConfig overrides
+    "one_box_at_a_time": {"screen": 0, "chunk": 3500, "interval_bounds": False},
+    "batched": {"screen": 0, "interval_bounds": False},
+    "batched_screened": {"interval_bounds": False},
+    "batched_screened_ibp": {},
+}
+
+
+def main() -> None:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    from agents.policy_file import load_policy
+    from agents.train import TrainConfig, train
+    from benchmarks.common import write_results
+    from eval.unsafe_area_jobs import enumerate_policy, filter_config_for_task
+    from safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
+    from safety.properties import properties_from_pairs
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--properties", type=int, default=10)
+    parser.add_argument("--boxes", type=int, default=1000, help="box budget per property and variant")
+    parser.add_argument("--train-steps", type=int, default=60_000)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    figures: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        policy_path = train(TrainConfig(scene="open_room", steps=args.train_steps), Path(tmp) / "run")
+        figures["train_seconds"] = time.perf_counter() - t0
+        policy = load_policy(policy_path)
+        network = Network.from_policy(policy)
+        pairs = np.load(Path(tmp) / "run" / "unsafe_pairs.npz")["obs"]
+        props = properties_from_pairs(pairs, filter_config_for_task(policy.metadata["task"]), max_properties=None)
+        # the properties that need splitting: those a single box does not settle
+        probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
+        hard = [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][: args.properties]
+        figures.update(unsafe_pairs=len(pairs), properties_total=len(props), properties_timed=len(hard))
+        for name, overrides in VARIANTS.items():
+            config = EnumerationConfig(max_boxes=args.boxes, **overrides)
+            t0 = time.perf_counter()
+            boxes = sum(enumerate_unsafe(network, p, config).boxes_examined for p in hard)
+            seconds = time.perf_counter() - t0
+            figures[f"{name}_ms_per_box"] = 1e3 * seconds / max(boxes, 1)
+            figures[f"{name}_boxes"] = boxes
+            print(f"{name:24s} {boxes:7d} boxes  {figures[f'{name}_ms_per_box']:7.3f} ms/box", flush=True)
+        figures["speedup_batched_screened_ibp_over_one_at_a_time"] = (
+            figures["one_box_at_a_time_ms_per_box"] / figures["batched_screened_ibp_ms_per_box"]
+        )
+        rng = np.random.default_rng(0)
+        centre = pairs[rng.integers(len(pairs), size=10_000)]
+        width = rng.uniform(0, 0.2, size=centre.shape)
+        t0 = time.perf_counter()
+        network.bounds(centre - width, centre + width)
+        figures["ibp_ms_per_10k_boxes"] = 1e3 * (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        area_map = enumerate_policy(
+            policy_path,
+            Path(tmp) / "run" / "unsafe_pairs.npz",
+            Path(tmp) / "enum",
+            config=EnumerationConfig(time_budget=30.0),  # safenav enumerate's default
+            workers=2,
+            progress=False,
+        )
+        figures["pipeline_seconds_2workers"] = time.perf_counter() - t0
+        rows = area_map.provenance["per_property"]
+        figures.update(
+            pipeline_properties=len(rows),
+            pipeline_properties_with_unsafe_regions=sum(r["unsafe_fraction"] > 0 for r in rows),
+            pipeline_properties_stopped_by_budget=sum(r["stopped_by"] != "done" for r in rows),
+            pipeline_areas=len(area_map.areas),
+        )
+    for key in ("speedup_batched_screened_ibp_over_one_at_a_time", "ibp_ms_per_10k_boxes", "pipeline_seconds_2workers"):
+        print(f"{key:50s} {figures[key]:.2f}")
+    print(f"wrote {write_results('enumeration', figures)}")
+
+
+if __name__ == "__main__":
+    main()
