@@ -184,7 +184,7 @@ class EnumerationConfig:
     screen: int = 500  # samples that first decide if a box can still be accepted (0: all, as ε-ProVe)
     max_boxes: int = 200_000  # boxes examined in all, a budget
     time_budget: float | None = None  # seconds
-    chunk: int = 1 << 18  # samples per forward pass
+    chunk: int = 1 << 13  # samples per forward pass (small passes stay in cache: faster here than big ones)
     seed: int = 0
 
     def __post_init__(self):
@@ -263,9 +263,9 @@ def _split(lows, highs, points, unsafe, prop_width):
     width = highs - lows
     safe_width = np.where(width > 0, width, 1.0)
     u = (points - lows[:, None, :]) / safe_width[:, None, :]
-    big = np.where(unsafe[:, :, None], u, np.nan)
-    with np.errstate(all="ignore"):
-        umin, umax = np.nanmin(big, axis=1), np.nanmax(big, axis=1)
+    mask = unsafe[:, :, None]
+    umin = np.where(mask, u, np.inf).min(axis=1)  # boxes that get here have an unsafe sample
+    umax = np.where(mask, u, -np.inf).max(axis=1)
     free = width > 0
     gap_hi = np.where(free, 1.0 - umax, -1.0)  # empty room above the unsafe samples
     gap_lo = np.where(free, umin, -1.0)
@@ -277,9 +277,10 @@ def _split(lows, highs, points, unsafe, prop_width):
     # otherwise: the widest side (relative to the property's box) at the unsafe samples' median
     rel = np.where(free, width / np.where(prop_width > 0, prop_width, 1.0), -1.0)
     dim_wide = np.argmax(rel, axis=1)
-    with np.errstate(all="ignore"):
-        median = np.nanmedian(big[rows, :, dim_wide], axis=1)
-    median = np.clip(np.nan_to_num(median, nan=0.5), 0.05, 0.95)  # never a sliver
+    along = np.sort(np.where(unsafe, u[rows, :, dim_wide], np.inf), axis=1)
+    count = unsafe.sum(axis=1)
+    median = (along[rows, (count - 1) // 2] + along[rows, count // 2]) / 2
+    median = np.clip(median, 0.05, 0.95)  # never a sliver
     dim = np.where(use_gap, dim_gap, dim_wide)
     cut = np.where(use_gap, cut_u, median)
     at = lows[rows, dim] + cut * width[rows, dim]
@@ -311,7 +312,8 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
     per_pass = max(1, config.chunk // m)  # boxes whose samples go through one forward pass
 
     def unsafe_at(lo, hi, count):
-        points = lo[:, None, :] + (hi - lo)[:, None, :] * rng.random((len(lo), count, d))
+        lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
+        points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
         flat = points.reshape(-1, d)
         margins = np.concatenate(
             [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
