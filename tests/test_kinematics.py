@@ -70,3 +70,16 @@ def test_arc_has_the_commanded_radius(tb3_env, probe_scene):
     cx, cy, c = np.linalg.lstsq(a, (pts**2).sum(axis=1), rcond=None)[0]
     radius = math.sqrt(c + cx**2 + cy**2)
     assert radius == pytest.approx(v / omega, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "pattern",
+    [[[0, 1.5], [0, -1.5]], [[0, 2.84], [0, -2.84]], [[0, 1.5], [0, 1.5], [0, -1.5]], [[0, 0.7], [0, -0.7]]],
+)
+def test_alternating_turns_in_place_do_not_move_the_robot(tb3_env, pattern):
+    """Turning in place, however jerky, must not translate a differential drive (no 'walking')."""
+    env = tb3_env("open_room")
+    start = np.array(env.reset().observation["odometry"][:2])
+    for t in range(40):
+        ts = env.step(pattern[t % len(pattern)])
+    assert np.linalg.norm(np.array(ts.observation["odometry"][:2]) - start) < 0.06

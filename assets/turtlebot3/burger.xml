@@ -29,12 +29,14 @@
         </default>
       </default>
       <default class="wheel_motor">
-        <!-- Dynamixel XL430-W250 in velocity mode: 61 rpm max = 6.67 rad/s, 1.4 N m stall
-             torque. A stiff velocity servo (kv 1 N m s/rad) on a command that first passes a
-             50 ms first-order lag: the lag stands in for the OpenCR firmware's acceleration
-             profile, without which a step to full speed makes the 1 kg robot hop and skid. -->
+        <!-- Dynamixel XL430-W250 in velocity mode: 61 rpm max = 6.67 rad/s. A stiff velocity
+             servo (kv 1 N m s/rad) on a command that first passes a 50 ms first-order lag, its
+             torque capped at 0.12 N m, 80 % of the traction limit mu m g r / 2 (1.0 x 1 kg x
+             9.81 x 0.033 / 2 = 0.16 N m). Lag and cap stand in for the OpenCR firmware's acceleration profile:
+             with a raw step the 1 kg robot hops, and with the motor's 1.4 N m stall torque the
+             wheels slipped on every command reversal and the model "walked" (README). -->
         <general dyntype="filterexact" dynprm="0.05" gaintype="fixed" gainprm="1.0"
-                 biastype="affine" biasprm="0 0 -1.0" ctrlrange="-6.67 6.67" forcerange="-1.4 1.4"/>
+                 biastype="affine" biasprm="0 0 -1.0" ctrlrange="-6.67 6.67" forcerange="-0.12 0.12"/>
       </default>
     </default>
   </default>
