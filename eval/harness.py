@@ -71,10 +71,10 @@ class RunConfig:
 
 
 def _file_sha256(path: str) -> str:
-    import hashlib
+    from tasks.provenance import file_sha256
 
     try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        return file_sha256(path)
     except OSError as err:
         raise ValueError(f"unsafe-area file {path}: {err.strerror}") from None
 

@@ -10,7 +10,6 @@ figures) and ``boxes.npz`` (every unsafe box, with the index of its property) fo
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -38,10 +37,6 @@ def _enumerate_job(network, prop, config):
     return enumerate_unsafe(network, prop, config)
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def enumerate_policy(
     policy: str | Path,
     pairs: str | Path,
@@ -63,7 +58,7 @@ def enumerate_policy(
     from safety.enumeration import EnumerationConfig, Network
     from safety.properties import Neighbourhood, properties_from_pairs
     from safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
-    from tasks.provenance import git_commit, version
+    from tasks.provenance import file_sha256, git_commit, version
 
     hood, config, rules = hood or Neighbourhood(), config or EnumerationConfig(), rules or AreaRules()
     loaded = load_policy(policy)
@@ -114,7 +109,7 @@ def enumerate_policy(
         "task": task,
         "scene": loaded.metadata.get("scene"),
         "pairs": str(pairs),
-        "pairs_sha256": _sha256(pairs),
+        "pairs_sha256": file_sha256(pairs),
         "pairs_total": int(len(observations)),
         "properties": len(props),
         "cell": cell,

@@ -57,7 +57,9 @@ class Network:
     high: np.ndarray | None = None
 
     @classmethod
-    def from_sequential(cls, mlp: nn.Sequential, mean=None, scale=None, clip_obs=math.inf, low=None, high=None):
+    def from_sequential(
+        cls, mlp: nn.Sequential, mean=None, scale=None, clip_obs=math.inf, low=None, high=None
+    ) -> Network:
         """Read an ``nn.Sequential`` of Linear and Tanh/ReLU/Identity layers."""
         weights, biases, acts = [], [], []
         for layer in mlp:

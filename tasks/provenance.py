@@ -23,3 +23,10 @@ def version() -> str:
         return metadata.version("safenav")
     except metadata.PackageNotFoundError:
         return "unknown"
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes: names an input file (areas, unsafe pairs) in a results header."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
