@@ -5,7 +5,8 @@ TrainConfig defaults on open_room), and approach properties built from the unsaf
 that training (safety/properties.py). Every variant enumerates the same ``--properties``
 properties with the same box budget per property (``--boxes``), in one process with one torch
 thread; the figure is wall time over boxes examined. Also timed: interval bounds of 10,000
-boxes, and the whole ``enumerate_policy`` pipeline on 2 workers with the default settings.
+boxes, and the whole ``enumerate_policy`` pipeline on 2 workers (at most 100 properties, 10 s
+each: ``safenav enumerate --max-properties 100 --time-budget 10``).
 
     python -m benchmarks.enumeration_bench [--properties 10] [--boxes 1000]
 
@@ -84,7 +85,8 @@ def main() -> None:
             policy_path,
             Path(tmp) / "run" / "unsafe_pairs.npz",
             Path(tmp) / "enum",
-            config=EnumerationConfig(time_budget=30.0),  # safenav enumerate's default
+            config=EnumerationConfig(time_budget=10.0),
+            max_properties=100,
             workers=2,
             progress=False,
         )
