@@ -411,6 +411,7 @@ def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
     assert len(pairs) > 0
     argv = ["enumerate", str(policy_path), "--out", str(tmp_path / "enum"), "--max-properties", "4"]
     assert main([*argv, "--samples", "300", "--max-depth", "4", "--min-fraction", "0", "--workers", "1"]) == 0
+    assert main([*argv, "--pairs", str(tmp_path / "missing.npz"), "--quiet"]) == 2  # a clear error, no output
     area_map = AreaMap.load(tmp_path / "enum" / "areas.json")
     provenance = area_map.provenance
     assert provenance["policy_sha256"] == load_policy(policy_path).sha256 and provenance["properties"] <= 4
