@@ -171,7 +171,9 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         args.out,
         hood=Neighbourhood(position=args.position, ranges=args.ranges),
         config=config,
-        rules=AreaRules(min_fraction=args.min_fraction, include_undecided=args.conservative),
+        rules=AreaRules(
+            min_fraction=args.min_fraction, include_undecided=args.conservative, merge_overlap=args.merge_overlap
+        ),
         cell=args.cell,
         max_properties=args.max_properties,
         workers=args.workers,
@@ -206,6 +208,7 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
     from agents.train import TrainConfig
+    from safety.unsafe_areas import AreaRules
 
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -285,6 +288,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=30.0, help="seconds per property (default: %(default)s)")
     p.add_argument("--min-fraction", type=float, default=0.05, help="unsafe share that makes an area")
     p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
+    p.add_argument(
+        "--merge-overlap",
+        type=float,
+        default=AreaRules().merge_overlap,
+        help="merge two areas overlapping by more than this share of the smaller radius (2: only nested ones)",
+    )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

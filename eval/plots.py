@@ -130,3 +130,33 @@ def plot_trajectories(
             ax.plot(pos[hits, 0], pos[hits, 1], "x", color="red", ms=4)
     _frame(ax, scene, title or f"{scene.name}: {len(trajectories)} episode(s), red x = collision step")
     return _save(fig, path)
+
+
+def plot_unsafe_areas(
+    scene: Scene,
+    box_low: np.ndarray,
+    box_high: np.ndarray,
+    areas: np.ndarray,
+    pairs_xy: np.ndarray,
+    path: Path | str,
+    title: str,
+    x_index: int,
+    y_index: int,
+) -> Path:
+    """Enumeration results on the map: unsafe pairs (dots), unsafe boxes' positions (red, denser
+    where they pile up), and the areas the filter gets (circles)."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_footprints(ax, scene.footprints)
+    if len(pairs_xy):
+        step = max(1, len(pairs_xy) // 3000)
+        ax.plot(pairs_xy[::step, 0], pairs_xy[::step, 1], ".", color="0.55", ms=1.5, label="unsafe pairs (training)")
+    alpha = float(np.clip(3.0 / max(len(box_low), 1), 0.02, 0.3))
+    for lo, hi in zip(box_low, box_high, strict=True):
+        x0, y0, x1, y1 = lo[x_index], lo[y_index], hi[x_index], hi[y_index]
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:red", alpha=alpha, lw=0))
+    for cx, cy, r in np.asarray(areas).reshape(-1, 3):
+        ax.add_patch(Circle((cx, cy), r, fill=False, ec="darkred", lw=1.5))
+    if len(pairs_xy):
+        ax.legend(loc="upper right", fontsize=7)
+    _frame(ax, scene, title)
+    return _save(fig, path)

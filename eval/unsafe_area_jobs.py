@@ -5,7 +5,8 @@ training → one approach property per representative pair (safety/properties.py
 enumeration of each property on the policy network (safety/enumeration.py, one job per
 property, local processes or Ray) → the unsafe boxes projected on the workspace and merged
 into areas (safety/unsafe_areas.py). Writes ``areas.json`` (areas and provenance, per-property
-figures) and ``boxes.npz`` (every unsafe box, with the index of its property) for density maps.
+figures), ``boxes.npz`` (every unsafe box, with the index of its property) and ``areas.png`` (the
+unsafe pairs, the boxes' positions and the areas over the map of the policy's training scene).
 """
 
 from __future__ import annotations
@@ -124,11 +125,22 @@ def enumerate_policy(
     area_map = AreaMap(areas, provenance)
     area_map.save(out / "areas.json")
     index = np.concatenate([np.full(len(r.unsafe_low), k) for k, r in enumerate(results)]).astype(int)
-    np.savez_compressed(
-        out / "boxes.npz",
-        low=np.concatenate([r.unsafe_low for r in results]),
-        high=np.concatenate([r.unsafe_high for r in results]),
-        proven=np.concatenate([r.proven for r in results]),
-        property=index,
-    )
+    low = np.concatenate([r.unsafe_low for r in results])
+    high = np.concatenate([r.unsafe_high for r in results])
+    np.savez_compressed(out / "boxes.npz", low=low, high=high, proven=np.concatenate([r.proven for r in results]),
+                        property=index)  # fmt: skip
+    _plot(task, loaded.metadata.get("scene"), low, high, areas, observations[:, [s, s + 1]], out / "areas.png")
     return area_map
+
+
+def _plot(task: str, scene_name: str | None, low, high, areas, pairs_xy, path: Path) -> None:
+    """``areas.png``: the results over the map of the scene the policy was trained on."""
+    import tasks
+    from eval.plots import plot_unsafe_areas
+
+    domain, _, name = task.partition("/")
+    env = tasks.load(domain, name, task_kwargs={"scene": scene_name} if scene_name else None)
+    scene = env.task.scene
+    title = f"{task} on {scene.name}: {len(low)} unsafe boxes, {len(areas)} areas"
+    s = filter_config_for_task(task).sectors
+    plot_unsafe_areas(scene, low, high, areas, pairs_xy, path, title, s, s + 1)

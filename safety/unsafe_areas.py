@@ -5,8 +5,12 @@ rectangle becomes one area ``(cx, cy, radius)``: its centre (the paper's ``p_are
 half-diagonal, so the circle covers every unsafe position found. Properties whose unsafe share
 of the input box is below ``min_fraction`` give no area (the policy is not reliably unsafe
 there). Areas whose circles overlap by more than ``merge_overlap`` of the smaller radius are
-merged into the smallest circle covering both. ``include_undecided`` (conservative) counts
-undecided boxes whose sampled unsafe fraction is at least ``undecided_threshold`` too.
+merged into the smallest circle covering both; the default (2) merges only a circle lying inside
+another, because a covering circle over-approximates both, and the filter takes as many areas
+as there are anyway (the nearest get barrier rows): on the PPO open_room suite, merging at 0.5
+left 5 areas and 80 % success, not merging 12 areas and 85 % (both without collisions).
+``include_undecided`` (conservative) counts undecided boxes whose sampled unsafe fraction is at
+least ``undecided_threshold`` too.
 
 An :class:`AreaMap` is saved as JSON with the provenance of the enumeration (policy checksum,
 configuration, per-property figures), and read back by the filter, which uses the
@@ -105,7 +109,7 @@ class AreaRules:
     min_fraction: float = 0.05
     include_undecided: bool = False
     undecided_threshold: float = 0.5
-    merge_overlap: float = 0.5
+    merge_overlap: float = 2.0  # 2: only nested circles; smaller values merge overlapping ones
 
 
 def areas_from_results(

@@ -416,6 +416,7 @@ def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
     provenance = area_map.provenance
     assert provenance["policy_sha256"] == load_policy(policy_path).sha256 and provenance["properties"] <= 4
     assert len(provenance["per_property"]) == provenance["properties"]
+    assert (tmp_path / "enum" / "areas.png").stat().st_size > 0
     boxes = np.load(tmp_path / "enum" / "boxes.npz")
     assert boxes["low"].shape[1] == 20 and len(boxes["property"]) == len(boxes["low"])
     suite = Suite("turtlebot3", "goal", "open_room", 2)
