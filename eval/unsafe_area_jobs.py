@@ -47,7 +47,7 @@ def enumerate_policy(
     config=None,
     rules=None,
     cell: float = 0.25,
-    max_properties: int | None = 200,
+    max_properties: int | None = 100,
     workers: int = 1,
     executor: str = "local",
     ray_address: str | None = None,
