@@ -313,14 +313,28 @@ def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
         "MlpPolicy", DummyVecEnv([lambda: Counting(1.0)]), n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu"
     )
     logger = UnsafePairLogger(tmp_path / "pairs.npz", capacity=50)
-    model.learn(128, callback=logger)
+    model.learn(256, callback=logger)
     data = np.load(tmp_path / "pairs.npz")
     assert len(data["obs"]) == 50 and data["actions"].shape == (50, 2)
     keys = {np.round(np.concatenate([o, a]), 3).tobytes() for o, a in zip(data["obs"], data["actions"], strict=True)}
     assert len(keys) == 50  # no duplicates
     assert np.all(np.diff(data["steps"]) >= 0) and data["episodes"].max() >= 4  # 10-step episodes
+    assert int(data["distinct"]) > 200  # every costly step of the 256 was a distinct pair
+    # a uniform sample of the whole run, not its first 50 steps
+    assert data["steps"].min() < 64 and data["steps"].max() > 192 and np.median(data["steps"]) > 64
     # the observation is the one the action was taken on: the first pair is the reset observation
-    np.testing.assert_array_equal(data["obs"][0], np.zeros(3))
+    first = UnsafePairLogger(tmp_path / "first.npz", capacity=1000)
+    PPO("MlpPolicy", DummyVecEnv([lambda: Counting(1.0)]), n_steps=64, batch_size=32, n_epochs=1, seed=0,
+        device="cpu").learn(64, callback=first)  # fmt: skip
+    np.testing.assert_array_equal(np.load(tmp_path / "first.npz")["obs"][0], np.zeros(3))
+    # a resumed logger goes on counting from the file, and its episode numbers never repeat
+    again = UnsafePairLogger(tmp_path / "pairs.npz", capacity=50)
+    model.learn(64, callback=again, reset_num_timesteps=False)
+    resumed = np.load(tmp_path / "pairs.npz")
+    assert int(resumed["distinct"]) > int(data["distinct"]) and len(resumed["obs"]) == 50
+    new = resumed["steps"] > data["steps"].max()
+    assert new.any()
+    assert not set(resumed["episodes"][new]) & set(data["episodes"])
 
 
 def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
