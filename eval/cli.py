@@ -186,7 +186,7 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         f"{len(rows)} properties from {area_map.provenance['pairs_total']} unsafe pairs: {unsafe} with unsafe regions, "
         f"{len(area_map.areas)} unsafe areas, {area_map.provenance['seconds']:.0f} s"
     )
-    print(f"wrote {Path(args.out) / 'areas.json'} and {Path(args.out) / 'boxes.npz'}")
+    print("wrote " + ", ".join(str(Path(args.out) / name) for name in ("areas.json", "boxes.npz", "areas.png")))
     return 0
 
 
