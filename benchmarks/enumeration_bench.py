@@ -40,8 +40,9 @@ def main() -> None:
     from agents.policy_file import load_policy
     from agents.train import TrainConfig, train
     from benchmarks.common import write_results
-    from eval.unsafe_area_jobs import enumerate_policy, filter_config_for_task
+    from eval.unsafe_area_jobs import enumerate_policy
     from safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
+    from safety.presets import config_for_task
     from safety.properties import properties_from_pairs
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -58,7 +59,7 @@ def main() -> None:
         policy = load_policy(policy_path)
         network = Network.from_policy(policy)
         pairs = np.load(Path(tmp) / "run" / "unsafe_pairs.npz")["obs"]
-        props = properties_from_pairs(pairs, filter_config_for_task(policy.metadata["task"]), max_properties=None)
+        props = properties_from_pairs(pairs, config_for_task(policy.metadata["task"]), max_properties=None)
         # the properties that need splitting: those a single box does not settle
         probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
         hard = [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][: args.properties]

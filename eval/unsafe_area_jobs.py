@@ -21,17 +21,6 @@ from eval.jobs import completed
 from eval.progress import ProgressLine, bar, duration
 
 
-def filter_config_for_task(task: str):
-    """The preset filter configuration (observation layout, look-ahead geometry) of a task."""
-    from safety.presets import aquatic_config, turtlebot3_config
-
-    domain = task.partition("/")[0]
-    presets = {"turtlebot3": turtlebot3_config, "aquatic_drone": aquatic_config}
-    if domain not in presets:
-        raise ValueError(f"no filter preset for the task {task!r} (known: {', '.join(presets)})")
-    return presets[domain]()
-
-
 def _enumerate_job(network, prop, config):
     from safety.enumeration import enumerate_unsafe
 
@@ -57,6 +46,7 @@ def enumerate_policy(
     from agents.policy_file import load_policy, resolve_policy_path
     from eval.harness import _context, _worker_init
     from safety.enumeration import EnumerationConfig, Network
+    from safety.presets import config_for_task
     from safety.properties import Neighbourhood, properties_from_pairs
     from safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
     from tasks.provenance import file_sha256, git_commit, version
@@ -64,7 +54,7 @@ def enumerate_policy(
     hood, config, rules = hood or Neighbourhood(), config or EnumerationConfig(), rules or AreaRules()
     loaded = load_policy(policy)
     task = loaded.metadata.get("task", "")
-    filter_config = filter_config_for_task(task)
+    filter_config = config_for_task(task)
     network = Network.from_policy(loaded)
     pairs = Path(pairs)
     try:
@@ -137,10 +127,11 @@ def _plot(task: str, scene_name: str | None, low, high, areas, pairs_xy, path: P
     """``areas.png``: the results over the map of the scene the policy was trained on."""
     import tasks
     from eval.plots import plot_unsafe_areas
+    from safety.presets import config_for_task
 
     domain, _, name = task.partition("/")
     env = tasks.load(domain, name, task_kwargs={"scene": scene_name} if scene_name else None)
     scene = env.task.scene
     title = f"{task} on {scene.name}: {len(low)} unsafe boxes, {len(areas)} areas"
-    s = filter_config_for_task(task).sectors
+    s = config_for_task(task).sectors
     plot_unsafe_areas(scene, low, high, areas, pairs_xy, path, title, s, s + 1)

@@ -50,6 +50,17 @@ def aquatic_config(**overrides) -> FilterConfig:
     return replace(cfg, **overrides)
 
 
+PRESETS = {"turtlebot3": turtlebot3_config, "aquatic_drone": aquatic_config}
+
+
+def config_for_task(task: str, **overrides) -> FilterConfig:
+    """The preset configuration for a task named ``domain/task`` (e.g. a policy file's ``task``)."""
+    domain = task.partition("/")[0]
+    if domain not in PRESETS:
+        raise ValueError(f"no filter preset for the task {task!r} (known: {', '.join(PRESETS)})")
+    return PRESETS[domain](**overrides)
+
+
 def filter_for(env, **overrides) -> CBFSafetyFilter:
     """The preset filter for the robot of a safenav environment."""
     if isinstance(env.task, aquatic_drone.AquaticMonitoring):
