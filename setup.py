@@ -1,9 +1,12 @@
-"""Only what setup.cfg cannot declare: the task's two small C extensions.
+"""Only what pyproject.toml and setup.cfg cannot declare: the task layer's two C extensions.
 
-``tasks._hydro`` is compiled against the MuJoCo headers shipped in the mujoco wheel (a build
-requirement in pyproject.toml); it reads mjModel/mjData fields but calls no MuJoCo function,
-so it does not link against libmujoco. tasks/hydrodynamics.py checks at import that the
-headers match the installed MuJoCo and falls back to a Python callback if they do not.
+``safenav.tasks._hotpath`` holds the per-step task arithmetic (numpy references beside it).
+``safenav.tasks._hydro`` is the boat's hydrodynamics callback, compiled against the MuJoCo
+headers shipped in the mujoco wheel (a build requirement in pyproject.toml); it reads
+mjModel/mjData fields but calls no MuJoCo function, so it does not link against libmujoco.
+There is no Python fallback for it: MuJoCo's bindings cannot compile models while a Python
+function is installed as ``mjcb_passive``, so ``safenav.tasks.hydrodynamics`` refuses a build
+made for another MuJoCo version and says how to rebuild.
 """
 
 import os
@@ -15,7 +18,9 @@ MUJOCO_INCLUDE = os.path.join(os.path.dirname(mujoco.__file__), "include")
 
 setup(
     ext_modules=[
-        Extension("tasks._hotpath", ["tasks/_hotpath.c"], extra_compile_args=["-O2"]),
-        Extension("tasks._hydro", ["tasks/_hydro.c"], include_dirs=[MUJOCO_INCLUDE], extra_compile_args=["-O2"]),
+        Extension("safenav.tasks._hotpath", ["tasks/_hotpath.c"], extra_compile_args=["-O2"]),
+        Extension(
+            "safenav.tasks._hydro", ["tasks/_hydro.c"], include_dirs=[MUJOCO_INCLUDE], extra_compile_args=["-O2"]
+        ),
     ]
 )

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.policy_file import Policy, load_policy, resolve_policy_path
+from safenav.agents.policy_file import Policy, load_policy, resolve_policy_path
 
 INPUT, OUTPUT = "observation", "action"
 

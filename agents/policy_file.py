@@ -70,7 +70,7 @@ class Policy:
 
     def __call__(self, observation) -> np.ndarray:
         """``[v, omega]`` for a dict observation or the flat policy vector."""
-        import tasks
+        from safenav import tasks
 
         vec = tasks.policy_vector(observation) if isinstance(observation, dict) else np.asarray(observation, float)
         if vec.shape != (self.obs_dim,):

@@ -48,13 +48,13 @@ class TrainConfig:
 
 
 def _gym_ids() -> dict[tuple[str, str], str]:
-    from tasks.gym_env import GYM_IDS
+    from safenav.tasks.gym_env import GYM_IDS
 
     return {pair: gym_id for gym_id, pair in GYM_IDS.items()}
 
 
 def _make_env(cfg: TrainConfig, rank: int):
-    from agents.wrappers import CostPenaltyWrapper
+    from safenav.agents.wrappers import CostPenaltyWrapper
 
     def make():
         kwargs = {"scene": cfg.scene} if cfg.scene else {}
@@ -92,10 +92,15 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
-    import tasks  # noqa: F401  (registers the Gymnasium ids)
-    from agents.callbacks import EpisodeStatsCallback, ProvenanceCheckpointCallback, RunStatusCallback, write_status
-    from agents.unsafe_pairs import UnsafePairLogger
-    from tasks.provenance import git_commit, version
+    from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
+    from safenav.agents.callbacks import (
+        EpisodeStatsCallback,
+        ProvenanceCheckpointCallback,
+        RunStatusCallback,
+        write_status,
+    )
+    from safenav.agents.unsafe_pairs import UnsafePairLogger
+    from safenav.tasks.provenance import git_commit, version
 
     if cfg.algo not in ALGOS:
         raise ValueError(f"unknown algo {cfg.algo!r}; available: {', '.join(ALGOS)}")
@@ -116,7 +121,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     venv = VecMonitor(
         DummyVecEnv([_make_env(cfg, i) for i in range(cfg.n_envs)]), info_keywords=("success", "collision")
     )
-    from agents.ppo_lag import PPOLag
+    from safenav.agents.ppo_lag import PPOLag
 
     algo_class = PPOLag if cfg.algo == "ppo_lag" else PPO
     extra = {"cost_limit": cfg.cost_limit} if cfg.algo == "ppo_lag" else {}
@@ -172,8 +177,8 @@ def train_job(cfg: TrainConfig, out: str) -> str:
 
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     """Write the trained actor and its observation normalisation as a policy file."""
-    from agents.policy_file import build_actor, save_policy
-    from tasks.provenance import git_commit, version
+    from safenav.agents.policy_file import build_actor, save_policy
+    from safenav.tasks.provenance import git_commit, version
 
     policy = model.policy
     obs_dim = int(np.prod(venv.observation_space.shape))

@@ -37,13 +37,13 @@ def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from agents.policy_file import load_policy
-    from agents.train import TrainConfig, train
     from benchmarks.common import write_results
-    from eval.unsafe_area_jobs import enumerate_policy
-    from safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
-    from safety.presets import config_for_task
-    from safety.properties import properties_from_pairs
+    from safenav.agents.policy_file import load_policy
+    from safenav.agents.train import TrainConfig, train
+    from safenav.safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
+    from safenav.safety.presets import config_for_task
+    from safenav.safety.properties import properties_from_pairs
+    from safenav.unsafe_area_jobs import enumerate_policy
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--properties", type=int, default=10)

@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 from benchmarks.common import write_results
-from eval.harness import RunConfig, execute
-from eval.suites import Suite
+from safenav.eval.harness import RunConfig, execute
+from safenav.eval.suites import Suite
 
 
 def timed(config: RunConfig, workers: int, executor: str = "local") -> float:

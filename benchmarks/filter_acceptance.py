@@ -30,10 +30,10 @@ def run_scene(job: tuple[str, str, str, int]) -> dict:
     """Both variants of one scene; returns per-variant figures and the colliding episodes."""
     import numpy as np
 
-    import tasks
-    from agents import GoalSeeker
-    from eval.rollout import run_episode
-    from safety import make_safe_env
+    from safenav import tasks
+    from safenav.agents import GoalSeeker
+    from safenav.eval.rollout import run_episode
+    from safenav.safety import make_safe_env
 
     domain, task, scene, episodes = job
     raw = tasks.load(domain, task, task_kwargs={"scene": scene, "random": 0})

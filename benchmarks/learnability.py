@@ -29,7 +29,7 @@ OUT = Path(__file__).resolve().parent.parent / "agents" / "learnability"
 
 def run_dir(runs: Path, domain: str, scene: str, algo: str, seed: int = 0) -> Path:
     """The folder ``safenav train`` uses for this run."""
-    from agents.train import TrainConfig, run_folder
+    from safenav.agents.train import TrainConfig, run_folder
 
     return run_folder(runs, TrainConfig(domain=domain, scene=scene, algo=algo, seed=seed))
 
@@ -51,9 +51,9 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.train import TrainConfig, train
-    from eval.harness import RunConfig, execute
-    from eval.suites import Suite
+    from safenav.agents.train import TrainConfig, train
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.suites import Suite
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", default="runs/train")

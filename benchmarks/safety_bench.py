@@ -21,11 +21,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-import tasks  # noqa: E402
-from agents import GoalSeeker  # noqa: E402
 from benchmarks.common import write_results  # noqa: E402
-from safety import CBFQP, make_safe_env, turtlebot3_config  # noqa: E402
-from safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points  # noqa: E402
+from safenav import tasks  # noqa: E402
+from safenav.agents import GoalSeeker  # noqa: E402
+from safenav.safety import CBFQP, make_safe_env, turtlebot3_config  # noqa: E402
+from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points  # noqa: E402
 
 
 def qp_problems(count: int, rng: np.random.Generator) -> list[tuple]:

@@ -29,9 +29,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import tasks  # noqa: E402
-from agents import GoalSeeker  # noqa: E402
 from benchmarks.common import write_results  # noqa: E402
+from safenav import tasks  # noqa: E402
+from safenav.agents import GoalSeeker  # noqa: E402
 
 SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -149,7 +149,7 @@ def bench_boat(steps: int) -> dict:
     callback uninstalled (AquaticPhysics.step's re-install guard patched out for that pass).
     Without buoyancy the two passes see the same states, so the ratio is what the callback costs.
     """
-    from tasks import aquatic_drone, hydrodynamics
+    from safenav.tasks import aquatic_drone, hydrodynamics
 
     env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"scene": "lake_buoys", "random": 0, "time_limit": 30})
     m, d = env.physics.model.ptr, env.physics.data.ptr
@@ -201,10 +201,10 @@ def bench_boat(steps: int) -> dict:
 
 def boat_validation() -> dict:
     """Errors of the boat physics against the closed-form answers of tests/test_hydrodynamics.py."""
-    from tasks import EpisodeSpec, hydrodynamics
-    from tasks.aquatic_drone import float_height
-    from tasks.aquatic_model import STATE as MODEL_STATE
-    from tasks.aquatic_model import discrete_dynamics, simulate
+    from safenav.tasks import EpisodeSpec, hydrodynamics
+    from safenav.tasks.aquatic_drone import float_height
+    from safenav.tasks.aquatic_model import STATE as MODEL_STATE
+    from safenav.tasks.aquatic_model import discrete_dynamics, simulate
 
     env = tasks.load(
         "aquatic_drone", "monitoring", task_kwargs={"scene": "open_water", "disturbances": "calm", "time_limit": 1e4}

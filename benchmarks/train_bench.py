@@ -30,7 +30,7 @@ def job(args: tuple[str, str, int, int]) -> float:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from agents.train import TrainConfig, train
+    from safenav.agents.train import TrainConfig, train
 
     torch.set_num_threads(1)
     robot, algo, seed, steps = args

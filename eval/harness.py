@@ -9,6 +9,7 @@ worker, and a resumed run gives the same numbers. Local execution uses one proce
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import time
@@ -19,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.jobs import EXECUTORS, WorkerLost, completed
-from eval.progress import ProgressLine, bar, duration
-from eval.records import ResultsStore
-from eval.rollout import run_episode
-from eval.suites import Suite
+from safenav.eval.jobs import EXECUTORS, WorkerLost, completed
+from safenav.eval.progress import ProgressLine, bar, duration
+from safenav.eval.records import ResultsStore
+from safenav.eval.rollout import run_episode
+from safenav.eval.suites import Suite
 
 SCRIPTED = ("goal_seeker", "random")
 
@@ -71,7 +72,7 @@ class RunConfig:
 
 
 def _file_sha256(path: str) -> str:
-    from tasks.provenance import file_sha256
+    from safenav.tasks.provenance import file_sha256
 
     try:
         return file_sha256(path)
@@ -84,7 +85,7 @@ _AREAS: dict = {}  # per worker process: area maps by file
 
 def _areas(path: str) -> np.ndarray:
     if path not in _AREAS:
-        from safety.unsafe_areas import AreaMap
+        from safenav.safety.unsafe_areas import AreaMap
 
         _AREAS[path] = AreaMap.load(path).areas
     return _AREAS[path]
@@ -102,15 +103,15 @@ def method_name(policy: str, filtered: bool) -> str:
 
 def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
     """A policy callable on the dm_control observation dict, from a name or an object."""
-    import tasks
-    from agents import make_scripted
+    from safenav import tasks
+    from safenav.agents import make_scripted
 
     if isinstance(spec, str):
         if spec in SCRIPTED:
             a = env.action_spec()
             return make_scripted(spec, a.minimum, a.maximum, seed=seed * 1_000_003 + index)
         if spec.startswith("zoo:") or spec.endswith(".pt"):
-            from agents.policy_file import load_policy
+            from safenav.agents.policy_file import load_policy
 
             observation = env.task.get_observation(env.physics) if env.task.episode else env.reset().observation
             return load_policy(spec, expect_obs_dim=len(tasks.policy_vector(observation)))
@@ -121,7 +122,7 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
                 "or 'module:callable'"
             )
         try:
-            obj = getattr(__import__(module, fromlist=[attr]), attr)
+            obj = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as err:
             raise PolicyError(f"cannot load policy {spec!r}: {err}") from None
         spec = obj
@@ -139,8 +140,8 @@ _ENVS: dict = {}  # per worker process: environments by (suite, filtered)
 def _environment(suite: Suite, filtered: bool):
     key = (suite.key(), filtered)
     if key not in _ENVS:
-        import tasks
-        from safety import make_safe_env
+        from safenav import tasks
+        from safenav.safety import make_safe_env
 
         kwargs = suite.load_kwargs()
         if filtered:
@@ -250,7 +251,7 @@ def _context():
         return get_context("fork")
     if "forkserver" in methods:
         ctx = get_context("forkserver")
-        ctx.set_forkserver_preload(["tasks", "safety", "agents", "eval.harness"])
+        ctx.set_forkserver_preload(["safenav.tasks", "safenav.safety", "safenav.agents", "safenav.eval.harness"])
         return ctx
     return get_context("spawn")
 

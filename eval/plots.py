@@ -13,9 +13,9 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, FancyBboxPatch, Rectangle  # noqa: E402
 from matplotlib.transforms import Affine2D  # noqa: E402
 
-from eval.rollout import Trajectory  # noqa: E402
-from tasks.geometry import Footprints  # noqa: E402
-from tasks.scene import Scene  # noqa: E402
+from safenav.eval.rollout import Trajectory  # noqa: E402
+from safenav.tasks.geometry import Footprints  # noqa: E402
+from safenav.tasks.scene import Scene  # noqa: E402
 
 
 def draw_footprints(ax: plt.Axes, footprints: Footprints, color: str = "0.35") -> None:

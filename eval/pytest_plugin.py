@@ -15,9 +15,9 @@ import hashlib
 
 import pytest
 
-from eval.regression import assert_collision_rate as _assert
-from eval.suites import Suite
-from tasks.provenance import git_commit
+from safenav.eval.regression import assert_collision_rate as _assert
+from safenav.eval.suites import Suite
+from safenav.tasks.provenance import git_commit
 
 
 def pytest_addoption(parser):

@@ -14,7 +14,7 @@ import os
 import warnings
 from pathlib import Path
 
-from tasks.provenance import git_commit, version
+from safenav.tasks.provenance import git_commit, version
 
 FORMAT = 1
 

@@ -1,6 +1,6 @@
 """Regression tests on collision rates, for users' test suites.
 
->>> from eval.regression import assert_collision_rate
+>>> from safenav.eval.regression import assert_collision_rate
 >>> assert_collision_rate("goal_seeker", Suite("turtlebot3", "goal", "open_room", episodes=20), at_most=0.0)
 
 With ``at_most=0`` every episode must be collision-free; otherwise the upper end of the Wilson
@@ -13,9 +13,9 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from eval.harness import RunConfig, execute
-from eval.metrics import wilson_interval
-from eval.suites import Suite
+from safenav.eval.harness import RunConfig, execute
+from safenav.eval.metrics import wilson_interval
+from safenav.eval.suites import Suite
 
 
 class CollisionRateError(AssertionError):

@@ -6,8 +6,8 @@ import csv
 import json
 from pathlib import Path
 
-from eval.metrics import aggregate
-from eval.records import read_results
+from safenav.eval.metrics import aggregate
+from safenav.eval.records import read_results
 
 
 def summarize(records: list[dict], confidence: float = 0.95) -> list[dict]:
@@ -71,8 +71,8 @@ def _slug(text: str) -> str:
 
 def write_plots(records: list[dict], rows: list[dict], out_dir: Path) -> dict[str, Path]:
     """PNG plots: suite paths per method, rate bars, clearance histograms."""
-    from eval.plots import plot_clearance, plot_rates, plot_suite_paths
-    from tasks.scene import load_scene
+    from safenav.eval.plots import plot_clearance, plot_rates, plot_suite_paths
+    from safenav.tasks.scene import load_scene
 
     paths = {"rates": plot_rates(rows, out_dir / "rates.png")}
     for suite in dict.fromkeys(r["suite"] for r in records):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from dm_control.rl import control
 
-from tasks.episodes import EpisodeSpec
+from safenav.tasks.episodes import EpisodeSpec
 
 
 @dataclass

@@ -6,7 +6,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 
-import tasks
+from safenav import tasks
 
 
 @dataclass(frozen=True)

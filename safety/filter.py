@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points
-from safety.cbf_qp import CBFQP
+from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points
+from safenav.safety.cbf_qp import CBFQP
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from tasks.aquatic_model import BoatModelParams, discrete_dynamics
-from tasks.hydrodynamics import HydroParams
-from tasks.low_level import THRUST_MAX, THRUST_MIN, PIThrustController
+from safenav.tasks.aquatic_model import BoatModelParams, discrete_dynamics
+from safenav.tasks.hydrodynamics import HydroParams
+from safenav.tasks.low_level import THRUST_MAX, THRUST_MIN, PIThrustController
 
 
 @dataclass

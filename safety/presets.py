@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import tasks
-from safety.filter import CBFSafetyFilter, FilterConfig
-from safety.nmpc import NMPCController
-from safety.wrappers import SafeEnvironment
-from tasks import aquatic_drone, turtlebot3
-from tasks.aquatic_model import BoatModelParams
-from tasks.hydrodynamics import HydroParams
+from safenav import tasks
+from safenav.safety.filter import CBFSafetyFilter, FilterConfig
+from safenav.safety.nmpc import NMPCController
+from safenav.safety.wrappers import SafeEnvironment
+from safenav.tasks import aquatic_drone, turtlebot3
+from safenav.tasks.aquatic_model import BoatModelParams
+from safenav.tasks.hydrodynamics import HydroParams
 
 
 def turtlebot3_config(**overrides) -> FilterConfig:

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety.enumeration import Property
-from safety.filter import FilterConfig
+from safenav.safety.enumeration import Property
+from safenav.safety.filter import FilterConfig
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from safety.enumeration import EnumerationResult
+from safenav.safety.enumeration import EnumerationResult
 
 FORMAT = "safenav-unsafe-areas-1"
 

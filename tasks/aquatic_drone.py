@@ -18,15 +18,15 @@ import numpy as np
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
-import assets
-from tasks import hydrodynamics
-from tasks.episodes import SpawnRules
-from tasks.lidar import LidarConfig
-from tasks.low_level import PIThrustController, ThrustController
-from tasks.model_builder import ROBOT_PREFIX, build_model
-from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
-from tasks.registry import register
-from tasks.scene import load_scene
+from safenav import assets
+from safenav.tasks import hydrodynamics
+from safenav.tasks.episodes import SpawnRules
+from safenav.tasks.lidar import LidarConfig
+from safenav.tasks.low_level import PIThrustController, ThrustController
+from safenav.tasks.model_builder import ROBOT_PREFIX, build_model
+from safenav.tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
+from safenav.tasks.registry import register
+from safenav.tasks.scene import load_scene
 
 TIMESTEP = 0.005
 ROBOT_RADIUS = 0.84  # half-diagonal of the 1.35 m x 1.0 m footprint

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from tasks.hydrodynamics import HydroParams
+from safenav.tasks.hydrodynamics import HydroParams
 
 STATE = ("px", "py", "psi", "v1", "v2", "omega3", "thrust_left", "thrust_right")
 INPUT = ("thrust_left_cmd", "thrust_right_cmd")

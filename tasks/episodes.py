@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tasks.scene import Scene, SceneError, sample_regions
+from safenav.tasks.scene import Scene, SceneError, sample_regions
 
 _BATCH = 64
 _TRIES = 50

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from tasks import _hotpath
+from safenav.tasks import _hotpath
 
 _VERTICAL_TOL = 1e-6
 _SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)

@@ -16,9 +16,9 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from tasks.episodes import EpisodeSpec
-from tasks.navigation import policy_vector
-from tasks.registry import load
+from safenav.tasks.episodes import EpisodeSpec
+from safenav.tasks.navigation import policy_vector
+from safenav.tasks.registry import load
 
 GYM_IDS = {
     "safenav/Turtlebot3Goal-v0": ("turtlebot3", "goal"),

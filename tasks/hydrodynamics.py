@@ -171,7 +171,7 @@ _lib = None
 def _library():
     global _lib
     if _lib is None:
-        from tasks import _hydro
+        from safenav.tasks import _hydro
 
         if _hydro.header_version() != mujoco.mj_version():
             raise RuntimeError(

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from tasks import _hotpath
+from safenav.tasks import _hotpath
 
 NUMERIC_NAME = "safenav_lidar"  # [sectors, rays, range_min, range_max, noise_std] in the model
 RAY_PREFIX = "lidar_ray_"

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-from tasks.hydrodynamics import HydroParams
+from safenav.tasks.hydrodynamics import HydroParams
 
 THRUST_MAX = 33.6  # N per thruster, forward
 THRUST_MIN = -19.9  # N per thruster, reverse

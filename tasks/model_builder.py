@@ -6,9 +6,9 @@ from pathlib import Path
 
 import mujoco
 
-from tasks.lidar import NUMERIC_NAME as LIDAR_NUMERIC
-from tasks.lidar import LidarConfig, add_lidar
-from tasks.scene import Scene, SceneError, callback_hint
+from safenav.tasks.lidar import NUMERIC_NAME as LIDAR_NUMERIC
+from safenav.tasks.lidar import LidarConfig, add_lidar
+from safenav.tasks.scene import Scene, SceneError, callback_hint
 
 ROBOT_PREFIX = "robot/"
 GOAL_SITE = "goal"

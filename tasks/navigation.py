@@ -19,12 +19,12 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from tasks import _hotpath
-from tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
-from tasks.geometry import Footprints, footprints_from_model, yaw_from_quat
-from tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
-from tasks.model_builder import GOAL_SITE, ROBOT_PREFIX, ROBOT_RADIUS_NUMERIC
-from tasks.scene import OBSTACLE_PREFIXES, Scene
+from safenav.tasks import _hotpath
+from safenav.tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
+from safenav.tasks.geometry import Footprints, footprints_from_model, yaw_from_quat
+from safenav.tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
+from safenav.tasks.model_builder import GOAL_SITE, ROBOT_PREFIX, ROBOT_RADIUS_NUMERIC
+from safenav.tasks.scene import OBSTACLE_PREFIXES, Scene
 
 CONTROL_TIMESTEP = 0.1
 POLICY_KEYS = ("ranges", "odometry", "goal")

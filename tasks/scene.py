@@ -21,8 +21,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-import assets
-from tasks.geometry import Footprints, footprints_from_model
+from safenav import assets
+from safenav.tasks.geometry import Footprints, footprints_from_model
 
 OBSTACLE_PREFIXES = ("wall", "obstacle")
 MOVABLE_PREFIX = "obstacle"

@@ -8,13 +8,13 @@ import numpy as np
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
-import assets
-from tasks.episodes import SpawnRules
-from tasks.lidar import LidarConfig
-from tasks.model_builder import ROBOT_PREFIX, build_model
-from tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
-from tasks.registry import register
-from tasks.scene import load_scene
+from safenav import assets
+from safenav.tasks.episodes import SpawnRules
+from safenav.tasks.lidar import LidarConfig
+from safenav.tasks.model_builder import ROBOT_PREFIX, build_model
+from safenav.tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
+from safenav.tasks.registry import register
+from safenav.tasks.scene import load_scene
 
 # ROBOTIS burger.yaml / turtlebot3_burger.urdf (assets/turtlebot3/README.md)
 WHEEL_RADIUS = 0.033

@@ -8,7 +8,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import tasks  # noqa: E402
+from safenav import tasks  # noqa: E402
 
 PROBE_SCENE = """
 <mujoco model="probe">

@@ -13,11 +13,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import tasks  # noqa: F401  (registers the Gymnasium ids)
-from agents import GoalSeeker, RandomPolicy, make_scripted
-from eval.cli import main
-from eval.plots import plot_trajectories
-from eval.rollout import run_episode
+from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
+from safenav.agents import GoalSeeker, RandomPolicy, make_scripted
+from safenav.cli import main
+from safenav.eval.plots import plot_trajectories
+from safenav.eval.rollout import run_episode
 
 
 @pytest.fixture
@@ -120,5 +120,5 @@ def test_cli_reports_bad_input_clearly(capsys):
 
 
 def test_safenav_help_runs():
-    out = subprocess.run([sys.executable, "-m", "eval.cli", "--help"], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-m", "safenav", "--help"], capture_output=True, text=True, check=True)
     assert "rollout" in out.stdout and "tasks" in out.stdout

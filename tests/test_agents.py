@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-import tasks  # noqa: F401  (registers the Gymnasium ids)
-from agents.policy_file import PolicyFileError, build_actor, load_policy, save_policy
-from agents.train import TrainConfig, train
-from agents.wrappers import CostPenaltyWrapper
-from tasks.provenance import git_commit
+from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
+from safenav.agents.policy_file import PolicyFileError, build_actor, load_policy, save_policy
+from safenav.agents.train import TrainConfig, train
+from safenav.agents.wrappers import CostPenaltyWrapper
+from safenav.tasks.provenance import git_commit
 
 # a few hundred steps on two short-episode envs: enough to exercise every code path
 SMALL = dict(scene="open_room", n_envs=2, n_steps=256, batch_size=128, time_limit=10.0)
@@ -102,8 +102,8 @@ def test_onnx_export_matches_the_policy_file(tmp_path, tb3_env):
     pytest.importorskip("onnxruntime")
     import onnx
 
-    from agents.onnx_export import export_onnx, onnx_actions, verify_export
-    from eval.cli import main
+    from safenav.agents.onnx_export import export_onnx, onnx_actions, verify_export
+    from safenav.cli import main
 
     rng = np.random.default_rng(1)
     torch.manual_seed(1)
@@ -188,7 +188,7 @@ def test_same_seed_same_first_update_and_resume(tmp_path):
 
 def kill_then_resume(cfg, run_dir, monkeypatch):
     """Train until a 'kill' at step 800, check nothing was exported, then start again."""
-    from agents import unsafe_pairs
+    from safenav.agents import unsafe_pairs
 
     original = unsafe_pairs.UnsafePairLogger._on_step
 
@@ -219,7 +219,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
 
 
 def test_lagrange_multiplier_rises_over_the_limit_and_falls_to_zero_under_it():
-    from agents.ppo_lag import Lagrange
+    from safenav.agents.ppo_lag import Lagrange
 
     lag = Lagrange(cost_limit=0.0, lambda_init=0.001, lambda_lr=0.035)
     values = [lag.update(5.0) for _ in range(50)]
@@ -253,7 +253,7 @@ class CostlyEnv(gymnasium.Env):
 def test_ppo_lag_multiplier_follows_the_episode_cost(cost, rises):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.ppo_lag import PPOLag
+    from safenav.agents.ppo_lag import PPOLag
 
     torch.set_num_threads(1)
     model = PPOLag(
@@ -274,7 +274,7 @@ def test_ppo_lag_multiplier_follows_the_episode_cost(cost, rises):
 def test_ppo_lag_skips_the_update_when_no_episode_finished():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.ppo_lag import PPOLag
+    from safenav.agents.ppo_lag import PPOLag
 
     class Endless(CostlyEnv):
         def step(self, action):
@@ -302,7 +302,7 @@ def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.unsafe_pairs import UnsafePairLogger
+    from safenav.agents.unsafe_pairs import UnsafePairLogger
 
     class Counting(CostlyEnv):
         def step(self, action):
@@ -338,8 +338,8 @@ def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
 
 
 def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
-    from eval.harness import RunConfig, execute
-    from eval.suites import Suite
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.suites import Suite
 
     make_file(tmp_path / "p.pt")
     config = RunConfig((str(tmp_path / "p.pt"),), (0,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
@@ -354,8 +354,8 @@ def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
 
 
 def test_zoo_names_load_in_the_harness_and_the_cli(tmp_path, monkeypatch):
-    from agents import policy_file
-    from eval.cli import main
+    from safenav.agents import policy_file
+    from safenav.cli import main
 
     monkeypatch.setattr(policy_file, "ZOO", tmp_path / "zoo")
     make_file(tmp_path / "zoo" / "turtlebot3" / "ppo" / "seed3.pt")
@@ -372,9 +372,9 @@ def test_zoo_names_load_in_the_harness_and_the_cli(tmp_path, monkeypatch):
 
 
 def test_several_trainings_run_as_parallel_jobs_with_a_progress_bar(tmp_path, capsys):
-    from agents.callbacks import read_status
-    from agents.train import run_folder
-    from eval.training import train_many
+    from safenav.agents.callbacks import read_status
+    from safenav.agents.train import run_folder
+    from safenav.training import train_many
 
     runs = [(a, s) for a in ("ppo", "ppo_lag") for s in (0, 1)]
     configs = [TrainConfig(algo=a, seed=s, steps=512, checkpoint_every=512, **SMALL) for a, s in runs]
@@ -390,7 +390,7 @@ def test_several_trainings_run_as_parallel_jobs_with_a_progress_bar(tmp_path, ca
 
 def test_training_jobs_on_ray_give_the_local_weights(tmp_path):
     pytest.importorskip("ray")
-    from eval.training import train_many
+    from safenav.training import train_many
 
     configs = [TrainConfig(algo=a, steps=512, checkpoint_every=512, **SMALL) for a in ("ppo", "ppo_lag")]
     local = train_many(configs, tmp_path / "local", workers=2, progress=False)
@@ -401,7 +401,7 @@ def test_training_jobs_on_ray_give_the_local_weights(tmp_path):
 
 
 def test_safenav_train_cli_passes_its_settings_on(tmp_path):
-    from eval.cli import main
+    from safenav.cli import main
 
     out = tmp_path / "runs"
     argv = ["train", "--scene", "open_room", "--algo", "ppo_lag", "--steps", "1024", "--n-envs", "2"]
@@ -415,10 +415,10 @@ def test_safenav_train_cli_passes_its_settings_on(tmp_path):
 
 def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
     """The offline pipeline end to end on a briefly trained policy: real pairs, real enumeration."""
-    from eval.cli import main
-    from eval.harness import RunConfig, execute
-    from eval.suites import Suite
-    from safety.unsafe_areas import AreaMap
+    from safenav.cli import main
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.suites import Suite
+    from safenav.safety.unsafe_areas import AreaMap
 
     policy_path = train(TrainConfig(steps=2048, checkpoint_every=2048, **SMALL), tmp_path / "run")
     pairs = np.load(tmp_path / "run" / "unsafe_pairs.npz")["obs"]

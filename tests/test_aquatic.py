@@ -12,10 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import tasks
-from agents import GoalSeeker
-from tasks import EpisodeSpec, hydrodynamics
-from tasks.aquatic_model import STATE, continuous_dynamics, discrete_dynamics, simulate
+from safenav import tasks
+from safenav.agents import GoalSeeker
+from safenav.tasks import EpisodeSpec, hydrodynamics
+from safenav.tasks.aquatic_model import STATE, continuous_dynamics, discrete_dynamics, simulate
 
 OPEN = EpisodeSpec(start=(0.0, 0.0, 0.3), goal=(60.0, 0.0), layout=((0.0, -120.0),), noise_seed=0)
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from safety.enumeration import EnumerationConfig, Network, Property, _split, enumerate_unsafe
+from safenav.safety.enumeration import EnumerationConfig, Network, Property, _split, enumerate_unsafe
 
 
 def linear_net(w, b=0.0):
@@ -48,7 +48,7 @@ def test_interval_bounds_contain_every_sampled_action(act):
 
 
 def test_network_reads_a_torch_mlp_and_a_policy_file(tmp_path):
-    from agents.policy_file import build_actor, load_policy, save_policy
+    from safenav.agents.policy_file import build_actor, load_policy, save_policy
 
     mlp, net = random_net(5)
     x = np.random.default_rng(1).normal(size=(100, 5))
@@ -167,8 +167,8 @@ def test_bad_properties_are_refused():
 
 
 def test_approach_properties_flag_moving_towards_the_closest_return():
-    from safety.presets import turtlebot3_config
-    from safety.properties import approach_property
+    from safenav.safety.presets import turtlebot3_config
+    from safenav.safety.properties import approach_property
 
     cfg = turtlebot3_config()
     ahead = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
@@ -185,8 +185,8 @@ def test_approach_properties_flag_moving_towards_the_closest_return():
 
 
 def test_pairs_are_thinned_to_one_per_cell_and_sector():
-    from safety.presets import turtlebot3_config
-    from safety.properties import properties_from_pairs, representative_pairs
+    from safenav.safety.presets import turtlebot3_config
+    from safenav.safety.properties import properties_from_pairs, representative_pairs
 
     cfg = turtlebot3_config()
     base = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
@@ -200,7 +200,7 @@ def test_pairs_are_thinned_to_one_per_cell_and_sector():
 
 
 def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):
-    from safety.unsafe_areas import AreaMap, AreaRules, _merge, areas_from_results
+    from safenav.safety.unsafe_areas import AreaMap, AreaRules, _merge, areas_from_results
 
     net = linear_net([1.0, 0.0])  # unsafe where x > 1.5 inside x in [1, 2], y in [0, 1]
     prop = Property([1.0, 0.0], [2.0, 1.0], [[1.0]], [1.5])

@@ -8,13 +8,13 @@ import os
 
 import pytest
 
-import tasks
-from eval.harness import PolicyError, RunConfig, execute
-from eval.metrics import aggregate, wilson_interval
-from eval.records import ResultsMismatchError, read_results
-from eval.regression import CollisionRateError, assert_collision_rate
-from eval.report import format_table, report_from_file, summarize
-from eval.suites import Suite
+from safenav import tasks
+from safenav.eval.harness import PolicyError, RunConfig, execute
+from safenav.eval.metrics import aggregate, wilson_interval
+from safenav.eval.records import ResultsMismatchError, read_results
+from safenav.eval.regression import CollisionRateError, assert_collision_rate
+from safenav.eval.report import format_table, report_from_file, summarize
+from safenav.eval.suites import Suite
 
 OPEN = Suite("turtlebot3", "goal", "open_room", episodes=4, seed=0)
 
@@ -177,7 +177,7 @@ def test_ray_executor_gives_the_local_numbers(tmp_path):
 
 
 def test_a_plain_function_is_a_policy(tmp_path):
-    from agents import GoalSeeker
+    from safenav.agents import GoalSeeker
 
     seeker = GoalSeeker()
     calls = []

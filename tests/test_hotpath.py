@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tasks import _hotpath
-from tasks.geometry import Footprints
-from tasks.lidar import LidarConfig, reduce_rays, reduce_rays_numpy
+from safenav.tasks import _hotpath
+from safenav.tasks.geometry import Footprints
+from safenav.tasks.lidar import LidarConfig, reduce_rays, reduce_rays_numpy
 
 
 @pytest.mark.parametrize("rays", [1, 4, 7])

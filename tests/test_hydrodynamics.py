@@ -11,9 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 
-import tasks
-from tasks import EpisodeSpec, hydrodynamics
-from tasks.aquatic_drone import float_height
+from safenav import tasks
+from safenav.tasks import EpisodeSpec, hydrodynamics
+from safenav.tasks.aquatic_drone import float_height
 
 MASS = 28.0
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from tasks import EpisodeSpec
-from tasks.turtlebot3 import MAX_WHEEL_SPEED, WHEEL_RADIUS, WHEEL_SEPARATION, wheel_speeds
+from safenav.tasks import EpisodeSpec
+from safenav.tasks.turtlebot3 import MAX_WHEEL_SPEED, WHEEL_RADIUS, WHEEL_SEPARATION, wheel_speeds
 
 
 def drive(env, action, seconds):

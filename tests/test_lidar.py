@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tasks import EpisodeSpec, LidarConfig
+from safenav.tasks import EpisodeSpec, LidarConfig
 
 RADIUS = 0.3
 CENTRE_DISTANCE = 1.2

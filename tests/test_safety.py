@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import tasks
-from agents import GoalSeeker
-from safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
-from safety.cbf_qp import SOLVED
-from safety.nmpc import NMPCController
-from tasks import hydrodynamics
+from safenav import tasks
+from safenav.agents import GoalSeeker
+from safenav.safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
+from safenav.safety.cbf_qp import SOLVED
+from safenav.safety.nmpc import NMPCController
+from safenav.tasks import hydrodynamics
 
 
 def random_problem(rng, rows):
@@ -193,7 +193,7 @@ def test_filtered_episodes_are_deterministic():
 def test_gymnasium_wrapper_filters_any_policy():
     import gymnasium
 
-    from safety import SafetyFilterWrapper, filter_for
+    from safenav.safety import SafetyFilterWrapper, filter_for
 
     base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
     env = SafetyFilterWrapper(base, filter_for(base.unwrapped.env))
@@ -258,7 +258,7 @@ def test_an_sb3_model_acts_and_learns_through_the_filter():
     import torch
     from stable_baselines3 import PPO
 
-    from safety import SafetyFilterWrapper, filter_for
+    from safenav.safety import SafetyFilterWrapper, filter_for
 
     torch.set_num_threads(1)
     base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room", time_limit=5.0)

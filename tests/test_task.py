@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-import tasks
-from agents import GoalSeeker
-from tasks import EpisodeSpec, SceneError, SpawnRules, UnknownTaskError, episode_spec, load_scene
+from safenav import tasks
+from safenav.agents import GoalSeeker
+from safenav.tasks import EpisodeSpec, SceneError, SpawnRules, UnknownTaskError, episode_spec, load_scene
 
 
 def play(env, spec, action, steps):

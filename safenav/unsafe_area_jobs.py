@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.jobs import completed
-from eval.progress import ProgressLine, bar, duration
+from safenav.eval.jobs import completed
+from safenav.eval.progress import ProgressLine, bar, duration
 
 
 def _enumerate_job(network, prop, config):
-    from safety.enumeration import enumerate_unsafe
+    from safenav.safety.enumeration import enumerate_unsafe
 
     return enumerate_unsafe(network, prop, config)
 
@@ -43,13 +43,13 @@ def enumerate_policy(
     progress: bool = True,
 ):
     """Enumerate the unsafe regions of ``policy`` around ``pairs``; write and return the AreaMap."""
-    from agents.policy_file import load_policy, resolve_policy_path
-    from eval.harness import _context, _worker_init
-    from safety.enumeration import EnumerationConfig, Network
-    from safety.presets import config_for_task
-    from safety.properties import Neighbourhood, properties_from_pairs
-    from safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
-    from tasks.provenance import file_sha256, git_commit, version
+    from safenav.agents.policy_file import load_policy, resolve_policy_path
+    from safenav.eval.harness import _context, _worker_init
+    from safenav.safety.enumeration import EnumerationConfig, Network
+    from safenav.safety.presets import config_for_task
+    from safenav.safety.properties import Neighbourhood, properties_from_pairs
+    from safenav.safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
+    from safenav.tasks.provenance import file_sha256, git_commit, version
 
     hood, config, rules = hood or Neighbourhood(), config or EnumerationConfig(), rules or AreaRules()
     loaded = load_policy(policy)
@@ -125,9 +125,9 @@ def enumerate_policy(
 
 def _plot(task: str, scene_name: str | None, low, high, areas, pairs_xy, path: Path) -> None:
     """``areas.png``: the results over the map of the scene the policy was trained on."""
-    import tasks
-    from eval.plots import plot_unsafe_areas
-    from safety.presets import config_for_task
+    from safenav import tasks
+    from safenav.eval.plots import plot_unsafe_areas
+    from safenav.safety.presets import config_for_task
 
     domain, _, name = task.partition("/")
     env = tasks.load(domain, name, task_kwargs={"scene": scene_name} if scene_name else None)

@@ -13,10 +13,10 @@ from collections.abc import Callable
 from multiprocessing import get_context
 from pathlib import Path
 
-from agents.callbacks import read_status
-from agents.train import TrainConfig, run_folder, train_job
-from eval.jobs import WorkerLost, completed
-from eval.progress import ProgressLine, bar, duration
+from safenav.agents.callbacks import read_status
+from safenav.agents.train import TrainConfig, run_folder, train_job
+from safenav.eval.jobs import WorkerLost, completed
+from safenav.eval.progress import ProgressLine, bar, duration
 
 
 class TrainingProgress:

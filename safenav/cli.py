@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-import assets
+from safenav import assets
 
 
 def _split_task(name: str) -> tuple[str, str]:
@@ -20,7 +20,7 @@ def _split_task(name: str) -> tuple[str, str]:
 
 def cmd_tasks(args: argparse.Namespace) -> int:
     """List registered tasks and shipped scenes."""
-    import tasks
+    from safenav import tasks
 
     print("tasks:")
     for name in tasks.names():
@@ -33,10 +33,10 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 def cmd_rollout(args: argparse.Namespace) -> int:
     """Roll a scripted policy out on standardized episodes; write the plot and summaries."""
-    import tasks
-    from agents import make_scripted
-    from eval.plots import plot_trajectories
-    from eval.rollout import run_episode
+    from safenav import tasks
+    from safenav.agents import make_scripted
+    from safenav.eval.plots import plot_trajectories
+    from safenav.eval.rollout import run_episode
 
     domain, task = _split_task(args.task)
     task_kwargs = {"random": args.suite_seed}
@@ -89,9 +89,9 @@ DEFAULT_SUITES = ("turtlebot3/goal:open_room", "aquatic_drone/monitoring:lake_bu
 
 def cmd_eval(args: argparse.Namespace) -> int:
     """Evaluate policies with and without the filter on suites; print and write the tables."""
-    from eval.harness import RunConfig, execute
-    from eval.report import format_table, summarize, write_reports
-    from eval.suites import Suite
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.report import format_table, summarize, write_reports
+    from safenav.eval.suites import Suite
 
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
@@ -119,7 +119,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Rebuild tables from a stored results file."""
-    from eval.report import report_from_file
+    from safenav.eval.report import report_from_file
 
     table, paths = report_from_file(args.results, args.out)
     print(table)
@@ -129,8 +129,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train policies (every algo x seed given, as parallel jobs) and export their policy files."""
-    from agents.train import TrainConfig, run_folder
-    from eval.training import train_many
+    from safenav.agents.train import TrainConfig, run_folder
+    from safenav.training import train_many
 
     domain, task = _split_task(args.task)
     settings = {
@@ -158,10 +158,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_enumerate(args: argparse.Namespace) -> int:
     """Enumerate a policy's unsafe regions around its training's unsafe pairs; write the areas."""
-    from eval.unsafe_area_jobs import enumerate_policy
-    from safety.enumeration import EnumerationConfig
-    from safety.properties import Neighbourhood
-    from safety.unsafe_areas import AreaRules
+    from safenav.safety.enumeration import EnumerationConfig
+    from safenav.safety.properties import Neighbourhood
+    from safenav.safety.unsafe_areas import AreaRules
+    from safenav.unsafe_area_jobs import enumerate_policy
 
     pairs = args.pairs or Path(args.policy).with_name("unsafe_pairs.npz")
     config = EnumerationConfig(samples=args.samples, max_depth=args.max_depth, time_budget=args.time_budget)
@@ -192,7 +192,7 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
 
 def cmd_export_onnx(args: argparse.Namespace) -> int:
     """Export a policy file's actor as ONNX and check it against the policy file with onnxruntime."""
-    from agents.onnx_export import export_onnx, verify_export
+    from safenav.agents.onnx_export import export_onnx, verify_export
 
     path = export_onnx(args.policy, args.out, opset=args.opset)
     print(f"wrote {path}")
@@ -207,8 +207,8 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
-    from agents.train import TrainConfig
-    from safety.unsafe_areas import AreaRules
+    from safenav.agents.train import TrainConfig
+    from safenav.safety.unsafe_areas import AreaRules
 
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
     sub = parser.add_subparsers(dest="command", required=True)
