@@ -146,10 +146,11 @@ def test_regression_check_passes_and_fails_readably(tmp_path):
         assert_collision_rate("goal_seeker", suite, at_most=0.0, filtered=False)
 
 
-def test_the_filtered_goal_seeker_keeps_zero_collisions(assert_collision_rate):
-    # shortened for CI; the full suites are test_full_suites_keep_zero_collisions (-m slow)
-    assert_collision_rate("goal_seeker", "turtlebot3/goal:cluttered_room", episodes=8)
-    assert_collision_rate("goal_seeker", "aquatic_drone/monitoring:lake_buoys", episodes=2)
+def test_the_filtered_goal_seeker_keeps_zero_collisions():
+    # played afresh (no cache: a cached result would replay old code's episodes); shortened for
+    # CI, the full suites are test_full_suites_keep_zero_collisions (-m slow)
+    assert_collision_rate("goal_seeker", Suite("turtlebot3", "goal", "cluttered_room", episodes=8))
+    assert_collision_rate("goal_seeker", Suite("aquatic_drone", "monitoring", "lake_buoys", episodes=2))
 
 
 @pytest.mark.slow
@@ -163,8 +164,8 @@ def test_the_filtered_goal_seeker_keeps_zero_collisions(assert_collision_rate):
         "aquatic_drone/monitoring:lake_island",
     ],
 )
-def test_full_suites_keep_zero_collisions(assert_collision_rate, suite):
-    summary = assert_collision_rate("goal_seeker", suite, episodes=100, workers=os.cpu_count() or 1)
+def test_full_suites_keep_zero_collisions(suite):
+    summary = assert_collision_rate("goal_seeker", Suite.parse(suite), workers=os.cpu_count() or 1)
     assert summary["episodes"] == 100 and math.isclose(summary["rate"], 0.0)
 
 
