@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+
 def run_pytest(folder, *args: str) -> subprocess.CompletedProcess:
     """A user's own pytest run in ``folder`` (safenav installed, so its plugin loads)."""
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
