@@ -43,7 +43,7 @@ def main() -> None:
     from safenav.safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
     from safenav.safety.presets import config_for_task
     from safenav.safety.properties import properties_from_pairs
-    from safenav.unsafe_area_jobs import enumerate_policy
+    from safenav.unsafe_area_jobs import enumerate_policy, range_limits
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--properties", type=int, default=10)
@@ -59,7 +59,9 @@ def main() -> None:
         policy = load_policy(policy_path)
         network = Network.from_policy(policy)
         pairs = np.load(Path(tmp) / "run" / "unsafe_pairs.npz")["obs"]
-        props = properties_from_pairs(pairs, config_for_task(policy.metadata["task"]), max_properties=None)
+        props = properties_from_pairs(
+            pairs, config_for_task(policy.metadata["task"]), range_limits(policy.metadata), max_properties=None
+        )
         # the properties that need splitting: those a single box does not settle
         probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
         hard = [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][: args.properties]

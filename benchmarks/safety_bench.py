@@ -45,7 +45,6 @@ def qp_problems(count: int, rng: np.random.Generator) -> list[tuple]:
         a, b, _ = barrier_rows(
             lookahead_point(x, y, yaw, cfg.lookahead),
             input_matrix(yaw, cfg.lookahead),
-            np.zeros(2),
             centres,
             radii,
             nominal,

@@ -10,7 +10,6 @@ worker, and a resumed run gives the same numbers. Local execution uses one proce
 from __future__ import annotations
 
 import importlib
-import math
 import os
 import time
 from collections.abc import Callable
@@ -21,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from safenav.eval.jobs import EXECUTORS, WorkerLost, completed
-from safenav.eval.progress import ProgressLine, bar, duration
+from safenav.eval.progress import Progress
 from safenav.eval.records import ResultsStore
 from safenav.eval.rollout import run_episode
 from safenav.eval.suites import Suite
@@ -256,32 +255,22 @@ def _context():
     return get_context("spawn")
 
 
-class Progress:
-    """Episodes done, ETA, running success and collision rates, on one status line."""
+class EpisodeProgress(Progress):
+    """Episodes done and ETA, with the running success and collision rates of this run's episodes."""
 
     def __init__(self, total: int, done: int, enabled: bool):
-        self.total, self.done = total, done
-        self.start, self.new = time.time(), 0
+        super().__init__(total, "episodes", done, enabled)
         self.success = self.collided = 0
-        self.line = ProgressLine(enabled)
 
-    def update(self, record: dict) -> None:
+    def add(self, record: dict) -> None:
         """Count one finished episode."""
-        self.done += 1
-        self.new += 1
         self.success += record["success"]
         self.collided += record["collided"]
-        rate = self.new / max(time.time() - self.start, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else math.inf
-        self.line.show(
-            f"{bar(self.done / max(self.total, 1))} {self.done}/{self.total} episodes, ETA {duration(eta)}, "
-            f"success {100 * self.success / self.new:5.1f} %, collided {100 * self.collided / self.new:5.1f} %",
-            force=self.done == self.total,
+        new = self.done + 1 - self.start_done
+        self.update(
+            self.done + 1,
+            f"success {100 * self.success / new:5.1f} %, collided {100 * self.collided / new:5.1f} %",
         )
-
-    def close(self) -> None:
-        """End the line."""
-        self.line.close()
 
 
 def execute(
@@ -306,7 +295,7 @@ def execute(
         suite.check()
     store = ResultsStore(results, config.as_dict())
     todo = [e for e in config.episodes() if (policy_name(e[0]), e[1], e[2], e[3].key(), e[4]) not in store.done]
-    status = Progress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
+    status = EpisodeProgress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
     in_process = executor == "local" and workers <= 1 and not processes
     try:
         for _, record in completed(
@@ -320,7 +309,7 @@ def execute(
             ray_address=ray_address,
         ):
             store.add(record)
-            status.update(record)
+            status.add(record)
     except WorkerLost as err:
         raise RuntimeError(
             f"{err}; the {len(store.records)} finished episodes are saved in {store.path} "

@@ -1,24 +1,33 @@
-"""Top-down plots: the scene's obstacles, the episode's start and goal, the path, collisions."""
+"""Top-down plots: the scene's obstacles, the episode's start and goal, the path, collisions.
+
+Figures are plain ``matplotlib.figure.Figure`` objects written straight to PNG: no pyplot, so
+importing this module never changes the backend of a user's notebook or GUI session.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, FancyBboxPatch, Rectangle
+from matplotlib.transforms import Affine2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, FancyBboxPatch, Rectangle  # noqa: E402
-from matplotlib.transforms import Affine2D  # noqa: E402
-
-from safenav.eval.rollout import Trajectory  # noqa: E402
-from safenav.tasks.geometry import Footprints  # noqa: E402
-from safenav.tasks.scene import Scene  # noqa: E402
+from safenav.eval.rollout import Trajectory
+from safenav.tasks.geometry import Footprints
+from safenav.tasks.scene import Scene
 
 
-def draw_footprints(ax: plt.Axes, footprints: Footprints, color: str = "0.35") -> None:
+def _subplots(nrows: int = 1, ncols: int = 1, figsize=(6, 6), squeeze: bool = True):
+    """A new Figure and its axes, outside pyplot (nothing global is touched)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, squeeze=squeeze)
+
+
+def draw_footprints(ax: Axes, footprints: Footprints, color: str = "0.35") -> None:
     """Draw obstacle footprints (rounded rectangles) on ``ax``."""
     for c, axis, half, r in zip(footprints.centres, footprints.axes, footprints.half, footprints.radius, strict=True):
         if half[0] == 0 and half[1] == 0:
@@ -35,7 +44,7 @@ def draw_footprints(ax: plt.Axes, footprints: Footprints, color: str = "0.35") -
 
 def plot_suite_paths(scene: Scene, records: list[dict], path: Path | str, title: str) -> Path:
     """Paths of a suite's stored records over the scene map (nominal layout), collisions in red."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = _subplots(figsize=(6, 6))
     draw_footprints(ax, scene.footprints)
     for r in records:
         pts = np.asarray(r["path"])
@@ -52,7 +61,7 @@ def plot_suite_paths(scene: Scene, records: list[dict], path: Path | str, title:
 def plot_rates(rows: list[dict], path: Path | str) -> Path:
     """Success and episode-collision rates per method and suite, error bars = std across seeds."""
     suites = list(dict.fromkeys(r["suite"] for r in rows))
-    fig, axes = plt.subplots(1, len(suites), figsize=(4.5 * len(suites), 3.6), squeeze=False)
+    fig, axes = _subplots(1, len(suites), figsize=(4.5 * len(suites), 3.6), squeeze=False)
     for ax, suite in zip(axes[0], suites, strict=True):
         rs = [r for r in rows if r["suite"] == suite]
         x = np.arange(len(rs))
@@ -71,7 +80,7 @@ def plot_rates(rows: list[dict], path: Path | str) -> Path:
 
 def plot_clearance(records: list[dict], path: Path | str, title: str) -> Path:
     """Histogram of each episode's minimum clearance, one series per method."""
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = _subplots(figsize=(6, 3.6))
     methods = list(dict.fromkeys(r["method"] for r in records))
     for method in methods:
         values = [r["min_clearance"] for r in records if r["method"] == method]
@@ -84,7 +93,7 @@ def plot_clearance(records: list[dict], path: Path | str, title: str) -> Path:
     return _save(fig, path)
 
 
-def _frame(ax: plt.Axes, scene: Scene, title: str) -> None:
+def _frame(ax: Axes, scene: Scene, title: str) -> None:
     lo, hi = scene.bounds.low, scene.bounds.high
     ax.set_xlim(lo[0] - 0.1, hi[0] + 0.1)
     ax.set_ylim(lo[1] - 0.1, hi[1] + 0.1)
@@ -98,7 +107,6 @@ def _save(fig, path: Path | str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return path
 
 
@@ -110,14 +118,14 @@ def plot_trajectories(
     title: str | None = None,
 ) -> Path:
     """Write a PNG of ``trajectories`` over the scene map (layout of the first episode)."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = _subplots(figsize=(6, 6))
     layout = trajectories[0].spec.layout if trajectories else scene.nominal_layout
     draw_footprints(ax, scene.footprints_for(np.asarray(layout)))
     for region in scene.start_regions:
         ax.add_patch(Rectangle(region.low, *(2 * region.half), fill=False, ls=":", ec="tab:green", lw=0.8))
     for region in scene.goal_regions:
         ax.add_patch(Rectangle(region.low, *(2 * region.half), fill=False, ls=":", ec="tab:red", lw=0.8))
-    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(trajectories), 1)))
+    colors = colormaps["viridis"](np.linspace(0, 0.9, max(len(trajectories), 1)))
     for traj, color in zip(trajectories, colors, strict=False):
         pos = np.asarray(traj.positions)
         ax.plot(pos[:, 0], pos[:, 1], color=color, lw=1.2)
@@ -145,7 +153,7 @@ def plot_unsafe_areas(
 ) -> Path:
     """Enumeration results on the map: unsafe pairs (dots), unsafe boxes' positions (red, denser
     where they pile up), and the areas the filter gets (circles)."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = _subplots(figsize=(6, 6))
     draw_footprints(ax, scene.footprints)
     if len(pairs_xy):
         step = max(1, len(pairs_xy) // 3000)

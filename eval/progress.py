@@ -69,3 +69,37 @@ class ProgressLine:
         elif self.unwritten:
             self.stream.write(self.last_text + "\n")
         self.stream.flush()
+
+
+class Progress:
+    """Work done out of a total, with a bar, the rate since start and the ETA, on a ProgressLine.
+
+    The one progress display of every long job (episodes, training steps, properties); ``done``
+    may start above zero (a resumed job), and the rate counts only what this run did.
+    """
+
+    def __init__(self, total: int, unit: str, done: int = 0, enabled: bool = True, stream=None):
+        self.total, self.unit, self.done = total, unit, done
+        self.start_time, self.start_done = time.monotonic(), done
+        self.line = ProgressLine(enabled, stream)
+
+    def rate(self) -> float:
+        """Units per second done by this run so far."""
+        elapsed = time.monotonic() - self.start_time
+        return (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
+
+    def update(self, done: int, details: str = "", force: bool = False) -> None:
+        """Set the count to ``done`` and redraw (``details`` follows the ETA); forced when all is done."""
+        self.done = done
+        rate = self.rate()
+        eta = (self.total - done) / rate if rate > 0 else float("inf")
+        text = f"{bar(done / max(self.total, 1))} {done:,}/{self.total:,} {self.unit}, ETA {duration(eta)}"
+        self.line.show(text + (f", {details}" if details else ""), force=force or done >= self.total)
+
+    def say(self, line: str) -> None:
+        """Print a permanent line above the status."""
+        self.line.say(line)
+
+    def close(self) -> None:
+        """End the status line."""
+        self.line.close()

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from dm_control.rl import control
@@ -47,13 +45,6 @@ class Trajectory:
             "path_length": float(np.sum(np.hypot(*np.diff(pos, axis=0).T))) if len(pos) > 1 else 0.0,
             "min_clearance": float(min(self.clearances)) if self.clearances else float("nan"),
         }
-
-    def save(self, path: Path) -> None:
-        """Write the whole trajectory as JSON."""
-        record = {"summary": self.summary(), "spec": self.spec.to_dict()}
-        for key in ("positions", "headings", "actions", "rewards", "collisions", "clearances"):
-            record[key] = getattr(self, key)
-        Path(path).write_text(json.dumps(record))
 
 
 def _record(traj: Trajectory, env: control.Environment, observation) -> None:

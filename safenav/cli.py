@@ -312,11 +312,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``safenav`` command."""
+    from safenav.tasks.registry import UnknownTaskError
+
     args = build_parser().parse_args(argv)
+    # `module:callable` policies resolve against the current directory, as with `python -m`
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
     try:
         return args.func(args)
-    except (ValueError, KeyError, RuntimeError) as err:  # SceneError, UnknownTaskError, bad input, dead workers
-        print(f"safenav: error: {err}", file=sys.stderr)
+    # the errors safenav raises for bad input (SceneError, PolicyError, ... are ValueErrors) and
+    # lost workers; any other exception is a bug and keeps its traceback
+    except (ValueError, UnknownTaskError, RuntimeError) as err:
+        message = err.args[0] if isinstance(err, UnknownTaskError) and err.args else err
+        print(f"safenav: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -8,7 +8,6 @@ output folder must be on storage that the nodes share (the policy files are writ
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from multiprocessing import get_context
 from pathlib import Path
@@ -16,18 +15,16 @@ from pathlib import Path
 from safenav.agents.callbacks import read_status
 from safenav.agents.train import TrainConfig, run_folder, train_job
 from safenav.eval.jobs import WorkerLost, completed
-from safenav.eval.progress import ProgressLine, bar, duration
+from safenav.eval.progress import Progress
 
 
-class TrainingProgress:
-    """Steps done over all runs, jobs finished, throughput and ETA, on one status line."""
+class TrainingProgress(Progress):
+    """Steps done over all runs (read from their status files), runs finished, throughput and ETA."""
 
     def __init__(self, configs: list[TrainConfig], out: Path | str, enabled: bool = True, stream=None):
         self.folders = [run_folder(out, cfg) for cfg in configs]
-        self.total = sum(cfg.steps for cfg in configs)
         self.finished = 0
-        self.line = ProgressLine(enabled, stream)
-        self.start_time, self.start_steps = time.monotonic(), self.steps()
+        super().__init__(sum(cfg.steps for cfg in configs), "steps", self.steps(), enabled, stream)
 
     def steps(self) -> int:
         """Environment steps done so far, over all runs (each capped at its own target)."""
@@ -40,25 +37,15 @@ class TrainingProgress:
 
     def refresh(self, force: bool = False) -> None:
         """Re-read the runs' status files and redraw."""
-        steps = self.steps()
-        elapsed = time.monotonic() - self.start_time
-        rate = (steps - self.start_steps) / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - steps) / rate if rate > 0 else float("inf")
-        self.line.show(
-            f"{bar(steps / max(self.total, 1))} {steps:,}/{self.total:,} steps, "
-            f"{self.finished}/{len(self.folders)} runs done, {rate:,.0f} steps/s, ETA {duration(eta)}",
-            force=force,
-        )
+        self.done = self.steps()
+        details = f"{self.finished}/{len(self.folders)} runs done, {self.rate():,.0f} steps/s"
+        self.update(self.done, details, force=force)
 
     def job_done(self, message: str) -> None:
         """Count a finished run and print ``message`` above the bar."""
         self.finished += 1
-        self.line.say(message)
+        self.say(message)
         self.refresh(force=self.finished == len(self.folders))
-
-    def close(self) -> None:
-        """End the status line."""
-        self.line.close()
 
 
 def train_many(

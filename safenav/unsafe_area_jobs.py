@@ -18,13 +18,24 @@ from pathlib import Path
 import numpy as np
 
 from safenav.eval.jobs import completed
-from safenav.eval.progress import ProgressLine, bar, duration
+from safenav.eval.progress import Progress
 
 
 def _enumerate_job(network, prop, config):
     from safenav.safety.enumeration import enumerate_unsafe
 
     return enumerate_unsafe(network, prop, config)
+
+
+def range_limits(metadata: dict) -> tuple[float, float]:
+    """The lidar's range limits (m) of the task a policy file was trained on, read off the task."""
+    from safenav import tasks
+
+    domain, _, task = str(metadata.get("task", "")).partition("/")
+    kwargs = {"scene": metadata["scene"]} if metadata.get("scene") else {}
+    env = tasks.load(domain, task, task_kwargs=kwargs)
+    low, high = env.task.observation_bounds(env.physics)
+    return float(low[0]), float(high[0])
 
 
 def enumerate_policy(
@@ -64,11 +75,12 @@ def enumerate_policy(
         raise ValueError(f"{pairs}: not an unsafe_pairs.npz written by training ({err})") from None
     if observations.ndim != 2 or observations.shape[1] != network.input_dim:
         raise ValueError(f"{pairs}: observations of shape {observations.shape}, the policy reads {network.input_dim}")
-    props = properties_from_pairs(observations, filter_config, hood, cell, max_properties)
+    props = properties_from_pairs(
+        observations, filter_config, range_limits(loaded.metadata), hood, cell, max_properties
+    )
     if not props:
         raise ValueError(f"{pairs}: no finite unsafe pair to build a property from")
-    start = time.monotonic()
-    line = ProgressLine(progress)
+    line = Progress(len(props), "properties", enabled=progress)
     results = [None] * len(props)
     done = 0
     in_process = executor == "local" and workers <= 1
@@ -84,12 +96,7 @@ def enumerate_policy(
     ):
         results[index] = result
         done += 1
-        elapsed = time.monotonic() - start
-        line.show(
-            f"{bar(done / len(props))} {done}/{len(props)} properties, "
-            f"ETA {duration(elapsed / done * (len(props) - done))}",
-            force=done == len(props),
-        )
+        line.update(done)
     line.close()
     s = filter_config.sectors
     areas = areas_from_results(results, s, s + 1, rules)
@@ -107,7 +114,7 @@ def enumerate_policy(
         "neighbourhood": asdict(hood),
         "enumeration": asdict(config),
         "rules": asdict(rules),
-        "seconds": time.monotonic() - start,
+        "seconds": time.monotonic() - line.start_time,
         "safenav": version(),
         "commit": git_commit(),
         "per_property": [{**r.summary(), **r.prop.meta} for r in results],

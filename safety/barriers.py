@@ -2,13 +2,14 @@
 
 For a point ``p_l = p + l [cos(theta), sin(theta)]`` ahead of a unicycle (or of the boat, on
 the kinematic part of the paper's model), ``dp_l/dt = f + G(theta) [v, omega]`` with
-``G = [[cos, -l sin], [sin, l cos]]`` and a drift ``f`` (the boat's sway; zero for the
-unicycle). Each zone (centre ``c``, radius ``r``) gives ``h = |p_l - c|^2 - r^2`` and the CBF
-condition ``dh/dt + gamma h >= 0``, linear in the correction ``x`` of the nominal action:
+``G = [[cos, -l sin], [sin, l cos]]`` (the unicycle's kinematics; the boat's sway and drift are
+not modelled here: the filter's ``drift_margin`` makes each row robust to them instead). Each
+zone (centre ``c``, radius ``r``) gives ``h = |p_l - c|^2 - r^2`` and the CBF condition
+``dh/dt + gamma h >= 0``, linear in the correction ``x`` of the nominal action:
 
-    2 (p_l - c)^T G x  >=  -gamma h - 2 (p_l - c)^T (f + G a_nom)
+    2 (p_l - c)^T G x  >=  -gamma h - 2 (p_l - c)^T G a_nom
 
-(design-notes section 1: the look-ahead point is what lets omega act on the barrier.)
+(docs/design.md, "The look-ahead CBF": the look-ahead point is what lets omega act on h.)
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ def input_matrix(yaw: float, lookahead: float) -> np.ndarray:
 def barrier_rows(
     point: np.ndarray,
     g: np.ndarray,
-    drift: np.ndarray,
     centres: np.ndarray,
     radii: np.ndarray,
     nominal: np.ndarray,
@@ -43,7 +43,7 @@ def barrier_rows(
     h = np.einsum("ij,ij->i", d, d) - radii**2
     grad = 2.0 * d
     a = grad @ g
-    b = -gamma * h - grad @ (drift + g @ nominal)
+    b = -gamma * h - grad @ (g @ nominal)
     return a, b, h
 
 

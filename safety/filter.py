@@ -34,6 +34,7 @@ import numpy as np
 
 from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points
 from safenav.safety.cbf_qp import CBFQP
+from safenav.tasks.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -75,10 +76,6 @@ class FilterStats:
     invalid: int = 0
     deadlock_bias: int = 0
     solve_times: list[float] = field(default_factory=list)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 class CBFSafetyFilter:
@@ -180,9 +177,7 @@ class CBFSafetyFilter:
             centres = np.vstack([centres, areas[:, :2]])
             radii = np.concatenate([radii, np.maximum(areas[:, 2], cfg.safe_distance)])
         g = input_matrix(yaw, cfg.lookahead)
-        drift = np.zeros(2)
-
-        safe, sol, h = self._solve(point, g, drift, centres, radii, nominal)
+        safe, sol, h = self._solve(point, g, centres, radii, nominal)
         stalled = sol.ok and nominal[0] > 1e-3 and safe[0] < cfg.stall_fraction * nominal[0] and len(sol.active) > 0
         if stalled:
             self._bias_left = cfg.bias_hold
@@ -196,13 +191,15 @@ class CBFSafetyFilter:
                 goal_heading = yaw + goal_bearing
                 left = math.atan2(normal[0], -normal[1])  # normal turned +90 deg
                 right = math.atan2(-normal[0], normal[1])
-                self._bias_side = 1.0 if abs(_wrap(left - goal_heading)) <= abs(_wrap(right - goal_heading)) else -1.0
+                self._bias_side = (
+                    1.0 if abs(wrap_angle(left - goal_heading)) <= abs(wrap_angle(right - goal_heading)) else -1.0
+                )
             self._side_left = 5 * cfg.bias_hold
             tangent = math.atan2(self._bias_side * normal[0], -self._bias_side * normal[1])
             biased = nominal.copy()
             biased[0] = max(nominal[0], cfg.stall_fraction * self._high[0])
-            biased[1] = min(max(cfg.bias_turn * _wrap(tangent - yaw), self._low[1]), self._high[1])
-            safe2, sol2, h2 = self._solve(point, g, drift, centres, radii, biased)
+            biased[1] = min(max(cfg.bias_turn * wrap_angle(tangent - yaw), self._low[1]), self._high[1])
+            safe2, sol2, h2 = self._solve(point, g, centres, radii, biased)
             if sol2.ok:
                 safe, sol, h = safe2, sol2, h2
                 info["deadlock_bias"] = self._bias_side
@@ -233,8 +230,8 @@ class CBFSafetyFilter:
         )
         return safe, info
 
-    def _solve(self, point, g, drift, centres, radii, nominal):
-        a_rows, b_rows, h = barrier_rows(point, g, drift, centres, radii, nominal, self.config.gamma)
+    def _solve(self, point, g, centres, radii, nominal):
+        a_rows, b_rows, h = barrier_rows(point, g, centres, radii, nominal, self.config.gamma)
         if self.config.drift_margin > 0 and len(b_rows):
             # robust CBF: dh/dt >= -gamma h must hold for any drift of speed <= drift_margin
             b_rows = b_rows + self.config.drift_margin * 2.0 * np.linalg.norm(point[None, :] - centres, axis=1)

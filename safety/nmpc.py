@@ -5,6 +5,9 @@ tasks/aquatic_model.py (RK4), thrust bounds as variable bounds, warm-started fro
 solution shifted by one step. ``sqpmethod`` with the ``qrqp`` QP solver by default; if it
 fails, ``ipopt`` on the same problem; if that fails too, the PI tracker — each counted. The
 warm start is forgotten on ``reset`` (so an episode replays bit for bit).
+
+The prediction model assumes still water: the water current is not estimated, and re-solving
+from the measured state every control step is what corrects for it (docs/design.md).
 """
 
 from __future__ import annotations
@@ -58,13 +61,14 @@ class NMPCController:
         self._nx = nx
         X = ca.SX.sym("X", nx, horizon + 1)
         U = ca.SX.sym("U", nu, horizon)
-        P = ca.SX.sym("P", nx + 4 + nu)  # x0, v_ref, w_ref, current (2), previous command
-        x0, vref, wref, cur, uprev = P[:nx], P[nx], P[nx + 1], P[nx + 2 : nx + 4], P[nx + 4 :]
+        P = ca.SX.sym("P", nx + 2 + nu)  # x0, v_ref, w_ref, previous command
+        x0, vref, wref, uprev = P[:nx], P[nx], P[nx + 1], P[nx + 2 :]
+        still_water = ca.DM.zeros(2)  # the current is not estimated: re-solving each step absorbs it
         cost = 0
         g = [X[:, 0] - x0]
         prev = uprev
         for k in range(horizon):
-            g.append(X[:, k + 1] - step(X[:, k], U[:, k], cur))
+            g.append(X[:, k + 1] - step(X[:, k], U[:, k], still_water))
             cost += weights[0] * (X[3, k + 1] - vref) ** 2 + weights[1] * (X[5, k + 1] - wref) ** 2
             cost += thrust_weight * ca.sumsqr(U[:, k] / THRUST_MAX) + rate_weight * ca.sumsqr(
                 (U[:, k] - prev) / THRUST_MAX
@@ -73,7 +77,6 @@ class NMPCController:
         w = ca.vertcat(ca.vec(X), ca.vec(U))
         nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": P}
         self._nw = w.shape[0]
-        self._ng = nx * (horizon + 1)
         self._nx_all = nx * (horizon + 1)
         lbw = np.full(self._nw, -np.inf)
         ubw = np.full(self._nw, np.inf)
@@ -100,7 +103,6 @@ class NMPCController:
             "nmpc_ipopt", "ipopt", nlp, {**quiet, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 100}
         )
         self._pi = PIThrustController(hydro, motor_distance=boat.motor_distance, dt=dt)
-        self.current = np.zeros(2)
         self.reset(None)
 
     def reset(self, physics) -> None:
@@ -125,7 +127,7 @@ class NMPCController:
     def __call__(self, physics, v_ref: float, omega_ref: float) -> tuple[float, float]:
         """Thrust commands for the reference; never raises on solver failure."""
         x0 = physics.model_state()[: self._nx]
-        p = np.concatenate([x0, [v_ref, omega_ref], self.current, self._u_prev])
+        p = np.concatenate([x0, [v_ref, omega_ref], self._u_prev])
         w0 = self._warm_start(x0)
         t0 = time.perf_counter()
         command = None

@@ -4,8 +4,8 @@ The paper defines one property per unsafe pair by hand: an input region around t
 state and the output that is unsafe there. Here that is automated, per pair:
 
 * **input box**: the observation ± a :class:`Neighbourhood` (each range sector, position,
-  yaw, the boat's other odometry, goal distance and bearing), ranges kept inside the lidar's
-  limits;
+  yaw, the boat's other odometry, goal distance and bearing), ranges kept inside the limits of
+  the task's lidar (``range_limits``: the TurtleBot3's 0.12–3.5 m, the boat's 0.2–8 m);
 * **unsafe output** ("approach"): the action moves the robot's look-ahead point towards the
   closest return of the pair (the obstacle it hit) faster than ``approach_speed``. In the robot
   frame the obstacle is at ``d = r [cos β, sin β] + lidar offset − [l, 0]`` from the look-ahead
@@ -36,7 +36,6 @@ class Neighbourhood:
     other_odometry: float = 0.05  # z (m), roll, pitch (rad): the boat only
     goal_distance: float = 0.25  # m
     goal_bearing: float = 0.2  # rad
-    range_limits: tuple[float, float] = (0.12, 3.5)  # the lidar's, m
     approach_speed: float = 0.02  # m/s towards the obstacle that counts as unsafe
 
 
@@ -49,7 +48,11 @@ def half_widths(config: FilterConfig, hood: Neighbourhood) -> np.ndarray:
 
 
 def approach_property(
-    observation: np.ndarray, config: FilterConfig, hood: Neighbourhood | None = None, name: str = ""
+    observation: np.ndarray,
+    config: FilterConfig,
+    range_limits: tuple[float, float],
+    hood: Neighbourhood | None = None,
+    name: str = "",
 ) -> Property:
     """The property "around this observation, never approach its closest return"."""
     hood = hood or Neighbourhood()
@@ -57,9 +60,11 @@ def approach_property(
     expected = config.sectors + config.odometry_size + 2
     if obs.shape != (expected,) or not np.all(np.isfinite(obs)):
         raise ValueError(f"an unsafe observation must be {expected} finite values, got shape {obs.shape}")
+    lo_r, hi_r = (float(v) for v in range_limits)
+    if not 0 <= lo_r < hi_r:
+        raise ValueError(f"range_limits must be (min, max) with 0 <= min < max, got {range_limits}")
     widths = half_widths(config, hood)
     low, high = obs - widths, obs + widths
-    lo_r, hi_r = hood.range_limits
     s = config.sectors
     low[:s], high[:s] = np.clip(low[:s], lo_r, hi_r), np.clip(high[:s], lo_r, hi_r)
     low[-2] = max(low[-2], 0.0)  # a distance
@@ -90,10 +95,11 @@ def representative_pairs(
 def properties_from_pairs(
     observations: np.ndarray,
     config: FilterConfig,
+    range_limits: tuple[float, float],
     hood: Neighbourhood | None = None,
     cell: float = 0.25,
     max_properties: int | None = None,
 ) -> list[Property]:
     """One approach property per representative unsafe pair (see :func:`representative_pairs`)."""
     chosen = representative_pairs(observations, config, cell, max_properties)
-    return [approach_property(observations[i], config, hood, name=f"pair{i}") for i in chosen]
+    return [approach_property(observations[i], config, range_limits, hood, name=f"pair{i}") for i in chosen]

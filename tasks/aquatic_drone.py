@@ -21,6 +21,7 @@ from dm_control.rl import control
 from safenav import assets
 from safenav.tasks import hydrodynamics
 from safenav.tasks.episodes import SpawnRules
+from safenav.tasks.geometry import wrap_angle
 from safenav.tasks.lidar import LidarConfig
 from safenav.tasks.low_level import PIThrustController, ThrustController
 from safenav.tasks.model_builder import ROBOT_PREFIX, build_model
@@ -174,6 +175,7 @@ class AquaticMonitoring(NavigationTask):
             phase,
         )
         self._gust = np.zeros(3)  # Fx, Fy, Mz in the world frame
+        self._thrust_command = (0.0, 0.0)
         physics.data.ptr.xfrc_applied[physics._base] = 0.0
         self.controller.reset(physics)
 
@@ -202,15 +204,13 @@ class AquaticMonitoring(NavigationTask):
         if dist.odometry_position > 0 or dist.odometry_angle > 0:
             sigma = np.array([dist.odometry_position] * 3 + [dist.odometry_angle] * 3)
             odo += sigma * self._noise.standard_normal(6)
-            odo[3:] = (odo[3:] + np.pi) % (2 * np.pi) - np.pi
+            odo[3:] = wrap_angle(odo[3:])
             odo[4] = min(max(odo[4], -np.pi / 2), np.pi / 2)
         return odo
 
-    def after_step(self, physics: AquaticPhysics) -> None:
-        """Measure, and report thrusts and the gust."""
-        super().after_step(physics)
-        self.info["thrust_command"] = getattr(self, "_thrust_command", (0.0, 0.0))
-        self.info["gust"] = tuple(self._gust.tolist())
+    def robot_info(self, physics: AquaticPhysics) -> dict:
+        """The thrusts last commanded and the gust acting now."""
+        return {"thrust_command": self._thrust_command, "gust": tuple(self._gust.tolist())}
 
 
 def build_physics(scene, lidar: LidarConfig = DEFAULT_LIDAR) -> AquaticPhysics:

@@ -6,6 +6,10 @@ ranges and ``episode_spec`` (not ``episode``: SB3's Monitor and Gymnasium's
 RecordEpisodeStatistics own that key). ``reset(seed=s)`` re-seeds the episode generator, and
 ``reset(options={"episode": spec})`` or ``options={"suite_seed": s, "index": i}`` plays a
 standardized episode.
+
+The ids are registered with ``max_episode_steps`` equal to the tasks' default time limits; with a
+custom ``time_limit`` (s), pass ``max_episode_steps=time_limit / 0.1`` to ``gymnasium.make`` too.
+Stepping before the first ``reset()`` or after an episode ended raises a ``RuntimeError``.
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ GYM_IDS = {
     "safenav/Turtlebot3Goal-v0": ("turtlebot3", "goal"),
     "safenav/AquaticMonitoring-v0": ("aquatic_drone", "monitoring"),
 }
+# the tasks' default time limits (60 s and 90 s) in 0.1 s control steps; the task truncates its
+# episodes itself, so a custom ``time_limit`` needs ``max_episode_steps`` to match in make()
+MAX_EPISODE_STEPS = {"safenav/Turtlebot3Goal-v0": 600, "safenav/AquaticMonitoring-v0": 900}
 
 
 class NavigationEnv(gymnasium.Env):
@@ -53,6 +60,7 @@ class NavigationEnv(gymnasium.Env):
         )
         low, high = self.env.task.observation_bounds(self.env.physics)
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self._ended: bool | None = None  # None: never reset
 
     @property
     def task(self):
@@ -71,13 +79,18 @@ class NavigationEnv(gymnasium.Env):
         elif "suite_seed" in options:
             self.env.task.set_next_episode(self.env.task.episode_spec(options["suite_seed"], options.get("index", 0)))
         ts = self.env.reset()
+        self._ended = False
         return policy_vector(ts.observation), self._info()
 
     def step(self, action):
         """Apply ``[v, omega]``; terminated on success (or collision if so configured)."""
+        if self._ended is not False:
+            when = "before the first reset()" if self._ended is None else "after the episode ended"
+            raise RuntimeError(f"step() called {when}: call reset() to start an episode")
         ts = self.env.step(action)
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)
+        self._ended = terminated or truncated
         return policy_vector(ts.observation), float(ts.reward), terminated, truncated, self._info()
 
     def _info(self) -> dict:
@@ -101,4 +114,9 @@ def register_envs() -> None:
     """Register the Gymnasium ids (idempotent)."""
     for gym_id, (domain, task) in GYM_IDS.items():
         if gym_id not in gymnasium.registry:
-            gymnasium.register(gym_id, entry_point=NavigationEnv, kwargs={"domain": domain, "task": task})
+            gymnasium.register(
+                gym_id,
+                entry_point="safenav.tasks.gym_env:NavigationEnv",
+                kwargs={"domain": domain, "task": task},
+                max_episode_steps=MAX_EPISODE_STEPS[gym_id],
+            )

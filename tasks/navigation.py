@@ -21,7 +21,7 @@ from dm_env import specs
 
 from safenav.tasks import _hotpath
 from safenav.tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
-from safenav.tasks.geometry import Footprints, footprints_from_model, yaw_from_quat
+from safenav.tasks.geometry import Footprints, footprints_from_model, wrap_angle, yaw_from_quat
 from safenav.tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
 from safenav.tasks.model_builder import GOAL_SITE, ROBOT_PREFIX, ROBOT_RADIUS_NUMERIC
 from safenav.tasks.scene import OBSTACLE_PREFIXES, Scene
@@ -109,10 +109,6 @@ class NavigationPhysics(dm_mujoco.Physics):
         """Robot base height (m)."""
         return float(self._d.qpos[self._qadr + 2])
 
-    def orientation(self) -> np.ndarray:
-        """Robot base orientation quaternion ``[w, x, y, z]``."""
-        return self._d.qpos[self._qadr + 3 : self._qadr + 7].copy()
-
     def heading(self) -> float:
         """Robot yaw in the world (rad, [-pi, pi])."""
         return yaw_from_quat(self._d.qpos[self._qadr + 3 : self._qadr + 7])
@@ -152,7 +148,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         x, y, _, w, qx, qy, qz = self._d.qpos[self._qadr : self._qadr + 7].tolist()
         yaw = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         dx, dy = gx - x, gy - y
-        bearing = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+        bearing = wrap_angle(math.atan2(dy, dx) - yaw)
         return x, y, yaw, math.hypot(dx, dy), bearing
 
     def goal_vector(self) -> tuple[float, float]:
@@ -285,6 +281,7 @@ class NavigationTask(base.Task):
         self._prev_distance = None
         self._measured = False
         self.info = {}
+        super().initialize_episode(physics)  # dm_control's contract (it calls after_step)
 
     # --- acting --------------------------------------------------------------------------------
     def action_spec(self, physics: NavigationPhysics) -> specs.BoundedArray:
@@ -312,8 +309,18 @@ class NavigationTask(base.Task):
         raise NotImplementedError
 
     def after_step(self, physics: NavigationPhysics) -> None:
-        """Measure once per control step; reward, observation and termination reuse it."""
-        self._measure(physics)
+        """Mark the state as new: the next reward, termination or observation measures it once.
+
+        Measuring lazily (not here) keeps reset right: dm_control's reset calls
+        ``initialize_episode`` (and through it this method) before its closing ``mj_forward``,
+        when the sensors are not yet up to date.
+        """
+        super().after_step(physics)
+        self._measured = False
+
+    def robot_info(self, physics: NavigationPhysics) -> dict:
+        """Robot-specific entries of ``info``, the same keys at reset and on every step."""
+        return {}
 
     # --- measuring -----------------------------------------------------------------------------
     def _measure(self, physics: NavigationPhysics) -> None:
@@ -338,7 +345,14 @@ class NavigationTask(base.Task):
             "ranges_min": low,
             "action_clipped": self._was_clipped,
             "clipped_steps": self._clipped_steps,
+            **self.robot_info(physics),
         }
+        # the reward of the step that led here: progress since the last measurement (0 at reset)
+        rc = self.reward_config
+        prev = distance if self._prev_distance is None else self._prev_distance
+        self._reward = rc.progress * (prev - distance) + (rc.success_bonus if success else 0.0)
+        self._reward -= rc.collision_penalty if collision else 0.0
+        self._prev_distance = distance
         self._measured = True
 
     def odometry(self, physics: NavigationPhysics, x: float, y: float, yaw: float) -> np.ndarray:
@@ -361,23 +375,18 @@ class NavigationTask(base.Task):
         """Policy input: 15 sector ranges, odometry ``(x, y, yaw)``, goal ``(distance, bearing)``."""
         if not self._measured:
             self._measure(physics)
-            self._prev_distance = self._distance
         return self._observation
 
     def get_reward(self, physics: NavigationPhysics) -> float:
-        """Goal progress + success bonus - collision penalty (see RewardConfig)."""
-        rc = self.reward_config
-        prev = self._distance if self._prev_distance is None else self._prev_distance
-        reward = rc.progress * (prev - self._distance)
-        self._prev_distance = self._distance
-        if self._success:
-            reward += rc.success_bonus
-        if self._collision:
-            reward -= rc.collision_penalty
-        return float(reward)
+        """Goal progress + success bonus - collision penalty (see RewardConfig); changes no state."""
+        if not self._measured:
+            self._measure(physics)
+        return float(self._reward)
 
     def get_termination(self, physics: NavigationPhysics) -> float | None:
         """0.0 (terminal) on success, or on collision if ``terminate_on_collision``."""
+        if not self._measured:
+            self._measure(physics)
         if self._success or (self.terminate_on_collision and self._collision):
             return 0.0
         return None

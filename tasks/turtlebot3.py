@@ -78,10 +78,9 @@ class Turtlebot3Goal(NavigationTask):
         self._wheel_saturated_steps += saturated
         physics.set_wheel_speeds(left, right)
 
-    def after_step(self, physics: Turtlebot3Physics) -> None:
-        """Measure, and report wheel saturation."""
-        super().after_step(physics)
-        self.info["wheel_saturated_steps"] = self._wheel_saturated_steps
+    def robot_info(self, physics: Turtlebot3Physics) -> dict:
+        """Steps of this episode on which a wheel would have passed its speed limit."""
+        return {"wheel_saturated_steps": self._wheel_saturated_steps}
 
 
 def build_physics(scene, lidar: LidarConfig = LidarConfig()) -> Turtlebot3Physics:

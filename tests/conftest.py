@@ -22,6 +22,30 @@ PROBE_SCENE = """
 """
 
 
+# what Gymnasium's and SB3's env checkers may say of safenav's envs, and why it is fine: actions
+# are in physical units (m/s, rad/s: documented), odometry has no bounds
+EXPECTED_CHECKER_ADVICE = (
+    "we recommend using a symmetric and normalized space",
+    "We recommend you to use a symmetric and normalized Box action space",
+    "A Box observation space minimum value is -infinity",
+    "A Box observation space maximum value is infinity",
+)
+
+
+def run_env_checkers(env) -> list[str]:
+    """Run Gymnasium's and SB3's env checkers; return every warning beyond the expected advice."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=True)
+    return [str(w.message) for w in caught if not any(a in str(w.message) for a in EXPECTED_CHECKER_ADVICE)]
+
+
 @pytest.fixture
 def probe_scene(tmp_path):
     """An empty floor with one movable cylinder, parked far outside lidar range."""

@@ -5,19 +5,18 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import warnings
 
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from conftest import run_env_checkers
 
 from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
 from safenav.agents import GoalSeeker, RandomPolicy, make_scripted
 from safenav.cli import main
 from safenav.eval.plots import plot_trajectories
 from safenav.eval.rollout import run_episode
+from safenav.tasks import EpisodeSpec
 
 
 @pytest.fixture
@@ -28,10 +27,7 @@ def gym_env():
 
 
 def test_gymnasium_and_sb3_checkers_pass(gym_env):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # advice about non-normalised spaces, not failures
-        gym_check_env(gym_env.unwrapped, skip_render_check=True)
-        sb3_check_env(gym_env.unwrapped, warn=False)
+    assert run_env_checkers(gym_env.unwrapped) == []
 
 
 def test_gym_step_info_and_flags(gym_env):
@@ -97,8 +93,18 @@ def test_trajectory_plot_is_written(tb3_env, tmp_path):
     assert traj.steps == len(traj.positions) - 1 == len(traj.collisions)
     path = plot_trajectories(env.task.scene, [traj], tmp_path / "t.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    summary = traj.summary()
-    assert summary["collided"] == (summary["collision_steps"] > 0)
+
+    # into the east wall and on against it: the summary counts what the task reported per step
+    spec = EpisodeSpec(start=(1.25, 0.0, 0.0), goal=(-1.5, 0.0), layout=env.task.scene.nominal_layout, noise_seed=1)
+    env.task.set_next_episode(spec)
+    env.reset()
+    reported = []
+    for _ in range(60):
+        env.step([0.2, 0.0])
+        reported.append(env.task.info["collision"])
+    pushed = run_episode(env, lambda obs: [0.2, 0.0], spec).summary()
+    assert pushed["collided"] and pushed["collision_steps"] >= sum(reported) > 20
+    assert not pushed["success"] and pushed["steps"] == 600  # the 60 s time limit
 
 
 def test_cli_lists_tasks(capsys):
@@ -122,3 +128,19 @@ def test_cli_reports_bad_input_clearly(capsys):
 def test_safenav_help_runs():
     out = subprocess.run([sys.executable, "-m", "safenav", "--help"], capture_output=True, text=True, check=True)
     assert "rollout" in out.stdout and "tasks" in out.stdout
+
+
+def test_gym_conventions_reset_info_step_limit_and_stepping_past_the_end():
+    for gym_id in ("safenav/Turtlebot3Goal-v0", "safenav/AquaticMonitoring-v0"):  # registered = the task's own
+        assert gymnasium.spec(gym_id).max_episode_steps == gymnasium.make(gym_id).unwrapped.env._step_limit
+    env = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room", time_limit=1.0, max_episode_steps=10)
+    assert env.spec.entry_point == "safenav.tasks.gym_env:NavigationEnv"
+    with pytest.raises(RuntimeError, match="before the first reset"):
+        env.unwrapped.step(np.zeros(2, dtype=np.float32))
+    _, reset_info = env.reset(seed=0)
+    for _ in range(10):
+        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        assert set(info) == set(reset_info)
+    assert truncated and not terminated
+    with pytest.raises(RuntimeError, match="after the episode ended: call reset"):
+        env.unwrapped.step(np.zeros(2, dtype=np.float32))

@@ -175,7 +175,7 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
     assert [e.step for e in events.Scalars("rollout/success_rate")][-1] == 1024
 
 
-def test_same_seed_same_first_update_and_resume(tmp_path):
+def test_same_seed_same_first_update_and_another_config_is_refused(tmp_path):
     cfg = TrainConfig(steps=512, checkpoint_every=256, **SMALL)
     a = load_policy(train(cfg, tmp_path / "a"))
     b = load_policy(train(cfg, tmp_path / "b"))
@@ -385,7 +385,7 @@ def test_several_trainings_run_as_parallel_jobs_with_a_progress_bar(tmp_path, ca
     assert len(lines) == 4 and lines[-1].startswith("[4/4]")
     assert all((read_status(p.parent)["timesteps"], read_status(p.parent)["total"]) == (512, 512) for p in paths)
     bar_lines = [line for line in capsys.readouterr().err.splitlines() if "steps/s" in line]
-    assert bar_lines and bar_lines[-1].startswith("[" + "#" * 24 + "] 2,048/2,048 steps, 4/4 runs done")
+    assert bar_lines and bar_lines[-1].startswith("[" + "#" * 24 + "] 2,048/2,048 steps, ETA 0s, 4/4 runs done")
 
 
 def test_training_jobs_on_ray_give_the_local_weights(tmp_path):
@@ -449,3 +449,42 @@ def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
     assert all(a["path"] != b["path"] for a, b in zip(records, without, strict=True))
     with pytest.raises(ValueError, match="another configuration|different"):
         execute(config, tmp_path / "p.jsonl", progress=False)  # a results file of a run without areas
+
+
+def test_ppo_lag_saves_its_torch_state_as_tensors_and_bootstraps_truncated_costs(tmp_path):
+    import zipfile
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from safenav.agents.ppo_lag import CostRolloutBuffer, PPOLag
+
+    class Truncated(CostlyEnv):  # every episode is cut off by a time limit, never terminated
+        def step(self, action):
+            obs, r, _, _, info = super().step(action)
+            return obs, r, False, self.t >= 10, info
+
+    torch.set_num_threads(1)
+    model = PPOLag("MlpPolicy", DummyVecEnv([lambda: Truncated(1.0)]), n_steps=64, batch_size=32, n_epochs=1, seed=0)
+    model.cost_optimizer.param_groups[0]["lr"] = 0.0  # a fixed cost critic: its value now is its value then
+    model.learn(64 * 3)
+    buf = model.rollout_buffer
+    assert isinstance(buf, CostRolloutBuffer)
+    cut = np.flatnonzero(buf.episode_starts[1:, 0])  # steps whose episode was truncated after them
+    v_end = model._cost_values(np.zeros((1, 3), dtype=np.float32))[0]
+    assert len(cut) and np.allclose(buf.costs[cut, 0], 1.0 + model.gamma * v_end, atol=1e-6)
+    assert np.allclose(np.delete(buf.costs[:-1, 0], cut), 1.0)  # the others cost exactly their cost
+    lam = model.lagrange.value
+    assert lam > 0.001
+    model.save(tmp_path / "lag.zip")
+    with zipfile.ZipFile(tmp_path / "lag.zip") as z:
+        data = z.read("data").decode()
+        assert "pytorch_variables.pth" in z.namelist()
+    assert "cost_critic" not in data and "lagrange" not in data and "cost_optimizer" not in data
+    loaded = PPOLag.load(tmp_path / "lag.zip", env=DummyVecEnv([lambda: Truncated(1.0)]))
+    assert loaded.lagrange.value == lam
+    assert (
+        loaded.lagrange.optimizer.state_dict()["state"][0]["step"]
+        == model.lagrange.optimizer.state_dict()["state"][0]["step"]
+    )
+    for a, b in zip(loaded.cost_critic.parameters(), model.cost_critic.parameters(), strict=True):
+        assert torch.equal(a, b)

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from conftest import run_env_checkers
 
 from safenav import tasks
 from safenav.agents import GoalSeeker
@@ -186,10 +184,7 @@ def test_bad_input_is_refused():
 @pytest.mark.parametrize("scene", ["lake_buoys", "lake_island"])
 def test_gym_adapter_and_episode_specs(scene):
     env = gymnasium.make("safenav/AquaticMonitoring-v0", scene=scene)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gym_check_env(env.unwrapped, skip_render_check=True)
-        sb3_check_env(env.unwrapped, warn=False)
+    assert run_env_checkers(env.unwrapped) == []
     obs, info = env.reset(options={"suite_seed": 2, "index": 4})
     assert obs.shape == (23,) and info["episode_spec"] == env.unwrapped.task.episode_spec(2, 4)
     assert env.observation_space.contains(obs)

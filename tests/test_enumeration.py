@@ -166,22 +166,40 @@ def test_bad_properties_are_refused():
         EnumerationConfig(R=1.0)
 
 
+TB3_RANGES = (0.12, 3.5)
+
+
 def test_approach_properties_flag_moving_towards_the_closest_return():
     from safenav.safety.presets import turtlebot3_config
     from safenav.safety.properties import approach_property
 
     cfg = turtlebot3_config()
     ahead = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
-    prop = approach_property(ahead, cfg)
+    prop = approach_property(ahead, cfg, TB3_RANGES)
     assert prop.margin(np.array([[0.2, 0.0]]))[0] > 0 and prop.margin(np.array([[0.0, 0.0]]))[0] < 0
     assert np.all(prop.low <= ahead) and np.all(ahead <= prop.high)
     assert prop.low[0] == pytest.approx(0.2) and prop.high[1] == 3.5  # ranges kept within the lidar's limits
     left = np.r_[np.full(15, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
     left[4] = 0.3  # sector 4: 96 degrees, on the left
-    prop = approach_property(left, cfg)
+    prop = approach_property(left, cfg, TB3_RANGES)
     assert prop.margin(np.array([[0.0, 2.0]]))[0] > 0 > prop.margin(np.array([[0.0, -2.0]]))[0]
     with pytest.raises(ValueError, match="20 finite values"):
-        approach_property(np.zeros(19), cfg)
+        approach_property(np.zeros(19), cfg, TB3_RANGES)
+
+
+def test_boat_properties_keep_the_boats_lidar_range():
+    from safenav.safety.presets import aquatic_config
+    from safenav.safety.properties import approach_property
+    from safenav.unsafe_area_jobs import range_limits
+
+    limits = range_limits({"task": "aquatic_drone/monitoring", "scene": "lake_buoys"})
+    assert limits == (0.2, 8.0)  # read off the task, not the TurtleBot3's 0.12-3.5 m
+    cfg = aquatic_config()
+    far = np.r_[1.0, np.full(14, 8.0), np.zeros(6), 6.0, 0.0]  # an obstacle 1 m ahead, nothing else within 8 m
+    far[5] = 6.5  # and one at 6.5 m, beyond the TurtleBot3's range
+    prop = approach_property(far, cfg, limits)
+    assert np.all(prop.low <= far) and np.all(far <= prop.high)  # the box holds the observation it came from
+    assert prop.high[1] == 8.0 and prop.low[5] == pytest.approx(6.4)
 
 
 def test_pairs_are_thinned_to_one_per_cell_and_sector():
@@ -196,7 +214,7 @@ def test_pairs_are_thinned_to_one_per_cell_and_sector():
     pairs = np.vstack([pairs, other_sector, np.full(20, np.nan)])
     assert list(representative_pairs(pairs, cfg)) == [0, 2, 3]
     assert list(representative_pairs(pairs, cfg, max_properties=2)) == [0, 2]
-    assert [p.name for p in properties_from_pairs(pairs, cfg)] == ["pair0", "pair2", "pair3"]
+    assert [p.name for p in properties_from_pairs(pairs, cfg, TB3_RANGES)] == ["pair0", "pair2", "pair3"]
 
 
 def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):

@@ -193,3 +193,18 @@ def test_a_plain_function_is_a_policy(tmp_path):
     played = len(calls)
     assert execute(config, tmp_path / "r.jsonl", progress=False).records == store.records  # resumed by name
     assert len(calls) == played  # and nothing was played again
+
+
+def test_progress_shows_the_count_rate_and_eta_of_this_run():
+    import io
+
+    from safenav.eval.progress import Progress
+
+    stream = io.StringIO()
+    status = Progress(10, "episodes", done=4, stream=stream)  # a resumed job: 4 were done before
+    status.update(5, "success 100.0 %", force=True)
+    status.update(10)  # the last one is always written
+    status.close()
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("[") and "5/10 episodes, ETA " in lines[0] and lines[0].endswith("success 100.0 %")
+    assert "10/10 episodes, ETA 0s" in lines[1]

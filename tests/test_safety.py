@@ -10,7 +10,7 @@ from safenav.agents import GoalSeeker
 from safenav.safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
 from safenav.safety.cbf_qp import SOLVED
 from safenav.safety.nmpc import NMPCController
-from safenav.tasks import hydrodynamics
+from safenav.tasks import EpisodeSpec, hydrodynamics
 
 
 def random_problem(rng, rows):
@@ -208,11 +208,16 @@ def test_gymnasium_wrapper_filters_any_policy():
             break
 
 
-def test_dm_control_wrapper_reports_into_the_step_info(tb3_env):
+def test_dm_control_wrapper_steps_with_the_certified_action(tb3_env):
     env = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config()))
+    spec = EpisodeSpec(start=(1.7, 0.0, 0.0), goal=(-1.5, 0.0), layout=env.task.scene.nominal_layout, noise_seed=1)
+    env.task.set_next_episode(spec)  # 0.2 m from the east wall, facing it
     env.reset()
     env.step([0.2, 0.0])
-    assert "filter" in env.task.info and env.physics is env._env.physics
+    report = env.task.info["filter"]
+    assert report["intervened"] and report["action"][0] < 0.2  # the filter slowed it...
+    # ...and the robot moved by the certified action, not the nominal one
+    assert env.physics.position()[0] - 1.7 < 0.1 * 0.2 * 0.5
 
 
 # --- NMPC ------------------------------------------------------------------------------------

@@ -46,7 +46,7 @@ def test_driving_into_a_wall_is_a_collision_and_does_not_end_the_episode(tb3_env
     assert infos[first - 3]["clearance"] > 0 and not collided[first - 3]
     assert infos[first]["clearance"] < 0.005
     assert all(collided[first + 2 :]), "pushing into the wall must keep registering"
-    assert not any(ts.last() for ts in steps[:-1])
+    assert len(steps) == 81 and not any(ts.last() for ts in steps)  # all 80 steps played, none final
 
 
 def test_terminate_on_collision_ends_the_episode(tb3_env):
