@@ -78,9 +78,12 @@ def cmd_rollout(args: argparse.Namespace) -> int:
 
         env.task.set_next_episode(env.task.episode_spec(args.suite_seed, 0))
         env.reset()
-        frame = env.physics.render(height=480, width=480, camera_id="top")
+        model = env.physics.model
+        # the shipped scenes have a camera named "top"; a user's scene may not: then the free camera
+        camera = "top" if any(model.camera(i).name == "top" for i in range(model.ncam)) else -1
+        frame = env.physics.render(height=480, width=480, camera_id=camera)
         Image.fromarray(frame).save(out / "frame.png")
-        print(f"wrote {out / 'frame.png'}")
+        print(f"wrote {out / 'frame.png'} ({'camera top' if camera == 'top' else 'free camera: the scene has no top'})")
     return 0
 
 

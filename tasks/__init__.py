@@ -14,7 +14,7 @@ from safenav.tasks.episodes import EpisodeSpec, SpawnRules, episode_spec
 from safenav.tasks.lidar import LidarConfig
 from safenav.tasks.navigation import POLICY_KEYS, RewardConfig, policy_vector
 from safenav.tasks.registry import UnknownTaskError, load, names
-from safenav.tasks.scene import Scene, SceneError, load_scene
+from safenav.tasks.scene import Scene, SceneError, SceneWarning, load_scene
 
 __all__ = [
     "EpisodeSpec",
@@ -23,6 +23,7 @@ __all__ = [
     "RewardConfig",
     "Scene",
     "SceneError",
+    "SceneWarning",
     "SpawnRules",
     "UnknownTaskError",
     "episode_spec",

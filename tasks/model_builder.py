@@ -42,7 +42,9 @@ def build_model(
     # limit then yaws the robot by an amount that depends on its heading
     arena.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     arena.worldbody.add_frame().attach_body(body, ROBOT_PREFIX, "")
-    arena.worldbody.add_site(
+    # the goal marker rides a mocap body: its position is data, placed by every kinematics pass
+    # (a site of the world body itself is placed once, at compile time, and would stay drawn there)
+    arena.worldbody.add_body(name=GOAL_SITE, mocap=True).add_site(
         name=GOAL_SITE, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.2, 0.002, 0], rgba=[0.1, 0.8, 0.2, 0.5]
     )
     arena.add_numeric(name=LIDAR_NUMERIC, data=lidar.as_numeric())

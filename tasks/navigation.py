@@ -58,7 +58,8 @@ class NavigationPhysics(dm_mujoco.Physics):
         self._qadr = int(m.jnt_qposadr[m.body_jntadr[self._base]])
         self._vadr = int(m.jnt_dofadr[m.body_jntadr[self._base]])
         self._goal_site = m.site(GOAL_SITE).id
-        self._goal_xy = tuple(m.site_pos[self._goal_site, :2].tolist())
+        self._goal_mocap = int(m.body_mocapid[m.site_bodyid[self._goal_site]])
+        self._goal_xy = tuple(self._d.mocap_pos[self._goal_mocap, :2].tolist())
         robot_geom = m.body_rootid[m.geom_bodyid] == self._base
         names = [m.body(b).name for b in range(m.nbody)]
         obstacle_body = np.array([n.startswith(OBSTACLE_PREFIXES) for n in names])
@@ -140,7 +141,7 @@ class NavigationPhysics(dm_mujoco.Physics):
     # --- goal, obstacles -----------------------------------------------------------------------
     def goal_position(self) -> np.ndarray:
         """Goal ``(x, y)`` (m)."""
-        return self._m.site_pos[self._goal_site, :2].copy()
+        return np.array(self._goal_xy)
 
     def planar_state(self) -> tuple[float, float, float, float, float]:
         """``(x, y, yaw, goal distance, goal bearing)`` in one read (m, rad; bearing in [-pi, pi))."""
@@ -157,7 +158,7 @@ class NavigationPhysics(dm_mujoco.Physics):
 
     def set_goal(self, x: float, y: float) -> None:
         """Move the goal marker (and the goal readouts) to ``(x, y)``."""
-        self._m.site_pos[self._goal_site, :2] = (x, y)
+        self._d.mocap_pos[self._goal_mocap, :2] = (x, y)
         self._goal_xy = (float(x), float(y))
 
     def in_collision(self, clearance: float | None = None) -> bool:

@@ -1,9 +1,11 @@
 """Scenes: an MJCF arena plus the metadata a navigation task needs, read from the MJCF itself.
 
-The convention (also in the README):
+The convention (docs/scenes.md):
 
 * geoms of bodies whose name starts with ``wall`` or ``obstacle`` are obstacles; touching one
-  is a collision. ``obstacle...`` bodies must be static children of the world body: a task may
+  is a collision. Any other collidable geom (a floor plane excepted) is refused, since touching
+  it would go uncounted; visual-only geoms (``contype="0" conaffinity="0"``) are fine, but in a
+  lake one at the water line is warned about (the lidar sees every geom). ``obstacle...`` bodies must be static children of the world body: a task may
   move them per episode (layout randomisation) without recompiling;
 * box sites named ``start_region...`` / ``goal_region...`` are where starts and goals are drawn;
 * an optional box site ``bounds`` is the arena's extent (otherwise the obstacles' extent);
@@ -15,6 +17,7 @@ The convention (also in the README):
 from __future__ import annotations
 
 import ctypes
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +34,10 @@ GOAL_PREFIX = "goal_region"
 BOUNDS_SITE = "bounds"
 JITTER_NUMERIC = "safenav_layout_jitter"
 ROBOTS_TEXT = "safenav_robots"
+
+
+class SceneWarning(UserWarning):
+    """A scene that loads but probably does not do what its author meant."""
 
 
 class SceneError(ValueError):
@@ -141,6 +148,34 @@ def _box_region(model: mujoco.MjModel, data: mujoco.MjData, site: int, path: Pat
     return Region(centre=data.site_xpos[site, :2].copy(), half=half)
 
 
+def _geom_label(model: mujoco.MjModel, geom: int) -> str:
+    name = model.geom(geom).name
+    return f"geom '{name}'" if name else f"geom {geom} of body '{model.body(model.geom_bodyid[geom]).name or 'world'}'"
+
+
+def _robots(model: mujoco.MjModel) -> tuple[str, ...] | None:
+    """The robots named by the scene's ``safenav_robots`` text, or None (any robot)."""
+    for i in range(model.ntext):
+        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) == ROBOTS_TEXT:
+            raw = bytes(model.text_data[model.text_adr[i] : model.text_adr[i] + model.text_size[i]])
+            return tuple(raw.rstrip(b"\0").decode().replace(",", " ").split())
+    return None
+
+
+def _warn_about_water_geoms(model: mujoco.MjModel, data: mujoco.MjData, in_obstacle: np.ndarray, path: Path) -> None:
+    """Warn of non-obstacle geoms at the water line: the lidar sees every geom, so water must be a site."""
+    for g in np.flatnonzero(~in_obstacle):
+        z, reach = float(data.geom_xpos[g, 2]), float(model.geom_rbound[g])
+        at_waterline = abs(z) < 0.05 if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE else abs(z) <= reach
+        if at_waterline:
+            warnings.warn(
+                f"scene {path}: {_geom_label(model, g)} reaches the water line (z = 0); the lidar sees "
+                "every geom, so a boat tilting in waves reads it as an obstacle: draw water as a site",
+                SceneWarning,
+                stacklevel=3,
+            )
+
+
 def load_scene(scene: str | Path) -> Scene:
     """Load, compile and check a scene by shipped name or path; raise SceneError if it is unfit."""
     path = resolve_scene_path(scene)
@@ -151,13 +186,14 @@ def load_scene(scene: str | Path) -> Scene:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
 
+    problems: list[str] = []  # every breach of the convention, reported together
     sites = [model.site(i).name for i in range(model.nsite)]
     starts = tuple(_box_region(model, data, i, path) for i, s in enumerate(sites) if s.startswith(START_PREFIX))
     goals = tuple(_box_region(model, data, i, path) for i, s in enumerate(sites) if s.startswith(GOAL_PREFIX))
     if not starts:
-        raise SceneError(path, f"no spawn region: add a box site named '{START_PREFIX}...'")
+        problems.append(f"no spawn region: add a box site named '{START_PREFIX}...'")
     if not goals:
-        raise SceneError(path, f"no goal region: add a box site named '{GOAL_PREFIX}...'")
+        problems.append(f"no goal region: add a box site named '{GOAL_PREFIX}...'")
 
     obstacle_bodies, movable = [], []
     for b in range(1, model.nbody):
@@ -165,19 +201,37 @@ def load_scene(scene: str | Path) -> Scene:
         if not name.startswith(OBSTACLE_PREFIXES):
             continue
         if model.body_jntnum[b] > 0 or model.body_weldid[b] != 0:
-            raise SceneError(path, f"obstacle body '{name}' must be static (no joints)")
+            problems.append(f"obstacle body '{name}' must be static (no joints)")
         obstacle_bodies.append(b)
         if name.startswith(MOVABLE_PREFIX):
             if model.body_parentid[b] != 0:
-                raise SceneError(path, f"movable obstacle '{name}' must be a direct child of <worldbody>")
+                problems.append(f"movable obstacle '{name}' must be a direct child of <worldbody>")
             movable.append(b)
     if not obstacle_bodies:
-        raise SceneError(path, "no obstacle group: name the bodies of walls 'wall...' and of obstacles 'obstacle...'")
+        problems.append("no obstacle group: name the bodies of walls 'wall...' and of obstacles 'obstacle...'")
 
     collidable = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
-    obstacle_geoms = np.flatnonzero(np.isin(model.geom_bodyid, obstacle_bodies) & collidable)
-    if len(obstacle_geoms) == 0:
-        raise SceneError(path, "obstacle bodies have no collidable geoms")
+    in_obstacle = np.isin(model.geom_bodyid, obstacle_bodies)
+    obstacle_geoms = np.flatnonzero(in_obstacle & collidable)
+    if obstacle_bodies and len(obstacle_geoms) == 0:
+        problems.append("obstacle bodies have no collidable geoms")
+    # a collidable geom outside the obstacle bodies would be hit without counting as a collision
+    # (nor as cost, clearance or a spawn keep-out); a floor plane is the one legitimate kind
+    floor = model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
+    stray = np.flatnonzero(collidable & ~in_obstacle & ~floor)
+    if len(stray):
+        names = ", ".join(_geom_label(model, g) for g in stray[:5]) + (" ..." if len(stray) > 5 else "")
+        problems.append(
+            f"{len(stray)} collidable geom(s) outside 'wall...'/'obstacle...' bodies ({names}): touching them "
+            "would not count as a collision; move them into an obstacle body, or make them visual only "
+            '(contype="0" conaffinity="0")'
+        )
+    if problems:
+        raise SceneError(path, "; ".join(problems))
+    robots = _robots(model)
+    if robots is not None and "aquatic_drone" in robots:
+        _warn_about_water_geoms(model, data, in_obstacle, path)
+
     footprints = footprints_from_model(model, data, obstacle_geoms)
     body_index = {b: i for i, b in enumerate(movable)}
     footprint_body = np.array([body_index.get(int(model.geom_bodyid[g]), -1) for g in obstacle_geoms])
@@ -193,12 +247,6 @@ def load_scene(scene: str | Path) -> Scene:
     for i in range(model.nnumeric):
         if model.numeric(i).name == JITTER_NUMERIC:
             jitter = float(model.numeric_data[model.numeric_adr[i]])
-
-    robots = None
-    for i in range(model.ntext):
-        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) == ROBOTS_TEXT:
-            raw = bytes(model.text_data[model.text_adr[i] : model.text_adr[i] + model.text_size[i]])
-            robots = tuple(raw.rstrip(b"\0").decode().replace(",", " ").split())
 
     return Scene(
         name=path.stem,

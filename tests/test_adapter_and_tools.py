@@ -120,6 +120,28 @@ def test_cli_rollout_writes_plot_and_summaries(tmp_path, capsys):
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
 
 
+USER_ARENA = """<mujoco><worldbody><geom type="plane" size="0 0 0.1"/>
+<body name="wall_a" pos="2 0 0.2"><geom type="box" size="0.05 2 0.2"/></body>
+<site name="start_region" type="box" size="1 1 0.01"/><site name="goal_region" type="box" pos="0.5 0 0" size="1 1 0.01"/>
+</worldbody></mujoco>"""
+
+
+def test_rollout_frame_of_a_user_scene_without_a_top_camera(tmp_path, scene_file, capsys):
+    scene = scene_file(USER_ARENA)
+    assert main(["rollout", "--scene", str(scene), "--episodes", "1", "--frame", "--out", str(tmp_path)]) == 0
+    assert "free camera" in capsys.readouterr().out
+    assert (tmp_path / "frame.png").stat().st_size > 1000
+
+
+def test_the_goal_marker_is_drawn_at_the_goal(tb3_env, boat_env):
+    for env in (tb3_env(), boat_env("lake_buoys")):
+        env.task.set_next_episode(env.task.episode_spec(0, 2))
+        env.reset()
+        goal = env.task.episode.goal
+        drawn = env.physics.data.site_xpos[env.physics.model.site("goal").id][:2]  # what the renderer reads
+        assert np.allclose(drawn, goal) and np.linalg.norm(goal) > 0.5
+
+
 def test_cli_reports_bad_input_clearly(capsys):
     assert main(["rollout", "--scene", "moon_base", "--episodes", "1"]) == 2
     assert "moon_base" in capsys.readouterr().err

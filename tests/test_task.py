@@ -210,6 +210,16 @@ SITES = (
             ARENA.format(body='<body name="obstacle_x"><freejoint/><geom size="0.1"/></body>', sites=SITES),
             "static",
         ),
+        (  # a collidable crate in no obstacle body: hitting it would go uncounted
+            ARENA.format(
+                body=WALL + '<body name="crate" pos="1 1 0.2"><geom type="box" size=".2 .2 .2"/></body>', sites=SITES
+            ),
+            r"1 collidable geom\(s\) outside 'wall...'/'obstacle...' bodies \(geom 2 of body 'crate'\)",
+        ),
+        (  # everything missing at once: every problem named, not the first
+            ARENA.format(body="", sites=""),
+            "no spawn region.*; no goal region.*; no obstacle group",
+        ),
     ],
 )
 def test_scenes_breaking_the_convention_are_refused(scene_file, text, message):
@@ -217,6 +227,18 @@ def test_scenes_breaking_the_convention_are_refused(scene_file, text, message):
     with pytest.raises(SceneError, match=message) as err:
         tasks.load("turtlebot3", "goal", task_kwargs={"scene": str(path)})
     assert str(path) in str(err.value)
+
+
+def test_visual_geoms_are_allowed_and_water_geoms_in_a_lake_are_warned_about(scene_file):
+    visual = '<body name="decor" pos="1 1 0.2"><geom type="box" size=".2 .2 .2" contype="0" conaffinity="0"/></body>'
+    load_scene(scene_file(ARENA.format(body=WALL + visual, sites=SITES)))  # visual only: no collision to miss
+    lake = (
+        '<mujoco><custom><text name="safenav_robots" data="aquatic_drone"/></custom><worldbody>'
+        '<geom name="water" type="box" size="5 5 0.01" contype="0" conaffinity="0"/>'
+        f"{WALL}{SITES}</worldbody></mujoco>"
+    )
+    with pytest.warns(tasks.SceneWarning, match="geom 'water' reaches the water line"):
+        load_scene(scene_file(lake, "lake.xml"))
 
 
 def test_user_scene_by_path_works(scene_file):
