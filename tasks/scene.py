@@ -5,8 +5,9 @@ The convention (docs/scenes.md):
 * geoms of bodies whose name starts with ``wall`` or ``obstacle`` are obstacles; touching one
   is a collision. Any other collidable geom (a floor plane excepted) is refused, since touching
   it would go uncounted; visual-only geoms (``contype="0" conaffinity="0"``) are fine, but in a
-  lake one at the water line is warned about (the lidar sees every geom). ``obstacle...`` bodies must be static children of the world body: a task may
-  move them per episode (layout randomisation) without recompiling;
+  lake one at the water line is warned about (the lidar sees every geom). ``obstacle...``
+  bodies must be static children of the world body: a task may move them per episode (layout
+  randomisation) without recompiling;
 * box sites named ``start_region...`` / ``goal_region...`` are where starts and goals are drawn;
 * an optional box site ``bounds`` is the arena's extent (otherwise the obstacles' extent);
 * an optional ``<numeric name="safenav_layout_jitter">`` is how far obstacles may move (m);

@@ -122,7 +122,8 @@ def test_cli_rollout_writes_plot_and_summaries(tmp_path, capsys):
 
 USER_ARENA = """<mujoco><worldbody><geom type="plane" size="0 0 0.1"/>
 <body name="wall_a" pos="2 0 0.2"><geom type="box" size="0.05 2 0.2"/></body>
-<site name="start_region" type="box" size="1 1 0.01"/><site name="goal_region" type="box" pos="0.5 0 0" size="1 1 0.01"/>
+<site name="start_region" type="box" size="1 1 0.01"/>
+<site name="goal_region" type="box" pos="0.5 0 0" size="1 1 0.01"/>
 </worldbody></mujoco>"""
 
 
