@@ -2,7 +2,7 @@
 
     python -m benchmarks.eval_bench [--episodes 100]
 
-Writes benchmarks/results/eval.json (design-notes section 6 keys). Each pass writes a fresh
+Writes benchmarks/results/eval.json (keys in docs/design.md, "Results files"). Each pass writes a fresh
 results file, so every pass plays every episode; both local passes use worker processes (the
 main process only writes records), so the scaling compares like with like.
 """

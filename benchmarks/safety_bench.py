@@ -8,7 +8,7 @@
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
 
-Writes benchmarks/results/safety.json (design-notes section 6 keys).
+Writes benchmarks/results/safety.json (keys in docs/design.md, "Results files").
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ Boat: env.step with the compiled hydrodynamics callback against the same steps w
 
     python -m benchmarks.sim_bench [--steps 3000] [--boat-steps 1500]
 
-Writes benchmarks/results/sim.json (tb3_* and boat_* keys of design-notes section 6).
+Writes benchmarks/results/sim.json (tb3_* and boat_* keys: docs/design.md, "Results files").
 """
 
 from __future__ import annotations

@@ -108,7 +108,7 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
     if isinstance(spec, str):
         if spec in SCRIPTED:
             a = env.action_spec()
-            return make_scripted(spec, a.minimum, a.maximum, seed=seed * 1_000_003 + index)
+            return make_scripted(spec, a.minimum, a.maximum, seed=episode_seed(seed, index))
         if spec.startswith("zoo:") or spec.endswith(".pt"):
             from safenav.agents.policy_file import load_policy
 
@@ -130,7 +130,14 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
         return lambda obs: model.predict(tasks.policy_vector(obs), deterministic=True)[0]
     if not callable(spec):
         raise PolicyError(f"policy {spec!r} is not callable")
+    if callable(getattr(spec, "reset", None)):  # a stateful user policy: fresh and seeded per episode
+        spec.reset(episode_seed(seed, index))
     return spec
+
+
+def episode_seed(policy_seed: int, index: int) -> int:
+    """The seed a policy gets for one episode: a pure function of its policy seed and the index."""
+    return policy_seed * 1_000_003 + index
 
 
 _ENVS: dict = {}  # per worker process: environments by (suite, filtered)

@@ -10,7 +10,7 @@ is unsafe; unsafe fraction below ``p_min`` → dropped as safe; otherwise it is 
 (rule "distr": cut where the unsafe samples stop short of the box, else halve the widest
 side at their median) and goes on, up to ``max_depth``. Boxes still open when the depth,
 box or time budget runs out are reported as *undecided* with their sampled unsafe fraction,
-so a conservative user can treat them as unsafe too (design-notes §5).
+so a conservative user can treat them as unsafe too (docs/design.md, "Probabilistic enumeration").
 
 Each level is one batched forward pass (in chunks), not one box at a time.
 """

@@ -7,7 +7,7 @@
  * before it (chaining), if any. A numpy reference implementation of the same forces lives in
  * tasks/hydrodynamics.py; tests/test_hydrodynamics.py checks that the two agree.
  *
- * Forces (paper, "Aquatic drone"; design-notes section 2):
+ * Forces (paper, "Aquatic drone"; docs/design.md, "Robot parameters"):
  *   drag      -(1/2 rho C_F A v|v| + D v) per body axis on the velocity relative to the
  *             water current, -(1/2 rho C_M I w|w| + D w) per body axis on the angular rate;
  *   buoyancy  rho g C_b A_sub(depth) dx upward at sample points along each hull, with A_sub

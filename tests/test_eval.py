@@ -6,6 +6,7 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
 
 from safenav import tasks
@@ -208,3 +209,27 @@ def test_progress_shows_the_count_rate_and_eta_of_this_run():
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("[") and "5/10 episodes, ETA " in lines[0] and lines[0].endswith("success 100.0 %")
     assert "10/10 episodes, ETA 0s" in lines[1]
+
+
+class CountingPolicy:
+    """A stateful user policy: the harness must reset (and seed) it before every episode."""
+
+    def __init__(self):
+        self.resets, self.steps = [], 0
+
+    def reset(self, seed: int) -> None:
+        self.resets.append(seed)
+        self.steps = 0
+
+    def __call__(self, observation):
+        self.steps += 1
+        return np.array([0.1 if self.steps < 50 else 0.0, 0.0])
+
+
+def test_a_policy_with_reset_is_reset_and_seeded_per_episode(tmp_path):
+    from safenav.eval.harness import episode_seed
+
+    policy = CountingPolicy()
+    config = RunConfig((policy,), (3,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
+    execute(config, tmp_path / "r.jsonl", progress=False)
+    assert policy.resets == [episode_seed(3, 0), episode_seed(3, 1)]
