@@ -209,15 +209,21 @@ def test_gymnasium_wrapper_filters_any_policy():
 
 
 def test_dm_control_wrapper_steps_with_the_certified_action(tb3_env):
-    env = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config()))
-    spec = EpisodeSpec(start=(1.7, 0.0, 0.0), goal=(-1.5, 0.0), layout=env.task.scene.nominal_layout, noise_seed=1)
-    env.task.set_next_episode(spec)  # 0.2 m from the east wall, facing it
-    env.reset()
-    env.step([0.2, 0.0])
-    report = env.task.info["filter"]
-    assert report["intervened"] and report["action"][0] < 0.2  # the filter slowed it...
-    # ...and the robot moved by the certified action, not the nominal one
-    assert env.physics.position()[0] - 1.7 < 0.1 * 0.2 * 0.5
+    raw = tb3_env()
+    safe = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config()))
+    spec = EpisodeSpec(start=(1.4, 0.0, 0.0), goal=(-1.5, 0.0), layout=raw.task.scene.nominal_layout, noise_seed=1)
+    ends = []
+    for env in (raw, safe):  # 0.5 m from the east wall, facing it, full speed ahead for 4 s
+        env.task.set_next_episode(spec)
+        env.reset()
+        collided = False
+        for _ in range(40):
+            env.step([0.2, 0.0])
+            collided |= env.task.info["collision"]
+        ends.append((env.physics.position()[0], collided))
+    assert ends[0][1] and not ends[1][1]  # the nominal action hits the wall, the certified one never
+    assert ends[1][0] < ends[0][0] - 0.05
+    assert safe.task.info["filter"]["intervened"] and safe.task.info["filter"]["action"][0] < 0.2
 
 
 # --- NMPC ------------------------------------------------------------------------------------

@@ -81,6 +81,8 @@ def test_reward_is_progress_towards_the_goal(tb3_env):
         ts = env.step([0.2, 0.0])
         d = ts.observation["goal"][0]
         assert ts.reward == pytest.approx(10.0 * (prev - d))
+        # asking again (as dm_control's wrappers and users may) changes nothing
+        assert env.task.get_reward(env.physics) == env.task.get_reward(env.physics) == ts.reward
         prev = d
 
 
