@@ -40,7 +40,7 @@ class TrainConfig:
     batch_size: int = 256
     learning_rate: float = 3e-4
     gamma: float = 0.99
-    penalty: float = 0.01  # ppo_penalty: reward - penalty * cost
+    penalty: float = 0.01  # ppo_penalty: reward - penalty * reward_scale * cost (agents/wrappers.py)
     cost_limit: float = 0.0  # ppo_lag: per-episode cost limit
     time_limit: float | None = 40.0
     checkpoint_every: int = 20_000

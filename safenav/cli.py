@@ -260,7 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=None, help=f"environments per run (default: {defaults.n_envs})")
     p.add_argument("--learning-rate", type=float, default=None, help=f"(default: {defaults.learning_rate})")
     p.add_argument(
-        "--penalty", type=float, default=None, help=f"ppo_penalty's cost weight (default: {defaults.penalty})"
+        "--penalty",
+        type=float,
+        default=None,
+        help=f"ppo_penalty's cost weight, in units of the task's success bonus (default: {defaults.penalty})",
     )
     p.add_argument(
         "--cost-limit", type=float, default=None, help=f"ppo_lag's episode cost limit (default: {defaults.cost_limit})"

@@ -30,11 +30,17 @@ def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
         a = np.array([0.22, 0.0], dtype=np.float32)
         _, r0, *_, i0 = base.step(a)
         _, r1, *_, i1 = env.step(a)
-        assert r1 == r0 - 0.01 * i0["cost"] and i1["reward_raw"] == r0
+        # 0.01 in the paper's units of an order-1 reward; ours are 10x (success bonus 10)
+        assert r1 == r0 - 0.01 * 10.0 * i0["cost"] and i1["reward_raw"] == r0
         saw_cost |= i0["cost"] > 0
     assert saw_cost  # the episode did hit something
-    with pytest.raises(ValueError):
-        CostPenaltyWrapper(base, -1.0)
+    assert env.penalty == pytest.approx(0.1)
+    scaled = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room", reward={"success_bonus": 1.0})
+    assert CostPenaltyWrapper(scaled, 0.01).penalty == pytest.approx(0.01)  # the paper's own scale
+    assert CostPenaltyWrapper(base, 0.5, scale=2.0).penalty == 1.0
+    for bad in ({"weight": -1.0}, {"weight": float("nan")}, {"weight": 0.01, "scale": 0.0}):
+        with pytest.raises(ValueError, match="penalty"):
+            CostPenaltyWrapper(base, **bad)
 
 
 def make_file(path, obs_dim=20):
