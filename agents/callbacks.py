@@ -45,10 +45,13 @@ class EpisodeStatsCallback(BaseCallback):
 STATUS_FILE = "status.json"
 
 
-def write_status(run_dir: Path, timesteps: int, total: int) -> None:
+def write_status(run_dir: Path, timesteps: int, total: int, wall_s: float | None = None) -> None:
     """Record how far a run is (``status.json``, replaced atomically so a reader never sees half)."""
+    status = {"timesteps": int(timesteps), "total": int(total), "time": time.time()}
+    if wall_s is not None:
+        status["wall_s"] = float(wall_s)
     tmp = run_dir / (STATUS_FILE + ".tmp")
-    tmp.write_text(json.dumps({"timesteps": int(timesteps), "total": int(total), "time": time.time()}))
+    tmp.write_text(json.dumps(status))
     os.replace(tmp, run_dir / STATUS_FILE)
 
 
@@ -61,23 +64,29 @@ def read_status(run_dir: Path) -> dict | None:
 
 
 class RunStatusCallback(BaseCallback):
-    """Keeps ``status.json`` in the run folder current (each rollout), for progress bars."""
+    """Keeps ``status.json`` in the run folder current (each rollout), for progress bars, with the
+    training wall time summed over the run's segments (``wall_s``; a resumed run adds to it)."""
 
     def __init__(self, run_dir: Path, total: int):
         super().__init__()
         self.run_dir, self.total = Path(run_dir), total
 
+    def _write(self) -> None:
+        write_status(self.run_dir, self.num_timesteps, self.total, self._before + time.monotonic() - self._start)
+
     def _on_training_start(self) -> None:
-        write_status(self.run_dir, self.num_timesteps, self.total)
+        self._before = float((read_status(self.run_dir) or {}).get("wall_s", 0.0))
+        self._start = time.monotonic()
+        self._write()
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_end(self) -> None:
-        write_status(self.run_dir, self.num_timesteps, self.total)
+        self._write()
 
     def _on_training_end(self) -> None:
-        write_status(self.run_dir, self.num_timesteps, self.total)
+        self._write()
 
 
 class ProvenanceCheckpointCallback(CheckpointCallback):

@@ -97,6 +97,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         EpisodeStatsCallback,
         ProvenanceCheckpointCallback,
         RunStatusCallback,
+        read_status,
         write_status,
     )
     from safenav.agents.unsafe_pairs import UnsafePairLogger
@@ -145,7 +146,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         )
     remaining = cfg.steps - model.num_timesteps
     if remaining <= 0:  # finished already: keep its logs as they are
-        write_status(run_dir, model.num_timesteps, cfg.steps)
+        write_status(run_dir, model.num_timesteps, cfg.steps, (read_status(run_dir) or {}).get("wall_s"))
         return export_policy(model, venv, cfg, run_dir / "policy.pt")
     logs = run_dir / "logs"
     if (logs / "progress.csv").exists():  # SB3 rewrites progress.csv: keep each segment's log
@@ -175,8 +176,24 @@ def train_job(cfg: TrainConfig, out: str) -> str:
     return str(train(cfg, run_folder(out, cfg)))
 
 
+def machine() -> str:
+    """What trained a policy: CPU model, core count, OS, one torch thread per run."""
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()}, 1 torch thread"
+
+
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     """Write the trained actor and its observation normalisation as a policy file."""
+    from safenav.agents.callbacks import read_status
     from safenav.agents.policy_file import build_actor, save_policy
     from safenav.tasks.provenance import git_commit, version
 
@@ -203,6 +220,8 @@ def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
         "algo": cfg.algo,
         "seed": cfg.seed,
         "steps": int(model.num_timesteps),
+        "train_wall_s": (read_status(path.parent) or {}).get("wall_s"),
+        "machine": machine(),
         "train_config": json.loads(json.dumps(asdict(cfg))),
         "safenav": version(),
         "commit": git_commit(),

@@ -216,12 +216,17 @@ def kill_then_resume(cfg, run_dir, monkeypatch):
 
 def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
     cfg = TrainConfig(steps=1024, checkpoint_every=512, **SMALL)
-    assert kill_then_resume(cfg, tmp_path / "run", monkeypatch).metadata["steps"] == 1024
+    resumed = kill_then_resume(cfg, tmp_path / "run", monkeypatch)
+    assert resumed.metadata["steps"] == 1024
+    # the policy file carries the wall time summed over the killed and the resumed segment
+    segments = json.loads((tmp_path / "run" / "status.json").read_text())
+    assert resumed.metadata["train_wall_s"] == segments["wall_s"] > 0 and "cores" in resumed.metadata["machine"]
     logs = tmp_path / "run" / "logs"
     assert (logs / "progress_000.csv").stat().st_size > 0  # the killed segment's log is kept
     before = (logs / "progress.csv").read_text()
-    train(cfg, tmp_path / "run")  # finished: exports again, touches no log
+    again = load_policy(train(cfg, tmp_path / "run"))  # finished: exports again, touches no log
     assert (logs / "progress.csv").read_text() == before
+    assert again.metadata["train_wall_s"] == resumed.metadata["train_wall_s"]
 
 
 def test_lagrange_multiplier_rises_over_the_limit_and_falls_to_zero_under_it():
