@@ -159,6 +159,29 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_zoo(args: argparse.Namespace) -> int:
+    """Build the policy zoo: train what is missing, export, enumerate, evaluate; rewrite its README."""
+    from safenav import zoo_jobs
+
+    def say(name: str, stage: str) -> None:
+        print(f"zoo:{name}: {stage} done", flush=True)
+
+    rows = zoo_jobs.build(
+        args.robot,
+        args.algo,
+        args.seed,
+        runs=args.runs,
+        workers=args.workers,
+        steps=args.steps,
+        stages=args.stage,
+        progress=not args.quiet,
+        on_entry=say,
+    )
+    zoo_jobs.plot_curves()
+    print(f"{len(rows)} entries evaluated; wrote {zoo_jobs.write_readme()}")
+    return 0
+
+
 def cmd_enumerate(args: argparse.Namespace) -> int:
     """Enumerate a policy's unsafe regions around its training's unsafe pairs; write the areas."""
     from safenav.safety.enumeration import EnumerationConfig
@@ -281,6 +304,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--ray-address", default=None, help="a Ray cluster to join; --out must be on storage its nodes share"
     )
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("zoo", help="build the policy zoo (train, export, enumerate, evaluate); reruns go on")
+    p.add_argument(
+        "--robot", nargs="+", choices=["turtlebot3", "aquatic_drone"], default=["turtlebot3", "aquatic_drone"]
+    )
+    p.add_argument(
+        "--algo", nargs="+", choices=["ppo", "ppo_penalty", "ppo_lag"], default=["ppo", "ppo_penalty", "ppo_lag"]
+    )
+    p.add_argument("--seed", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    p.add_argument("--steps", type=int, default=None, help="steps per run (default: each robot's recipe)")
+    p.add_argument(
+        "--stage", nargs="+", choices=["train", "enumerate", "evaluate"], default=["train", "enumerate", "evaluate"]
+    )
+    p.add_argument("--runs", default="runs/zoo", help="work folder for runs and results (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_zoo)
     p = sub.add_parser("enumerate", help="enumerate a policy's unsafe regions around its unsafe pairs -> areas")
     p.add_argument("policy", help="a policy file or zoo name")
     p.add_argument("--pairs", default=None, help="unsafe_pairs.npz (default: the one beside the policy file)")

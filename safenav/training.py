@@ -56,8 +56,11 @@ def train_many(
     ray_address: str | None = None,
     progress: bool = True,
     report: Callable[[str], None] | None = None,
+    on_finished: Callable[[int, Path], None] | None = None,
 ) -> list[Path]:
     """Train every config (one process or Ray task each, one torch thread); policy paths in order.
+
+    ``on_finished(index, policy_path)`` runs as each job ends (to export or commit it at once).
 
     Local jobs run in spawned worker processes even for one run, so the bar can follow it.
     Finished runs are not retrained; interrupted ones resume from their last checkpoint.
@@ -81,6 +84,8 @@ def train_many(
             status.job_done(message)
             if report is not None:
                 report(message)
+            if on_finished is not None:
+                on_finished(index, Path(path))
     except WorkerLost as err:
         raise RuntimeError(
             f"{err}; finished runs are kept and the others resume from their last checkpoint "
