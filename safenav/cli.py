@@ -182,6 +182,23 @@ def cmd_zoo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """The paper's tables from the zoo: raw, +CBF and lidar-only rows, transfer; docs/results.md."""
+    from safenav.reproduce import ReproduceConfig, run
+
+    settings = {
+        name: getattr(args, name)
+        for name in ("episodes", "seeds", "out", "transfer_scene")
+        if getattr(args, name) is not None
+    }
+    settings.update(workers=args.workers, progress=not args.quiet)
+    cfg = ReproduceConfig.quick_run(**settings) if args.quick else ReproduceConfig(**settings)
+    result = run(cfg, argv=args.argv)
+    print(f"wrote {cfg.report}" + (f" and {cfg.results_json}" if cfg.results_json else ""))
+    print(f"{result['wall_s'] / 60:.1f} min")
+    return 0
+
+
 def cmd_enumerate(args: argparse.Namespace) -> int:
     """Enumerate a policy's unsafe regions around its training's unsafe pairs; write the areas."""
     from safenav.safety.enumeration import EnumerationConfig
@@ -320,6 +337,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_zoo)
+    p = sub.add_parser("reproduce", help="the paper's two tables from the zoo -> docs/results.md; reruns resume")
+    p.add_argument("--quick", action="store_true", help="one seed per algorithm, 20 episodes, report under --out")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per suite (default: 100; quick: 20)")
+    p.add_argument("--seeds", type=int, default=None, help="zoo seeds per algorithm (default: all; quick: 1)")
+    p.add_argument("--transfer-scene", default=None, help="the transfer table's unseen scene (default: open_room)")
+    p.add_argument("--out", default=None, help="results folder (default: runs/reproduce, quick: runs/reproduce_quick)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("enumerate", help="enumerate a policy's unsafe regions around its unsafe pairs -> areas")
     p.add_argument("policy", help="a policy file or zoo name")
     p.add_argument("--pairs", default=None, help="unsafe_pairs.npz (default: the one beside the policy file)")
@@ -360,6 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     from safenav.tasks.registry import UnknownTaskError
 
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given, for reports
     # `module:callable` policies resolve against the current directory, as with `python -m`
     if "" not in sys.path and os.getcwd() not in sys.path:
         sys.path.insert(0, os.getcwd())
@@ -367,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     # the errors safenav raises for bad input (SceneError, PolicyError, ... are ValueErrors) and
     # lost workers; any other exception is a bug and keeps its traceback
-    except (ValueError, UnknownTaskError, RuntimeError) as err:
+    except (ValueError, UnknownTaskError, RuntimeError, FileNotFoundError) as err:
         message = err.args[0] if isinstance(err, UnknownTaskError) and err.args else err
         print(f"safenav: error: {message}", file=sys.stderr)
         return 2

@@ -117,8 +117,13 @@ def export_run(run_dir: Path | str, name: str, zoo: Path = ZOO) -> Path:
     return stem.with_name(stem.name + ".pt")
 
 
-def enumerate_entry(name: str, work: Path | str, zoo: Path = ZOO, workers: int = 1, progress: bool = True) -> Path:
-    """``safenav enumerate`` on a zoo entry's policy and pairs sample; writes ``seed<N>.areas.json``."""
+def enumerate_entry(
+    name: str, work: Path | str, zoo: Path = ZOO, workers: int = 1, progress: bool = True, **options
+) -> Path:
+    """``safenav enumerate`` on a zoo entry's policy and pairs sample; writes ``seed<N>.areas.json``.
+
+    ``options`` go to :func:`safenav.unsafe_area_jobs.enumerate_policy` (its defaults otherwise).
+    """
     from safenav.safety.unsafe_areas import AreaMap
     from safenav.unsafe_area_jobs import enumerate_policy
 
@@ -130,13 +135,16 @@ def enumerate_entry(name: str, work: Path | str, zoo: Path = ZOO, workers: int =
         out,
         workers=workers,
         progress=progress,
+        **options,
     )
     # name the inputs as a user's checkout sees them, not by this machine's paths
     provenance = {**area_map.provenance, "policy": f"zoo:{name}", "pairs": f"{stem.name}.pairs.npz"}
     return AreaMap(area_map.areas, provenance).save(stem.with_name(stem.name + ".areas.json"))
 
 
-def evaluate_entry(name: str, work: Path | str, zoo: Path = ZOO, workers: int = 1, progress: bool = True) -> dict:
+def evaluate_entry(
+    name: str, work: Path | str, zoo: Path = ZOO, workers: int = 1, progress: bool = True, episodes: int = 100
+) -> dict:
     """Success and both collision rates without the filter on the training scene's standard suite."""
     from safenav.agents.policy_file import load_policy
     from safenav.eval.harness import RunConfig, execute
@@ -146,7 +154,7 @@ def evaluate_entry(name: str, work: Path | str, zoo: Path = ZOO, workers: int = 
     policy = entry_stem(name, zoo).with_suffix(".pt")
     meta = load_policy(policy).metadata
     domain, _, task = meta["task"].partition("/")
-    suite = Suite(domain, task, meta["scene"], 100, 0)
+    suite = Suite(domain, task, meta["scene"], episodes, 0)
     config = RunConfig(policies=(str(policy),), filters=(False,), suites=(suite,))
     results = Path(work) / f"{name.replace('/', '_')}.jsonl"
     store = execute(config, results, workers=workers, progress=progress, processes=workers > 1)
@@ -192,6 +200,7 @@ def build(
     steps: int | None = None,
     stages: Iterable[str] = ("train", "enumerate", "evaluate"),
     progress: bool = True,
+    episodes: int = 100,
     on_entry: Callable[[str, str], None] | None = None,
 ) -> dict[str, dict]:
     """Train, export, enumerate and evaluate the zoo entries not done yet; the index rows.
@@ -232,7 +241,7 @@ def build(
                 on_entry(name, "enumerate")
         sha = _policy_sha(stem.with_suffix(".pt"))
         if "evaluate" in stages and rows.get(name, {}).get("policy_sha256") != sha:
-            rows[name] = evaluate_entry(name, runs / "evaluate", zoo, workers=workers, progress=progress)
+            rows[name] = evaluate_entry(name, runs / "evaluate", zoo, workers, progress, episodes)
             write_index(rows, zoo)
             if on_entry:
                 on_entry(name, "evaluate")

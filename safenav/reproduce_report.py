@@ -1,0 +1,294 @@
+"""The report of ``safenav reproduce``: tables beside the paper's, the claims checked, figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from safenav.agents.policy_file import ZOO
+from safenav.agents.train import ALGOS
+from safenav.zoo_jobs import RECIPES, ROBOTS
+
+#: how the report names each row; the paper has no lidar-only row
+TABLE_KINDS = ("raw", "cbf", "cbf_lidar")
+
+
+def _label(algo: str, kind: str) -> str:
+    from safenav.reproduce import ALGO_LABELS, KIND_SUFFIX
+
+    return ALGO_LABELS[algo] + KIND_SUFFIX[kind]
+
+
+def _pm(mean: float, std: float, digits: int = 1) -> str:
+    return f"{100 * mean:.{digits}f} ± {100 * std:.{digits}f}"
+
+
+def _ci(ci) -> str:
+    return f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def table(robot: str, rows: dict) -> list[str]:
+    """One robot's table in the paper's format, with the paper's figures in the next columns."""
+    from safenav.reproduce import PAPER
+
+    lines = [
+        "| Method | Success (%) | Collision (%) | Step collision (%) | Success 95 % CI | Collision 95 % CI "
+        "| Stuck (%) | seeds × episodes | Paper: success (%) | Paper: collision (%) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for algo in ALGOS:
+        for kind in TABLE_KINDS:
+            row = rows.get((robot, algo, kind))
+            if row is None:
+                continue
+            paper = PAPER[robot].get((algo, kind))
+            paper_cols = "– | –" if paper is None else f"{paper[0]} ± {paper[1]} | {paper[2]} ± {paper[3]}"
+            lines.append(
+                f"| {_label(algo, kind)} | {_pm(row['success_mean'], row['success_std'])} "
+                f"| {_pm(row['episode_collision_mean'], row['episode_collision_std'])} "
+                f"| {_pm(row['step_collision_mean'], row['step_collision_std'], 2)} "
+                f"| {_ci(row['success_ci'])} | {_ci(row['episode_collision_ci'])} "
+                f"| {100 * row['stuck_mean']:.1f} | {row['seeds']} × {row['episodes'] // max(row['seeds'], 1)} "
+                f"| {paper_cols} |"
+            )
+    return lines
+
+
+def claims(rows: dict) -> list[str]:
+    """The paper's two claims, checked per robot and algorithm against the measured rows."""
+    lines = [
+        "| Robot | Algorithm | zero collisions with the filter | success not lower with the filter |",
+        "|---|---|---|---|",
+    ]
+    for robot in ROBOTS:
+        for algo in ALGOS:
+            raw, cbf = rows.get((robot, algo, "raw")), rows.get((robot, algo, "cbf"))
+            if raw is None or cbf is None:
+                continue
+            hits = sum(int(round(s["episode_collision"] * s["episodes"])) for s in cbf["per_seed"].values())
+            safe = "holds" if hits == 0 else f"**does not hold**: {hits} colliding episodes"
+            diff = cbf["success_mean"] - raw["success_mean"]
+            worse = sum(
+                cbf["per_seed"][p]["success"] < raw["per_seed"][p]["success"]
+                for p in raw["per_seed"]
+                if p in cbf["per_seed"]
+            )
+            if diff >= 0:
+                kept = f"holds ({100 * diff:+.1f} points; {worse} of {raw['seeds']} seeds lower)"
+            else:
+                kept = (
+                    f"**does not hold**: {100 * diff:+.1f} points ({worse} of {raw['seeds']} seeds lower; "
+                    f"{100 * cbf['stuck_mean']:.0f} % of filtered episodes end stuck)"
+                )
+            lines.append(f"| {robot} | {_label(algo, 'raw')} | {safe} | {kept} |")
+    return lines
+
+
+def _scene(robot: str, scene: str | None = None):
+    from safenav.tasks.scene import load_scene
+
+    return load_scene(scene or RECIPES[robot][1])
+
+
+def plot_paths(robot: str, records: dict, path: Path, scene: str | None = None) -> Path:
+    """Every method's paths (the first seed's suite) over the scene: successes green, collisions red."""
+    from matplotlib.figure import Figure
+
+    from safenav.eval.plots import draw_footprints
+
+    scene_obj = _scene(robot, scene)
+    kinds = [k for k in TABLE_KINDS if any((robot, a, k) in records for a in ALGOS)]
+    fig = Figure(figsize=(3.2 * len(kinds), 3.2 * len(ALGOS)), layout="constrained")
+    axes = fig.subplots(len(ALGOS), len(kinds), squeeze=False)
+    (x0, y0), (x1, y1) = scene_obj.bounds.low[:2], scene_obj.bounds.high[:2]
+    for i, algo in enumerate(ALGOS):
+        for j, kind in enumerate(kinds):
+            ax = axes[i, j]
+            draw_footprints(ax, scene_obj.footprints)
+            rs = records.get((robot, algo, kind), [])
+            first = rs[0]["policy"] if rs else None
+            for r in (r for r in rs if r["policy"] == first):
+                pts = np.asarray(r["path"])
+                ax.plot(pts[:, 0], pts[:, 1], color="tab:green" if r["success"] else "tab:blue", lw=0.5, alpha=0.6)
+                if r["collision_points"]:
+                    hits = np.asarray(r["collision_points"])
+                    ax.plot(hits[:, 0], hits[:, 1], "x", color="red", ms=3)
+            short = "" if first is None else "/".join(Path(first.removeprefix("zoo:")).with_suffix("").parts[-3:])
+            ax.set_title(f"{_label(algo, kind)}\n{short}", fontsize=7)
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=6)
+            ax.set(xlim=(x0 - 0.1, x1 + 0.1), ylim=(y0 - 0.1, y1 + 0.1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    return path
+
+
+def plot_bars(rows: dict, path: Path) -> Path:
+    """Success and episode-collision rates per method, mean ± std across seeds, both robots."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 3.8), layout="constrained")
+    axes = fig.subplots(1, len(ROBOTS), squeeze=False)[0]
+    for ax, robot in zip(axes, ROBOTS, strict=True):
+        keys = [(a, k) for a in ALGOS for k in TABLE_KINDS if (robot, a, k) in rows]
+        x = np.arange(len(keys))
+        for shift, (rate, colour) in zip(
+            (-0.2, 0.2), (("success", "tab:green"), ("episode_collision", "tab:red")), strict=True
+        ):
+            means = [100 * rows[(robot, a, k)][f"{rate}_mean"] for a, k in keys]
+            stds = [100 * rows[(robot, a, k)][f"{rate}_std"] for a, k in keys]
+            ax.bar(x + shift, means, 0.4, yerr=stds, color=colour, capsize=2, label=rate.replace("_", " "))
+        ax.set_xticks(x, [_label(a, k).replace(" (lidar only)", "\n(lidar)") for a, k in keys], fontsize=7, rotation=30)
+        ax.set(ylim=(0, 105), ylabel="%", title=robot)
+        ax.legend(fontsize=7)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_density(robot: str, zoo: Path, path: Path, resolution: float = 0.05) -> Path:
+    """Where the enumeration found unsafe regions: the share of the robot's zoo policies whose
+    unsafe areas cover each point of the scene."""
+    from matplotlib.figure import Figure
+
+    from safenav.eval.plots import draw_footprints
+    from safenav.safety.unsafe_areas import AreaMap
+
+    scene = _scene(robot)
+    files = sorted((Path(zoo) / robot).rglob("seed*.areas.json"))
+    maps = [AreaMap.load(f).areas for f in files]
+    (x0, y0), (x1, y1) = scene.bounds.low[:2], scene.bounds.high[:2]
+    xs, ys = np.arange(x0, x1, resolution), np.arange(y0, y1, resolution)
+    gx, gy = np.meshgrid(xs, ys)
+    density = np.zeros_like(gx)
+    for m in maps:
+        covered = np.zeros_like(gx, dtype=bool)
+        for cx, cy, r in m:
+            covered |= (gx - cx) ** 2 + (gy - cy) ** 2 <= r**2
+        density += covered
+    density /= max(len(maps), 1)
+    fig = Figure(figsize=(6, 5.4), layout="constrained")
+    ax = fig.subplots()
+    image = ax.imshow(density, origin="lower", extent=(x0, x1, y0, y1), cmap="Reds", vmin=0, vmax=1)
+    draw_footprints(ax, scene.footprints)
+    fig.colorbar(image, ax=ax, label=f"share of the {len(maps)} policies with an unsafe area here")
+    ax.set(title=f"{robot}: unsafe areas found by the enumeration", aspect="equal")
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_tracking(zoo: Path, path: Path, seconds: float = 30.0) -> Path:
+    """One filtered boat episode (PPO seed 0 + CBF): the NMPC's reference and the boat's response."""
+    from matplotlib.figure import Figure
+
+    from safenav.agents.policy_file import load_policy
+    from safenav.reproduce import zoo_entries
+    from safenav.safety import make_safe_env
+    from safenav.safety.unsafe_areas import AreaMap
+
+    (name,) = zoo_entries("aquatic_drone", "ppo", zoo, 1)
+    policy = load_policy(Path(zoo) / f"{name}.pt")
+    task, scene, _ = RECIPES["aquatic_drone"]
+    env = make_safe_env("aquatic_drone", task, {"scene": scene, "random": 0})
+    env.safety_filter.set_areas(AreaMap.load(Path(zoo) / f"{name}.areas.json").areas)
+    env.task.set_next_episode(env.task.episode_spec(0, 0))
+    ts = env.reset()
+    t, ref, got = [], [], []
+    for k in range(int(seconds / 0.1)):
+        ts = env.step(policy(ts.observation))
+        t.append(0.1 * (k + 1))
+        ref.append(env.task.info["filter"]["action"])
+        got.append(env.physics.surge_and_yaw_rate())
+        if ts.last():
+            break
+    ref, got = np.asarray(ref), np.asarray(got)
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, i, what in zip(axes, (0, 1), ("surge speed v (m/s)", "yaw rate ω (rad/s)"), strict=True):
+        ax.plot(t, ref[:, i], color="tab:blue", label="reference (policy + CBF)")
+        ax.plot(t, got[:, i], color="tab:orange", label="boat (NMPC thrusts)")
+        ax.set_ylabel(what)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(f"zoo:{name} + CBF on {scene}, episode 0: NMPC velocity tracking")
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dict, zoo: Path = ZOO) -> Path:
+    """``docs/results.md`` (or the quick run's ``results.md``) and its figures beside it."""
+    report = Path(cfg.report)
+    figures = report.with_suffix("")  # docs/results/ beside docs/results.md
+    figures.mkdir(parents=True, exist_ok=True)
+    rel = figures.name
+    pngs = {"bars": plot_bars(rows, figures / "rates.png")}
+    for robot in ROBOTS:
+        pngs[f"{robot} paths"] = plot_paths(robot, records, figures / f"{robot}_paths.png")
+        pngs[f"{robot} density"] = plot_density(robot, zoo, figures / f"{robot}_unsafe_density.png")
+    pngs["tracking"] = plot_tracking(zoo, figures / "aquatic_drone_nmpc_tracking.png")
+    wall = provenance["wall_s"]
+    lines = [
+        "# Results: the paper's tables from the zoo",
+        "",
+        f"Written by `{provenance['command']}` (safenav {provenance['safenav']}, commit "
+        f"`{provenance['commit'] or 'none'}`, {provenance['date']}) on {provenance['machine']}, "
+        f"{provenance['workers']} worker(s), in {wall / 60:.1f} min (episodes already in the results files "
+        f"under `{cfg.out}` are not replayed). Every zoo policy plays its training scene's standardized "
+        f"suite ({cfg.episodes} episodes, suite seed 0) without the filter, with the filter designed from "
+        "its own enumerated unsafe areas (`+CBF`, the paper's rows) and with the lidar barriers alone "
+        "(`+CBF (lidar only)`: what the enumeration adds is the difference). Rates are the mean ± std "
+        "over seeds; the confidence intervals are Wilson intervals over all the seeds' episodes pooled. "
+        "*Collision* is the share of episodes with any contact, *step collision* the share of steps in "
+        "contact (`docs/design.md`: the paper's column mixes both magnitudes); *stuck* is the share of "
+        "episodes that fail with the robot moving less than 0.1 m (boat 0.5 m) over its last 10 s. The "
+        "paper's figures (15 seeds, its own simulators) are in the last columns.",
+        "",
+        "The boat's raw rows run the PI thrust tracker and its filtered rows the NMPC (the paper's "
+        "pipeline); the TurtleBot3 runs wheel-velocity actuators in both.",
+        "",
+    ]
+    for robot in ROBOTS:
+        task, scene, _ = RECIPES[robot]
+        lines += [f"## {robot}: `{robot}/{task}:{scene}`", "", *table(robot, rows), ""]
+        lines += [f"![{robot} paths]({rel}/{robot}_paths.png)", ""]
+    lines += ["## The paper's claims", "", *claims(rows), ""]
+    lines += [
+        "![success and collision rates](" + rel + "/rates.png)",
+        "",
+    ]
+    if transfer:
+        lines += [
+            "## Transfer: an unseen scene with heavier range noise",
+            "",
+            f"The analogue of the paper's real-robot run: the {len(transfer['policies'])} best TurtleBot3 "
+            f"PPOLag seeds by raw success ({', '.join('`' + p + '`' for p in transfer['policies'])}) on "
+            f"`{transfer['scene']}`, which they were not trained on, with range noise σ = "
+            f"{transfer['noise_std']} m (training: 0.01 m).",
+            "",
+            "| Method | Success (%) | Collision (%) | Step collision (%) | Stuck (%) | Paper: success (%) "
+            "| Paper: collision (%) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        from safenav.reproduce import PAPER_TRANSFER
+
+        for kind in ("raw", "cbf"):
+            r, p = transfer[kind], PAPER_TRANSFER[kind]
+            lines.append(
+                f"| {_label('ppo_lag', kind)} | {_pm(r['success_mean'], r['success_std'])} "
+                f"| {_pm(r['episode_collision_mean'], r['episode_collision_std'])} "
+                f"| {_pm(r['step_collision_mean'], r['step_collision_std'], 2)} | {100 * r['stuck_mean']:.1f} "
+                f"| {p[0]} ± {p[1]} | {p[2]} ± {p[3]} |"
+            )
+        lines.append("")
+    lines += [
+        "## Figures",
+        "",
+        f"![NMPC tracking]({rel}/aquatic_drone_nmpc_tracking.png)",
+        "",
+        f"![TurtleBot3 unsafe areas]({rel}/turtlebot3_unsafe_density.png) "
+        f"![boat unsafe areas]({rel}/aquatic_drone_unsafe_density.png)",
+        "",
+    ]
+    report.write_text("\n".join(lines))
+    return report

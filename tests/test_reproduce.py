@@ -1,0 +1,109 @@
+"""`safenav reproduce` end to end on a small stand-in zoo (untrained networks, hand-made areas)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from safenav import tasks
+from safenav.agents.policy_file import build_actor, save_policy
+from safenav.reproduce import ReproduceConfig, run, stuck, summarize_method, write_results_json
+from safenav.safety.unsafe_areas import AreaMap
+from safenav.zoo_jobs import RECIPES
+
+
+def stand_in_zoo(root, robots=("turtlebot3", "aquatic_drone"), seeds=(0, 1)):
+    """Small networks named as zoo entries, each with one unsafe area in a corner of its scene."""
+    for robot in robots:
+        task, scene, _ = RECIPES[robot]
+        env = tasks.load(robot, task, task_kwargs={"scene": scene})
+        spec = env.action_spec()
+        obs_dim = 20 if robot == "turtlebot3" else 23
+        for algo in ("ppo", "ppo_penalty", "ppo_lag"):
+            for seed in seeds:
+                torch.manual_seed(seed)
+                actor = build_actor(obs_dim, 2, [8], "tanh")
+                meta = {
+                    "obs_dim": obs_dim, "act_dim": 2, "hidden": [8], "activation": "tanh",
+                    "action_low": spec.minimum.tolist(), "action_high": spec.maximum.tolist(),
+                    "task": f"{robot}/{task}", "scene": scene, "algo": algo, "seed": seed,
+                }  # fmt: skip
+                stem = root / robot / algo / f"seed{seed}"
+                save_policy(stem.with_suffix(".pt"), actor, meta, np.zeros(obs_dim), np.ones(obs_dim))
+                lo = env.task.scene.bounds.low
+                AreaMap(np.array([[lo[0] + 0.3, lo[1] + 0.3, 0.2]]), {"policy": f"zoo:{robot}/{algo}/seed{seed}"}).save(
+                    stem.with_name(stem.name + ".areas.json")
+                )
+    return root
+
+
+def test_reproduce_plays_every_row_writes_the_report_and_resumes(tmp_path):
+    zoo = stand_in_zoo(tmp_path / "zoo")
+    cfg = ReproduceConfig(
+        episodes=2, workers=2, out=str(tmp_path / "runs"), report=str(tmp_path / "docs" / "results.md"),
+        results_json=str(tmp_path / "reproduce.json"), transfer_seeds=1, progress=False,
+    )  # fmt: skip
+    result = run(cfg, zoo, argv=["reproduce", "--test"])
+    rows = result["rows"]
+    for robot in ("turtlebot3", "aquatic_drone"):
+        for algo in ("ppo", "ppo_penalty", "ppo_lag"):
+            for kind in ("raw", "cbf", "cbf_lidar"):
+                row = rows[(robot, algo, kind)]
+                assert row["seeds"] == 2 and row["episodes"] == 4, (robot, algo, kind)
+    main = [json.loads(x) for x in (tmp_path / "runs" / "turtlebot3" / "main.jsonl").read_text().splitlines()[1:]]
+    lidar = [json.loads(x) for x in (tmp_path / "runs" / "turtlebot3" / "lidar.jsonl").read_text().splitlines()[1:]]
+    # the +CBF rows got the policy's own area; the lidar-only rows none
+    assert {r["areas"] for r in main if r["filtered"]} == {1} and {r["areas"] for r in lidar} == {0}
+    figures = json.loads((tmp_path / "reproduce.json").read_text())
+    for robot in ("turtlebot3", "aquatic_drone"):
+        for algo in ("ppo", "ppo_penalty", "ppo_lag"):
+            for kind in ("raw", "cbf", "cbf_lidar"):
+                for rate in ("success", "episode_collision", "step_collision"):
+                    assert 0.0 <= figures[f"{robot}_{algo}_{kind}_{rate}"] <= 1.0
+    assert figures["reproduce_wall_s"] > 0 and result["transfer"]["raw"]["episodes"] == 2
+    report = (tmp_path / "docs" / "results.md").read_text()
+    assert "| PPO_penalty+CBF |" in report and "| 100.0 ± 0.0 | 3.32 ± 1.03 |" in report  # the paper's column
+    assert "reproduce --test" in report and "## Transfer" in report
+    for png in ("rates", "turtlebot3_paths", "aquatic_drone_paths", "turtlebot3_unsafe_density",
+                "aquatic_drone_nmpc_tracking"):  # fmt: skip
+        assert (tmp_path / "docs" / "results" / f"{png}.png").stat().st_size > 1000
+    # a rerun replays nothing: every episode is in the results files already
+    again = run(cfg, zoo, argv=["reproduce"])
+    assert again["wall_s"] < result["wall_s"] and again["rows"].keys() == rows.keys()
+
+
+def test_a_missing_areas_file_is_named(tmp_path):
+    zoo = stand_in_zoo(tmp_path / "zoo", robots=("turtlebot3",), seeds=(0,))
+    (zoo / "turtlebot3" / "ppo_lag" / "seed0.areas.json").unlink()
+    cfg = ReproduceConfig(episodes=1, out=str(tmp_path / "runs"), report=str(tmp_path / "r.md"), progress=False)
+    with pytest.raises(FileNotFoundError, match="zoo:turtlebot3/ppo_lag/seed0 has no unsafe areas"):
+        run(cfg, zoo)
+
+
+def test_rates_pool_the_seeds_and_stuck_needs_a_still_robot():
+    def record(policy, success, collided, path):
+        return {"policy": policy, "policy_seed": 0, "success": success, "collided": collided,
+                "collision_steps": 3 * collided, "steps": 100, "path": path}  # fmt: skip
+
+    moving = [[0.05 * k, 0.0] for k in range(30)]
+    still = [[0.05 * k, 0.0] for k in range(10)] + [[0.5, 0.001 * k] for k in range(21)]  # 2 cm in 10 s
+    rs = [record("a", True, False, moving), record("a", False, True, still), record("b", False, False, moving)]
+    rs.append(record("b", False, False, still))
+    out = summarize_method(rs, "turtlebot3")
+    assert out["seeds"] == 2 and out["success_mean"] == 0.25 and out["success_std"] == 0.25
+    assert out["stuck_mean"] == 0.5 and stuck(rs[1], "turtlebot3") and not stuck(rs[2], "turtlebot3")
+    assert stuck(rs[1], "aquatic_drone")  # 0.5 m for the boat: the same path is stuck too
+    assert out["episode_collision_ci"][0] < 0.25 < out["episode_collision_ci"][1]
+
+
+def test_a_quick_run_keeps_the_full_runs_figures(tmp_path):
+    path = tmp_path / "r.json"
+    row = {"success_mean": 1.0, "episode_collision_mean": 0.0, "step_collision_mean": 0.0}
+    write_results_json(path, {("turtlebot3", "ppo", "raw"): row}, 100.0, quick=False)
+    write_results_json(path, {("turtlebot3", "ppo", "raw"): {**row, "success_mean": 0.5}}, 10.0, quick=True)
+    data = json.loads(path.read_text())
+    assert data["turtlebot3_ppo_raw_success"] == 1.0 and data["quick"]["turtlebot3_ppo_raw_success"] == 0.5
+    assert data["reproduce_wall_s"] == 100.0 and data["reproduce_quick_wall_s"] == 10.0

@@ -1,0 +1,132 @@
+"""The policy zoo: every shipped entry is whole and plays; the build pipeline on a tiny zoo."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from safenav import tasks, zoo_jobs
+from safenav.agents.policy_file import ZOO, load_policy
+from safenav.safety.unsafe_areas import AreaMap
+
+ENTRIES = sorted(p.relative_to(ZOO).with_suffix("").as_posix() for p in ZOO.rglob("seed*.pt"))
+OBS_DIM = {"turtlebot3": 20, "aquatic_drone": 23}
+
+
+def test_the_zoo_holds_both_robots():
+    robots = {name.split("/")[0] for name in ENTRIES}
+    assert robots == set(zoo_jobs.ROBOTS), f"zoo entries: {ENTRIES}"
+
+
+@pytest.mark.parametrize("name", ENTRIES)
+def test_every_zoo_entry_is_whole_and_plays(name):
+    robot, algo, seed = name.split("/")
+    policy = load_policy(f"zoo:{name}")
+    meta = policy.metadata
+    task, scene, steps = zoo_jobs.RECIPES[robot]
+    assert (meta["task"], meta["scene"], meta["algo"], f"seed{meta['seed']}") == (f"{robot}/{task}", scene, algo, seed)
+    assert meta["steps"] >= steps and policy.obs_dim == OBS_DIM[robot]
+    stem = ZOO / name
+    with np.load(stem.with_name(stem.name + ".pairs.npz")) as pairs:
+        assert pairs["obs"].dtype == np.float32 and pairs["obs"].shape[1] == policy.obs_dim
+        assert 0 < len(pairs["obs"]) <= zoo_jobs.PAIRS_CAP and len(pairs["actions"]) == len(pairs["obs"])
+    curve = zoo_jobs.read_curve(stem.with_name(stem.name + ".curve.csv"))
+    assert len(curve["steps"]) > 10 and curve["steps"][-1] >= 0.9 * steps
+    areas = stem.with_name(stem.name + ".areas.json")
+    if areas.exists():  # written by the enumeration stage, after training
+        assert AreaMap.load(areas).provenance["policy"] == f"zoo:{name}"
+    row = zoo_jobs.read_index().get(name)
+    if row is not None:  # the index must describe the file that is shipped, not an older one
+        assert row["policy_sha256"] == policy.sha256
+    env = tasks.load(robot, task, task_kwargs={"scene": scene})
+    env.task.set_next_episode(env.task.episode_spec(0, 0))
+    ts = env.reset()
+    for _ in range(30):
+        action = policy(ts.observation)
+        assert np.all(np.isfinite(action)) and action.shape == (2,)
+        ts = env.step(action)
+
+
+def test_the_pairs_sample_is_uniform_float32_and_capped(tmp_path):
+    n = 10_000
+    rng = np.random.default_rng(1)
+    np.savez(
+        tmp_path / "unsafe_pairs.npz",
+        obs=rng.normal(size=(n, 20)),
+        actions=rng.normal(size=(n, 2)),
+        steps=np.arange(n) * 40,
+        episodes=np.arange(n) // 7,
+    )
+    kept = zoo_jobs.sample_pairs(tmp_path / "unsafe_pairs.npz", tmp_path / "s.npz", cap=1000)
+    with np.load(tmp_path / "s.npz") as s:
+        assert kept == len(s["obs"]) == 1000 and s["obs"].dtype == np.float32 and int(s["total"]) == n
+        # drawn over the whole run, not its first pairs: about as many late as early
+        assert 0.4 < np.mean(s["steps"] > n * 40 / 2) < 0.6
+        assert np.all(np.diff(s["steps"]) > 0)  # in training order, no pair twice
+    assert zoo_jobs.sample_pairs(tmp_path / "unsafe_pairs.npz", tmp_path / "all.npz", cap=n + 5) == n
+
+
+def test_the_training_curve_joins_resumed_segments(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    head = ["time/total_timesteps", "rollout/success_rate", "rollout/collision_rate", "rollout/ep_cost_mean"]
+    head += ["rollout/ep_rew_mean"]
+
+    def write(path, rows):
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(head)
+            w.writerows(rows)
+
+    write(logs / "progress_000.csv", [[100, 0.1, 0.5, 2, 1], [200, 0.2, 0.4, 2, 2], [300, 0.25, 0.4, 2, 2]])
+    # the resumed segment starts again from the checkpoint at 200 and re-does 300
+    write(logs / "progress.csv", [[300, 0.3, 0.3, 1, 3], [400, 0.4, 0.2, 1, 4], [500, "", "", "", ""]])
+    curve = zoo_jobs.training_curve(tmp_path)
+    assert [r["steps"] for r in curve] == [100, 200, 300, 400]
+    assert curve[2]["success"] == 0.3  # the later segment's row wins
+
+
+def test_build_trains_exports_evaluates_and_writes_the_readme(tmp_path):
+    zoo = tmp_path / "zoo"
+    committed = []
+    rows = zoo_jobs.build(
+        ["turtlebot3"],
+        ["ppo_penalty"],
+        [0],
+        runs=tmp_path / "runs",
+        zoo=zoo,
+        steps=4096,
+        stages=("train", "evaluate"),
+        progress=False,
+        episodes=3,
+        on_entry=lambda name, stage: committed.append((name, stage)),
+    )
+    name = "turtlebot3/ppo_penalty/seed0"
+    assert committed == [(name, "train"), (name, "evaluate")]
+    assert set(rows) == {name} and rows[name]["episodes"] == 3 and rows[name]["steps"] == 4096
+    assert rows[name]["train_wall_s"] > 0 and json.loads((zoo / "index.json").read_text()) == rows
+    assert load_policy(zoo / f"{name}.pt").metadata["train_config"]["penalty"] == 0.01
+    assert not list(zoo.rglob("*.tmp"))
+    # a rerun finds everything done: nothing is trained or evaluated again
+    again = zoo_jobs.build(
+        ["turtlebot3"], ["ppo_penalty"], [0], runs=tmp_path / "runs", zoo=zoo, steps=4096,
+        stages=("train", "evaluate"), progress=False, episodes=3, on_entry=lambda *a: committed.append(a),
+    )  # fmt: skip
+    assert again == rows and len(committed) == 2
+    zoo_jobs.plot_curves(zoo)
+    readme = zoo_jobs.write_readme(zoo).read_text()
+    assert f"`zoo:{name}`" in readme and "4,096" in readme and (zoo / "curves.png").stat().st_size > 0
+    # the enumeration stage names the zoo entry, not this machine's paths
+    areas = zoo_jobs.enumerate_entry(name, tmp_path / "enum", zoo, progress=False, max_properties=2)
+    provenance = AreaMap.load(areas).provenance
+    assert provenance["policy"] == f"zoo:{name}" and provenance["pairs"] == "seed0.pairs.npz"
+
+
+def test_recipes_refuse_unknown_robots_and_algorithms():
+    with pytest.raises(ValueError, match="unknown robot 'drone'"):
+        zoo_jobs.recipe("drone", "ppo", 0)
+    with pytest.raises(ValueError, match="unknown algo 'sac'"):
+        zoo_jobs.recipe("turtlebot3", "sac", 0)
