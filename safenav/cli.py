@@ -90,12 +90,20 @@ def cmd_rollout(args: argparse.Namespace) -> int:
 DEFAULT_SUITES = ("turtlebot3/goal:open_room", "aquatic_drone/monitoring:lake_buoys")
 
 
+ZOO_EVAL_EPISODES = 20
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     """Evaluate policies with and without the filter on suites; print and write the tables."""
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.report import format_table, summarize, write_reports
     from safenav.eval.suites import Suite
 
+    if args.policies is None and args.suites is None:
+        return _eval_zoo(args)
+    args.policies = args.policies or ["goal_seeker"]
+    args.suites = args.suites or list(DEFAULT_SUITES)
+    args.episodes = args.episodes or 100
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     areas = []
@@ -117,6 +125,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print(format_table(summarize(store.records)))
     paths = write_reports(store.records, out)
     print(f"wrote {out / 'results.jsonl'}, " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def _eval_zoo(args: argparse.Namespace) -> int:
+    """No policies or suites given: the paper's table in quick form, from the zoo's first seeds."""
+    from safenav.eval.report import format_table, summarize, write_reports
+    from safenav.reproduce import evaluate_first_seeds
+
+    runs = evaluate_first_seeds(
+        args.out, args.episodes or ZOO_EVAL_EPISODES, args.workers, tuple(args.seeds), args.suite_seed, not args.quiet
+    )
+    for out, store in runs:
+        print(format_table(summarize(store.records)))
+        paths = write_reports(store.records, out)
+        print(f"wrote {out / 'results.jsonl'}, " + ", ".join(str(p) for p in paths.values()))
     return 0
 
 
@@ -252,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
     from safenav.agents.train import TrainConfig
     from safenav.safety.unsafe_areas import AreaRules
+    from safenav.unsafe_area_jobs import DEFAULT_TIME_BUDGET
 
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -270,14 +294,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policies",
         nargs="+",
-        default=["goal_seeker"],
-        help="goal_seeker, random, module:callable, a policy file or zoo:robot/algo/seedN",
+        default=None,
+        help="goal_seeker, random, module:callable, a policy file or zoo:robot/algo/seedN (default, with no "
+        "--suites either: the first zoo seed of each algorithm on its robot's training scene; with --suites: "
+        "goal_seeker)",
     )
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="policy seeds (default: %(default)s)")
     p.add_argument(
-        "--suites", nargs="+", default=list(DEFAULT_SUITES), help="domain/task[:scene] (default: %(default)s)"
+        "--suites",
+        nargs="+",
+        default=None,
+        help=f"domain/task[:scene] (default with --policies: {' '.join(DEFAULT_SUITES)})",
     )
-    p.add_argument("--episodes", type=int, default=100, help="episodes per suite (default: %(default)s)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"episodes per suite (default: 100; the zoo job: {ZOO_EVAL_EPISODES})",
+    )
     p.add_argument("--suite-seed", type=int, default=0, help="suite seed (default: %(default)s)")
     p.add_argument(
         "--filter", choices=["both", "on", "off"], default="both", help="with the CBF filter, without, or both"
@@ -356,7 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ranges", type=float, default=0.1, help="± every range sector in the box, m")
     p.add_argument("--samples", type=int, default=3500, help="samples per box (default: %(default)s, R = 0.995)")
     p.add_argument("--max-depth", type=int, default=18, help="splits at most (default: %(default)s)")
-    p.add_argument("--time-budget", type=float, default=10.0, help="seconds per property (default: %(default)s)")
+    p.add_argument(
+        "--time-budget", type=float, default=DEFAULT_TIME_BUDGET, help="seconds per property (default: %(default)s)"
+    )
     p.add_argument("--min-fraction", type=float, default=0.05, help="unsafe share that makes an area")
     p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
     p.add_argument(

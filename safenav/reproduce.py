@@ -254,3 +254,49 @@ def write_results_json(path: Path, rows: dict, wall: float, quick: bool) -> Path
     tmp.write_text(json.dumps(dict(sorted(data.items())), indent=1) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def shipped_areas(policy: str) -> Path | None:
+    """The unsafe-area file shipped beside a zoo policy (``zoo:`` name or path), if there is one."""
+    from safenav.agents.policy_file import resolve_policy_path
+
+    path = resolve_policy_path(policy)
+    areas = path.with_name(path.stem + ".areas.json")
+    return areas if areas.exists() else None
+
+
+def evaluate_first_seeds(
+    out: Path | str,
+    episodes: int,
+    workers: int = 1,
+    policy_seeds: tuple[int, ...] = (0,),
+    suite_seed: int = 0,
+    progress: bool = True,
+    zoo: Path = ZOO,
+) -> list[tuple[Path, object]]:
+    """``safenav eval`` with no arguments: each robot's first zoo seed of every algorithm on its
+    training scene, with and without the filter (its own areas); ``(folder, ResultsStore)`` per robot."""
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.suites import Suite
+
+    runs = []
+    for robot, (task, scene, _) in RECIPES.items():
+        policies = tuple(policy_spec(n, zoo) for algo in ALGOS for n in zoo_entries(robot, algo, zoo, 1))
+        if not policies:
+            print(f"note: the zoo has no {robot} policy yet; skipped")
+            continue
+        areas = []
+        for policy in policies:
+            path = shipped_areas(policy)
+            if path is None:
+                print(f"note: {policy} has no unsafe areas yet: its +CBF row uses the lidar barriers only")
+            else:
+                areas.append((policy, str(path)))
+        print(f"{robot}: {', '.join(policies)} on {scene}, {episodes} episodes, with and without the filter")
+        suite = Suite(robot, task, scene, episodes, suite_seed)
+        config = RunConfig(policies, policy_seeds, (False, True), (suite,), tuple(areas))
+        folder = Path(out) / robot
+        runs.append((folder, execute(config, folder / "results.jsonl", workers=workers, progress=progress)))
+    if not runs:
+        raise ValueError("the zoo is empty: name --policies and --suites (for example --policies goal_seeker)")
+    return runs

@@ -20,6 +20,9 @@ import numpy as np
 from safenav.eval.jobs import completed
 from safenav.eval.progress import Progress
 
+#: seconds per property that ``safenav enumerate`` and the zoo give the enumeration by default
+DEFAULT_TIME_BUDGET = 10.0
+
 
 def _enumerate_job(network, prop, config):
     from safenav.safety.enumeration import enumerate_unsafe
@@ -62,7 +65,8 @@ def enumerate_policy(
     from safenav.safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
     from safenav.tasks.provenance import file_sha256, git_commit, version
 
-    hood, config, rules = hood or Neighbourhood(), config or EnumerationConfig(), rules or AreaRules()
+    hood, rules = hood or Neighbourhood(), rules or AreaRules()
+    config = config or EnumerationConfig(time_budget=DEFAULT_TIME_BUDGET)
     loaded = load_policy(policy)
     task = loaded.metadata.get("task", "")
     filter_config = config_for_task(task)

@@ -123,6 +123,7 @@ def test_build_trains_exports_evaluates_and_writes_the_readme(tmp_path):
     areas = zoo_jobs.enumerate_entry(name, tmp_path / "enum", zoo, progress=False, max_properties=2)
     provenance = AreaMap.load(areas).provenance
     assert provenance["policy"] == f"zoo:{name}" and provenance["pairs"] == "seed0.pairs.npz"
+    assert provenance["enumeration"]["time_budget"] == 10.0  # the budget `safenav enumerate` gives by default
 
 
 def test_recipes_refuse_unknown_robots_and_algorithms():
@@ -130,3 +131,19 @@ def test_recipes_refuse_unknown_robots_and_algorithms():
         zoo_jobs.recipe("drone", "ppo", 0)
     with pytest.raises(ValueError, match="unknown algo 'sac'"):
         zoo_jobs.recipe("turtlebot3", "sac", 0)
+
+
+def test_safenav_eval_without_arguments_plays_each_algorithms_first_zoo_seed(tmp_path):
+    from safenav.cli import main
+
+    assert main(["eval", "--episodes", "1", "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    for robot in zoo_jobs.ROBOTS:
+        lines = (tmp_path / robot / "results.jsonl").read_text().splitlines()
+        records = [json.loads(line) for line in lines[1:]]
+        first = {f"zoo:{n}" for n in ENTRIES if n.startswith(robot + "/") and n.endswith("/seed0")}
+        assert {r["policy"] for r in records} == first and len(records) == 2 * len(first)
+        for r in records:
+            if r["filtered"]:  # the +CBF row carries the policy's own enumerated areas
+                areas = ZOO / f"{r['policy'][4:]}.areas.json"
+                assert r["areas"] == (len(AreaMap.load(areas).areas) if areas.exists() else 0)
+        assert (tmp_path / robot / "report.md").exists()
