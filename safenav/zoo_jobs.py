@@ -254,6 +254,17 @@ def _policy_sha(path: Path) -> str:
     return load_policy(path).sha256
 
 
+def shipped(zoo: Path = ZOO) -> list[str]:
+    """Every exported entry, by robot, algorithm (in ``ALGOS`` order) and seed number."""
+    names = [p.relative_to(zoo).with_suffix("").as_posix() for p in Path(zoo).rglob("seed*.pt")]
+
+    def order(name: str):
+        robot, algo, seed = name.split("/")
+        return (ROBOTS.index(robot) if robot in ROBOTS else len(ROBOTS), robot, ALGOS.index(algo), int(seed[4:]))
+
+    return sorted((n for n in names if n.split("/")[1] in ALGOS), key=order)
+
+
 def read_curve(path: Path | str) -> dict[str, np.ndarray]:
     """A ``seed<N>.curve.csv`` as columns."""
     with open(path, newline="") as f:
@@ -323,11 +334,19 @@ def write_readme(zoo: Path = ZOO) -> Path:
         "| entry | algorithm | seed | steps | wall time | success % | collision % (episodes) | collision % (steps) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for name, r in rows.items():
+    from safenav.agents.policy_file import load_policy
+
+    for name in shipped(zoo):
+        r = rows.get(name)
+        if r is None:  # trained and exported, not evaluated yet
+            meta = load_policy(entry_stem(name, zoo).with_suffix(".pt")).metadata
+            r = {"algo": meta["algo"], "seed": meta["seed"], "steps": meta["steps"]}
+            r |= {"train_wall_s": meta.get("train_wall_s"), "machine": meta.get("machine")}
         wall = "–" if r.get("train_wall_s") is None else f"{r['train_wall_s'] / 60:.1f} min"
+        step = "not evaluated yet" if "step_collision" not in r else f"{100 * r['step_collision']:.2f}"
         lines.append(
-            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {wall} | {_pct(r['success'])} | "
-            f"{_pct(r['episode_collision'])} | {100 * r['step_collision']:.2f} |"
+            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {wall} | {_pct(r.get('success'))} | "
+            f"{_pct(r.get('episode_collision'))} | {step} |"
         )
     lines += ["", "Mean ± std over seeds:", "", "| robot | algorithm | seeds | success % | collision % (episodes) |"]
     lines.append("|---|---|---|---|---|")
@@ -343,7 +362,11 @@ def write_readme(zoo: Path = ZOO) -> Path:
             )
     machines = sorted({r.get("machine") for r in rows.values() if r.get("machine")})
     if machines:
-        lines += ["", "Trained on: " + "; ".join(machines) + ", one run per core."]
+        lines += [
+            "",
+            "Trained on: " + "; ".join(machines) + ", two runs at a time on the two cores, often beside "
+            "an enumeration or a test run: the wall times say what a run cost here, not how fast one can be.",
+        ]
     lines += ["", "![training curves](curves.png)", ""]
     path = Path(zoo) / "README.md"
     path.write_text("\n".join(lines))
