@@ -92,17 +92,20 @@ def _scene(robot: str, scene: str | None = None):
 
 
 def plot_paths(robot: str, records: dict, path: Path, scene: str | None = None) -> Path:
-    """Every method's paths (the first seed's suite) over the scene: successes green, collisions red."""
+    """Every method's paths (the first seed's suite) over the scene: successes green, failures
+    blue, collisions red crosses, the ends of stuck episodes orange rings."""
     from matplotlib.figure import Figure
 
     from safenav.eval.plots import draw_footprints
+    from safenav.reproduce import stuck
 
     scene_obj = _scene(robot, scene)
     kinds = [k for k in TABLE_KINDS if any((robot, a, k) in records for a in ALGOS)]
-    fig = Figure(figsize=(3.2 * len(kinds), 3.2 * len(ALGOS)), layout="constrained")
-    axes = fig.subplots(len(ALGOS), len(kinds), squeeze=False)
+    algos = [a for a in ALGOS if any((robot, a, k) in records for k in kinds)]
+    fig = Figure(figsize=(3.2 * len(kinds), 3.2 * len(algos)), layout="constrained")
+    axes = fig.subplots(len(algos), len(kinds), squeeze=False)
     (x0, y0), (x1, y1) = scene_obj.bounds.low[:2], scene_obj.bounds.high[:2]
-    for i, algo in enumerate(ALGOS):
+    for i, algo in enumerate(algos):
         for j, kind in enumerate(kinds):
             ax = axes[i, j]
             draw_footprints(ax, scene_obj.footprints)
@@ -114,6 +117,8 @@ def plot_paths(robot: str, records: dict, path: Path, scene: str | None = None) 
                 if r["collision_points"]:
                     hits = np.asarray(r["collision_points"])
                     ax.plot(hits[:, 0], hits[:, 1], "x", color="red", ms=3)
+                if stuck(r, robot):  # where a stuck episode ended
+                    ax.plot(*pts[-1], "o", mfc="none", color="tab:orange", ms=5)
             short = "" if first is None else "/".join(Path(first.removeprefix("zoo:")).with_suffix("").parts[-3:])
             ax.set_title(f"{_label(algo, kind)}\n{short}", fontsize=7)
             ax.set_aspect("equal")
@@ -227,6 +232,10 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
         pngs[f"{robot} paths"] = plot_paths(robot, records, figures / f"{robot}_paths.png")
         pngs[f"{robot} density"] = plot_density(robot, zoo, figures / f"{robot}_unsafe_density.png")
     pngs["tracking"] = plot_tracking(zoo, figures / "aquatic_drone_nmpc_tracking.png")
+    if transfer:
+        by_kind = {("turtlebot3", "ppo_lag", k): [r for r in transfer["records"] if r["filtered"] == (k == "cbf")]
+                   for k in ("raw", "cbf")}  # fmt: skip
+        pngs["transfer paths"] = plot_paths("turtlebot3", by_kind, figures / "transfer_paths.png", transfer["scene"])
     wall = provenance["wall_s"]
     lines = [
         "# Results: the paper's tables from the zoo",
@@ -280,7 +289,7 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
                 f"| {_pm(r['step_collision_mean'], r['step_collision_std'], 2)} | {100 * r['stuck_mean']:.1f} "
                 f"| {p[0]} ± {p[1]} | {p[2]} ± {p[3]} |"
             )
-        lines.append("")
+        lines += ["", f"![transfer paths]({rel}/transfer_paths.png)", ""]
     lines += [
         "## Figures",
         "",

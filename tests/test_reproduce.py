@@ -68,7 +68,7 @@ def test_reproduce_plays_every_row_writes_the_report_and_resumes(tmp_path):
     assert "| PPO_penalty+CBF |" in report and "| 100.0 ± 0.0 | 3.32 ± 1.03 |" in report  # the paper's column
     assert "reproduce --test" in report and "## Transfer" in report
     for png in ("rates", "turtlebot3_paths", "aquatic_drone_paths", "turtlebot3_unsafe_density",
-                "aquatic_drone_nmpc_tracking"):  # fmt: skip
+                "aquatic_drone_nmpc_tracking", "transfer_paths"):  # fmt: skip
         assert (tmp_path / "docs" / "results" / f"{png}.png").stat().st_size > 1000
     # a rerun replays nothing: every episode is in the results files already
     again = run(cfg, zoo, argv=["reproduce"])
