@@ -196,6 +196,8 @@ def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, ar
         "time_to_goal": s["steps"] * 0.1 if s["success"] else None,
         "path_length": s["path_length"],
         "min_clearance": s["min_clearance"],
+        # failed, and going nowhere over its last 10 s (a deadlock, or pinned to an obstacle)
+        "stuck": bool(not s["success"] and traj.displacement(10.0) < env.task.stuck_distance),
         "wall_s": wall,
         # for the suite plots: every 5th position, and where collisions happened (at most 20)
         "path": [[round(x, 3), round(y, 3)] for x, y in traj.positions[::5]] + [list(map(float, traj.positions[-1]))],
@@ -215,6 +217,9 @@ def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, ar
             slack_steps=st.infeasible,
             fallbacks=st.failures + st.invalid,
             deadlock_steps=st.deadlock_bias,
+            interventions_per_step=st.interventions / max(st.calls, 1),
+            correction_v_mean=st.correction_v / max(st.calls, 1),
+            correction_omega_mean=st.correction_omega / max(st.calls, 1),
             qp_us_mean=float(qp.mean()),
             qp_us_p99=float(np.percentile(qp, 99)),
         )

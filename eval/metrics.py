@@ -28,6 +28,8 @@ def seed_rates(records: list[dict]) -> dict:
             "episode_collision": float(np.mean([r["collided"] for r in rs])),
             "step_collision": sum(r["collision_steps"] for r in rs) / steps if steps else 0.0,
         }
+        if all("stuck" in r for r in rs):
+            rows[seed]["stuck"] = float(np.mean([r["stuck"] for r in rs]))
     return rows
 
 
@@ -35,11 +37,21 @@ def aggregate(records: list[dict], confidence: float = 0.95) -> dict:
     """Mean and std across seeds of each rate, and Wilson intervals over all episodes."""
     per_seed = seed_rates(records)
     out = {"seeds": len(per_seed), "episodes": len(records), "per_seed": per_seed}
-    for key in ("success", "episode_collision", "step_collision"):
+    keys = ["success", "episode_collision", "step_collision"]
+    if per_seed and all("stuck" in row for row in per_seed.values()):
+        keys.append("stuck")
+    for key in keys:
         values = np.array([row[key] for row in per_seed.values()])
         out[f"{key}_mean"] = float(values.mean()) if len(values) else float("nan")
         out[f"{key}_std"] = float(values.std(ddof=0)) if len(values) else float("nan")
     n = len(records)
     out["success_ci"] = wilson_interval(sum(r["success"] for r in records), n, confidence)
     out["episode_collision_ci"] = wilson_interval(sum(r["collided"] for r in records), n, confidence)
+    if records and all("interventions" in r for r in records):  # filtered: how much the filter did
+        steps = max(sum(r["steps"] for r in records), 1)
+        interventions = sum(r["interventions"] for r in records)
+        out["interventions_per_step"] = interventions / steps
+        if all("correction_v_mean" in r for r in records):  # the mean change when the filter acts
+            for key in ("correction_v_mean", "correction_omega_mean"):
+                out[key] = sum(r[key] * r["steps"] for r in records) / max(interventions, 1)
     return out

@@ -43,7 +43,8 @@ def draw_footprints(ax: Axes, footprints: Footprints, color: str = "0.35") -> No
 
 
 def plot_suite_paths(scene: Scene, records: list[dict], path: Path | str, title: str) -> Path:
-    """Paths of a suite's stored records over the scene map (nominal layout), collisions in red."""
+    """Paths of a suite's stored records over the scene map (nominal layout): collisions as red
+    crosses, the ends of stuck episodes as orange rings."""
     fig, ax = _subplots(figsize=(6, 6))
     draw_footprints(ax, scene.footprints)
     for r in records:
@@ -54,6 +55,8 @@ def plot_suite_paths(scene: Scene, records: list[dict], path: Path | str, title:
         if r["collision_points"]:
             hits = np.asarray(r["collision_points"])
             ax.plot(hits[:, 0], hits[:, 1], "x", color="red", ms=3)
+        if r.get("stuck"):  # where the robot ended up going nowhere
+            ax.plot(*pts[-1], "o", mfc="none", color="tab:orange", ms=5)
     _frame(ax, scene, title)
     return _save(fig, path)
 

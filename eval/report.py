@@ -31,17 +31,25 @@ def format_table(rows: list[dict]) -> str:
         out += [
             f"### {suite}",
             "",
-            "| Method | Success (%) | Collision (%) | Step collision (%) | episodes x seeds |",
-            "|---|---|---|---|---|",
+            "| Method | Success (%) | Collision (%) | Step collision (%) | Stuck (%) | Interventions (% of steps) "
+            "| Correction \\|Δv\\| / \\|Δω\\| | episodes x seeds |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:
             if r["suite"] != suite:
                 continue
+            stuck = f"{100 * r['stuck_mean']:.1f}" if "stuck_mean" in r else "–"
+            acted = f"{100 * r['interventions_per_step']:.1f}" if "interventions_per_step" in r else "–"
+            size = (
+                f"{r['correction_v_mean']:.3f} m/s / {r['correction_omega_mean']:.3f} rad/s"
+                if "correction_v_mean" in r
+                else "–"
+            )
             out.append(
                 f"| {r['method']} | {100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f} "
                 f"| {100 * r['episode_collision_mean']:.1f} ± {100 * r['episode_collision_std']:.1f} "
                 f"| {100 * r['step_collision_mean']:.2f} ± {100 * r['step_collision_std']:.2f} "
-                f"| {r['episodes'] // max(r['seeds'], 1)} x {r['seeds']} |"
+                f"| {stuck} | {acted} | {size} | {r['episodes'] // max(r['seeds'], 1)} x {r['seeds']} |"
             )
         out.append("")
     return "\n".join(out)

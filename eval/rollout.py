@@ -30,6 +30,14 @@ class Trajectory:
         """Control steps taken."""
         return len(self.actions)
 
+    def displacement(self, seconds: float = 10.0, dt: float = 0.1) -> float:
+        """How far (m) the robot got over the episode's last ``seconds``; inf if it was shorter."""
+        k = int(round(seconds / dt))
+        if len(self.positions) <= k:
+            return float("inf")
+        (x0, y0), (x1, y1) = self.positions[-1 - k], self.positions[-1]
+        return float(np.hypot(x1 - x0, y1 - y0))
+
     def summary(self) -> dict:
         """Per-episode figures: success, collisions, return, path length, minimum clearance."""
         pos = np.asarray(self.positions)

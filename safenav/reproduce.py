@@ -125,7 +125,10 @@ def _play(policies, filters, suite, areas, path: Path, cfg: ReproduceConfig) -> 
 
 
 def stuck(record: dict, robot: str) -> bool:
-    """A failed episode whose robot moved less than ``STUCK_DISTANCE`` over its last 10 s."""
+    """A failed episode whose robot moved less than ``STUCK_DISTANCE`` over its last 10 s (the
+    harness's own ``stuck``; records written before it had one are judged from their thinned path)."""
+    if "stuck" in record:
+        return bool(record["stuck"])
     if record["success"]:
         return False
     path = np.asarray(record["path"])  # every 5th of the 0.1 s steps: 20 points are 10 s

@@ -75,6 +75,8 @@ class FilterStats:
     failures: int = 0
     invalid: int = 0
     deadlock_bias: int = 0
+    correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
+    correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
 
 
@@ -216,6 +218,9 @@ class CBFSafetyFilter:
             bool(np.any(np.abs(safe - info["nominal"]) > 1e-6)) if np.all(np.isfinite(info["nominal"])) else True
         )
         self.stats.interventions += intervened
+        if intervened and np.all(np.isfinite(info["nominal"])) and info["nominal"].shape == (2,):
+            self.stats.correction_v += abs(float(safe[0] - info["nominal"][0]))
+            self.stats.correction_omega += abs(float(safe[1] - info["nominal"][1]))
         if sol.ok and sol.slack > 1e-7:
             self.stats.infeasible += 1
         info.update(

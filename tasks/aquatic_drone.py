@@ -146,6 +146,7 @@ class AquaticPhysics(NavigationPhysics):
 class AquaticMonitoring(NavigationTask):
     """Reach target locations on a lake; action ``[v1, omega3]`` (m/s, rad/s)."""
 
+    stuck_distance = 0.5  # a drifting hull moves a little even when it is going nowhere
     odometry_bounds = (
         np.array([-np.inf, -np.inf, -np.inf, -np.pi, -np.pi / 2, -np.pi]),
         np.array([np.inf, np.inf, np.inf, np.pi, np.pi / 2, np.pi]),

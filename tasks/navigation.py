@@ -216,6 +216,8 @@ class NavigationTask(base.Task):
     action_low: np.ndarray
     action_high: np.ndarray
     start_height: float = 0.0
+    #: a failed episode whose robot moved less than this (m) over its last 10 s is "stuck"
+    stuck_distance: float = 0.1
 
     def __init__(
         self,

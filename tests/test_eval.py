@@ -59,6 +59,36 @@ def test_a_run_writes_records_and_the_paper_table(tmp_path):
     assert table.index("| goal_seeker |") < table.index("| goal_seeker+CBF |")
 
 
+def full_ahead(observation):
+    """Drives straight on, whatever is ahead."""
+    return np.array([0.22, 0.0])
+
+
+def test_stuck_episodes_interventions_and_correction_sizes_are_reported(tmp_path):
+    config = RunConfig((full_ahead,), (0,), (False, True), (Suite("turtlebot3", "goal", "open_room", 3, 0),))
+    records = execute(config, tmp_path / "r.jsonl", progress=False).records
+    raw = [r for r in records if not r["filtered"]]
+    filtered = [r for r in records if r["filtered"]]
+    # straight on into the wall and pressed there until the time limit: every failure is stuck
+    assert all(r["stuck"] for r in raw if not r["success"]) and any(r["stuck"] for r in raw)
+    assert all(not r["stuck"] for r in records if r["success"])
+    for r in filtered:  # the filter slows it on most steps, by a measurable amount
+        assert 0 < r["interventions_per_step"] <= 1 and r["correction_v_mean"] > 0
+    rows = summarize(records)
+    raw_row, filtered_row = rows
+    assert raw_row["stuck_mean"] == np.mean([r["stuck"] for r in raw]) and "interventions_per_step" not in raw_row
+    per_intervention = sum(r["correction_v_mean"] * r["steps"] for r in filtered) / sum(
+        r["interventions"] for r in filtered
+    )
+    assert filtered_row["correction_v_mean"] == pytest.approx(per_intervention)
+    assert 0.0 < filtered_row["correction_v_mean"] <= 0.22
+    table = format_table(rows)
+    assert f"| {100 * raw_row['stuck_mean']:.1f} | – | – |" in table
+    assert (
+        f"| {100 * filtered_row['interventions_per_step']:.1f} | {filtered_row['correction_v_mean']:.3f} m/s" in table
+    )
+
+
 def test_rerun_changes_nothing_and_a_killed_run_resumes(tmp_path):
     config = RunConfig(("goal_seeker",), (0,), (False,), (OPEN,))
     path = tmp_path / "r.jsonl"
