@@ -181,13 +181,24 @@ def read_index(zoo: Path = ZOO) -> dict[str, dict]:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
-def write_index(rows: dict[str, dict], zoo: Path = ZOO) -> Path:
-    """Write the index (sorted, atomically)."""
+def update_index(name: str, row: dict, zoo: Path = ZOO) -> dict[str, dict]:
+    """Set one entry's row in the index; the whole index after.
+
+    Read, changed and replaced under an exclusive lock (``index.json.lock``), so that builds
+    running side by side (one training, one enumerating) never write over each other's rows.
+    """
+    import fcntl
+
     path = Path(zoo) / "index.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(dict(sorted(rows.items())), indent=1) + "\n")
-    os.replace(tmp, path)
-    return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".json.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = read_index(zoo)
+        rows[name] = row
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(dict(sorted(rows.items())), indent=1) + "\n")
+        os.replace(tmp, path)
+    return rows
 
 
 def build(
@@ -229,7 +240,6 @@ def build(
 
         if todo:
             train_many(todo, runs / "train", workers=workers, progress=progress, on_finished=finished)
-    rows = read_index(zoo)
     for cfg in configs:
         name = names[cfg]
         if not exported(cfg):
@@ -240,12 +250,12 @@ def build(
             if on_entry:
                 on_entry(name, "enumerate")
         sha = _policy_sha(stem.with_suffix(".pt"))
-        if "evaluate" in stages and rows.get(name, {}).get("policy_sha256") != sha:
-            rows[name] = evaluate_entry(name, runs / "evaluate", zoo, workers, progress, episodes)
-            write_index(rows, zoo)
+        if "evaluate" in stages and read_index(zoo).get(name, {}).get("policy_sha256") != sha:
+            row = evaluate_entry(name, runs / "evaluate", zoo, workers, progress, episodes)
+            update_index(name, row, zoo)
             if on_entry:
                 on_entry(name, "evaluate")
-    return rows
+    return read_index(zoo)
 
 
 def _policy_sha(path: Path) -> str:

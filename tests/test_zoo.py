@@ -147,3 +147,23 @@ def test_safenav_eval_without_arguments_plays_each_algorithms_first_zoo_seed(tmp
                 areas = ZOO / f"{r['policy'][4:]}.areas.json"
                 assert r["areas"] == (len(AreaMap.load(areas).areas) if areas.exists() else 0)
         assert (tmp_path / robot / "report.md").exists()
+
+
+def _write_rows(args):
+    import time
+
+    zoo, worker, start_at = args
+    time.sleep(max(0.0, start_at - time.time()))  # all writers at once
+    for k in range(25):
+        zoo_jobs.update_index(f"turtlebot3/ppo/seed{worker * 25 + k}", {"worker": worker}, zoo)
+
+
+def test_index_updates_from_builds_side_by_side_lose_no_row(tmp_path):
+    import time
+    from multiprocessing import get_context
+
+    start_at = time.time() + 4.0
+    with get_context("spawn").Pool(4) as pool:
+        pool.map(_write_rows, [(tmp_path, w, start_at) for w in range(4)])
+    rows = zoo_jobs.read_index(tmp_path)
+    assert len(rows) == 100 and {r["worker"] for r in rows.values()} == set(range(4))
