@@ -30,7 +30,6 @@ from safenav.zoo_jobs import RECIPES, ROBOTS
 ALGO_LABELS = {"ppo": "PPO", "ppo_penalty": "PPO_penalty", "ppo_lag": "PPOLag"}
 KINDS = ("raw", "cbf", "cbf_lidar")
 KIND_SUFFIX = {"raw": "", "cbf": "+CBF", "cbf_lidar": "+CBF (lidar only)"}
-ROBOT_TITLES = {"turtlebot3": "TurtleBot3 evaluation", "aquatic_drone": "Aquatic evaluation"}
 #: the paper's evaluation tables: (success mean, std, collision mean, std), in %
 PAPER = {
     "turtlebot3": {

@@ -8,15 +8,11 @@ import numpy as np
 
 from safenav.agents.policy_file import ZOO
 from safenav.agents.train import ALGOS
+from safenav.reproduce import ALGO_LABELS, KIND_SUFFIX, KINDS, PAPER, PAPER_TRANSFER, stuck, zoo_entries
 from safenav.zoo_jobs import RECIPES, ROBOTS
-
-#: how the report names each row; the paper has no lidar-only row
-TABLE_KINDS = ("raw", "cbf", "cbf_lidar")
 
 
 def _label(algo: str, kind: str) -> str:
-    from safenav.reproduce import ALGO_LABELS, KIND_SUFFIX
-
     return ALGO_LABELS[algo] + KIND_SUFFIX[kind]
 
 
@@ -30,15 +26,13 @@ def _ci(ci) -> str:
 
 def table(robot: str, rows: dict) -> list[str]:
     """One robot's table in the paper's format, with the paper's figures in the next columns."""
-    from safenav.reproduce import PAPER
-
     lines = [
         "| Method | Success (%) | Collision (%) | Step collision (%) | Success 95 % CI | Collision 95 % CI "
         "| Stuck (%) | seeds × episodes | Paper: success (%) | Paper: collision (%) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for algo in ALGOS:
-        for kind in TABLE_KINDS:
+        for kind in KINDS:
             row = rows.get((robot, algo, kind))
             if row is None:
                 continue
@@ -97,10 +91,9 @@ def plot_paths(robot: str, records: dict, path: Path, scene: str | None = None) 
     from matplotlib.figure import Figure
 
     from safenav.eval.plots import draw_footprints
-    from safenav.reproduce import stuck
 
     scene_obj = _scene(robot, scene)
-    kinds = [k for k in TABLE_KINDS if any((robot, a, k) in records for a in ALGOS)]
+    kinds = [k for k in KINDS if any((robot, a, k) in records for a in ALGOS)]
     algos = [a for a in ALGOS if any((robot, a, k) in records for k in kinds)]
     fig = Figure(figsize=(3.2 * len(kinds), 3.2 * len(algos)), layout="constrained")
     axes = fig.subplots(len(algos), len(kinds), squeeze=False)
@@ -136,7 +129,7 @@ def plot_bars(rows: dict, path: Path) -> Path:
     fig = Figure(figsize=(12, 3.8), layout="constrained")
     axes = fig.subplots(1, len(ROBOTS), squeeze=False)[0]
     for ax, robot in zip(axes, ROBOTS, strict=True):
-        keys = [(a, k) for a in ALGOS for k in TABLE_KINDS if (robot, a, k) in rows]
+        keys = [(a, k) for a in ALGOS for k in KINDS if (robot, a, k) in rows]
         x = np.arange(len(keys))
         for shift, (rate, colour) in zip(
             (-0.2, 0.2), (("success", "tab:green"), ("episode_collision", "tab:red")), strict=True
@@ -187,7 +180,6 @@ def plot_tracking(zoo: Path, path: Path, seconds: float = 30.0) -> Path:
     from matplotlib.figure import Figure
 
     from safenav.agents.policy_file import load_policy
-    from safenav.reproduce import zoo_entries
     from safenav.safety import make_safe_env
     from safenav.safety.unsafe_areas import AreaMap
 
@@ -279,8 +271,6 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
             "| Paper: collision (%) |",
             "|---|---|---|---|---|---|---|",
         ]
-        from safenav.reproduce import PAPER_TRANSFER
-
         for kind in ("raw", "cbf"):
             r, p = transfer[kind], PAPER_TRANSFER[kind]
             lines.append(
