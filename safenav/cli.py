@@ -99,11 +99,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from safenav.eval.report import format_table, summarize, write_reports
     from safenav.eval.suites import Suite
 
-    if args.policies is None and args.suites is None:
+    if args.policies is None and args.suites is None and not args.areas:
         return _eval_zoo(args)
     args.policies = args.policies or ["goal_seeker"]
     args.suites = args.suites or list(DEFAULT_SUITES)
-    args.episodes = args.episodes or 100
+    args.episodes = 100 if args.episodes is None else args.episodes  # 0 or less: refused by the suite
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     areas = []
@@ -134,7 +134,12 @@ def _eval_zoo(args: argparse.Namespace) -> int:
     from safenav.reproduce import evaluate_first_seeds
 
     runs = evaluate_first_seeds(
-        args.out, args.episodes or ZOO_EVAL_EPISODES, args.workers, tuple(args.seeds), args.suite_seed, not args.quiet
+        args.out,
+        ZOO_EVAL_EPISODES if args.episodes is None else args.episodes,
+        args.workers,
+        tuple(args.seeds),
+        args.suite_seed,
+        not args.quiet,
     )
     for out, store in runs:
         print(format_table(summarize(store.records)))

@@ -167,3 +167,10 @@ def test_index_updates_from_builds_side_by_side_lose_no_row(tmp_path):
         pool.map(_write_rows, [(tmp_path, w, start_at) for w in range(4)])
     rows = zoo_jobs.read_index(tmp_path)
     assert len(rows) == 100 and {r["worker"] for r in rows.values()} == set(range(4))
+
+
+def test_safenav_eval_refuses_a_bad_episode_count_instead_of_using_the_default(tmp_path, capsys):
+    from safenav.cli import main
+
+    assert main(["eval", "--episodes", "0", "--quiet", "--out", str(tmp_path)]) == 2
+    assert "episodes must be >= 1" in capsys.readouterr().err
