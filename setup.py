@@ -1,4 +1,4 @@
-"""Only what pyproject.toml and setup.cfg cannot declare: the task layer's two C extensions.
+"""Only what pyproject.toml and setup.cfg cannot declare: the C extensions.
 
 ``safenav.tasks._hotpath`` holds the per-step task arithmetic (numpy references beside it).
 ``safenav.tasks._hydro`` is the boat's hydrodynamics callback, compiled against the MuJoCo
@@ -7,6 +7,8 @@ mjModel/mjData fields but calls no MuJoCo function, so it does not link against 
 There is no Python fallback for it: MuJoCo's bindings cannot compile models while a Python
 function is installed as ``mjcb_passive``, so ``safenav.tasks.hydrodynamics`` refuses a build
 made for another MuJoCo version and says how to rebuild.
+``safenav.safety._nmpc`` is the boat's NMPC solver; it includes the prediction model that
+casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.py rebuilds it).
 """
 
 import os
@@ -19,6 +21,12 @@ MUJOCO_INCLUDE = os.path.join(os.path.dirname(mujoco.__file__), "include")
 setup(
     ext_modules=[
         Extension("safenav.tasks._hotpath", ["tasks/_hotpath.c"], extra_compile_args=["-O2"]),
+        Extension(
+            "safenav.safety._nmpc",
+            ["safety/_nmpc.c"],
+            depends=["safety/_nmpc_model.c"],
+            extra_compile_args=["-O2"],
+        ),
         Extension(
             "safenav.tasks._hydro", ["tasks/_hydro.c"], include_dirs=[MUJOCO_INCLUDE], extra_compile_args=["-O2"]
         ),

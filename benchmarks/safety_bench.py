@@ -3,7 +3,8 @@
 * QP: 1,000 problems with 15 obstacle rows (a real lidar scan of cluttered_room from random
   poses, every sector within the horizon) + 8 unsafe-area rows, solved by each route in its own
   loop; the largest difference between the routes is reported too.
-* NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC).
+* NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC), with
+  the C solver (the default) and with casadi's sqpmethod (the route before it), same episodes.
 * Filtered vs unfiltered TurtleBot3 env.step on the same standardized episodes.
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
@@ -88,11 +89,14 @@ def bench_qp(count: int) -> dict:
     }
 
 
-def bench_nmpc(episodes: int) -> dict:
+def nmpc_closed_loop(episodes: int, solver: str) -> dict:
+    """Every solve of ``episodes`` filtered lake_buoys episodes with the NMPC's ``solver`` route."""
+    from safenav.safety.presets import nmpc_for
+
     env = make_safe_env("aquatic_drone", "monitoring", {"scene": "lake_buoys", "random": 0})
-    controller = env.task.controller
+    env.task.controller = controller = nmpc_for(env, solver=solver)
     seeker = GoalSeeker(1.5, 1.0)
-    times, unrecovered, sqp, ipopt, steps = [], 0, 0, 0, 0
+    times, counts, steps = [], {"fast": 0, "sqp": 0, "ipopt": 0, "pi": 0, "fast_failures": 0}, 0
     t0 = time.time()
     for index in range(episodes):
         env.task.set_next_episode(env.task.episode_spec(0, index))
@@ -100,22 +104,34 @@ def bench_nmpc(episodes: int) -> dict:
         while not ts.last():
             ts = env.step(seeker(ts.observation))
             steps += 1
-        s = controller.stats
-        times += s.solve_times
-        unrecovered += s.unrecovered
-        sqp += s.sqp
-        ipopt += s.ipopt
+        times += controller.stats.solve_times
+        for key in counts:
+            counts[key] += getattr(controller.stats, key)
     t = np.array(times) * 1e3
+    return {"t": t, "counts": counts, "wall": time.time() - t0, "steps": steps}
+
+
+def bench_nmpc(episodes: int) -> dict:
+    """The C solver (the default route) and the casadi sqpmethod route on the same episodes."""
+    fast = nmpc_closed_loop(episodes, "fast")
+    ref = nmpc_closed_loop(episodes, "casadi")
+    t, c = fast["t"], fast["counts"]
     return {
         "nmpc_p50_ms": float(np.median(t)),
         "nmpc_p99_ms": float(np.percentile(t, 99)),
         "nmpc_max_ms": float(t.max()),
-        "nmpc_unrecovered_failures": int(unrecovered),
-        "nmpc_ipopt_fallbacks": int(ipopt),
+        "nmpc_unrecovered_failures": int(c["pi"]),
+        "nmpc_fast_failures": int(c["fast_failures"]),
+        "nmpc_ipopt_fallbacks": int(c["ipopt"]),
         "nmpc_solves": int(len(t)),
         "nmpc_episodes": episodes,
-        "nmpc_closed_loop_wall_s": time.time() - t0,
-        "nmpc_closed_loop_steps": steps,
+        "nmpc_closed_loop_wall_s": fast["wall"],
+        "nmpc_closed_loop_steps": fast["steps"],
+        "nmpc_casadi_p50_ms": float(np.median(ref["t"])),
+        "nmpc_casadi_p99_ms": float(np.percentile(ref["t"], 99)),
+        "nmpc_casadi_unrecovered_failures": int(ref["counts"]["pi"]),
+        "nmpc_casadi_closed_loop_wall_s": ref["wall"],
+        "nmpc_casadi_over_fast_p50": float(np.median(ref["t"]) / np.median(t)),
     }
 
 
@@ -158,7 +174,8 @@ def main() -> None:
     for key, value in figures.items():
         print(f"{key:{width}s}  {value:.4g}" if isinstance(value, float) else f"{key:{width}s}  {value}")
     print(
-        "targets: qp_fast_p50_us <= 60, qp_fast_p99_us <= 200, nmpc_p50_ms <= 2, nmpc_p99_ms <= 10, "
+        f"NMPC casadi/C p50 ratio {figures['nmpc_casadi_over_fast_p50']:.1f}x; "
+        "targets: qp_fast_p50_us <= 60, qp_fast_p99_us <= 200, nmpc_p50_ms <= 0.3, nmpc_p99_ms <= 1.5, "
         f"nmpc_unrecovered_failures == 0; wrote {path}"
     )
 

@@ -85,8 +85,11 @@ def make_safe_env(
     return SafeEnvironment(env, filter_for(env, **filter_overrides))
 
 
-def nmpc_for(env) -> NMPCController:
-    """An NMPC built on the hydrodynamic parameters of the environment's own model."""
+def nmpc_for(env, **options) -> NMPCController:
+    """An NMPC built on the hydrodynamic parameters of the environment's own model.
+
+    ``options`` go to :class:`~safenav.safety.nmpc.NMPCController` (``solver="casadi"``, ...).
+    """
     model = env.physics.model.ptr
     hydro = HydroParams.from_model(model)
     boat = BoatModelParams(
@@ -94,4 +97,4 @@ def nmpc_for(env) -> NMPCController:
         inertia_z=float(model.body_inertia[env.physics._base][2]),
         motor_distance=float(model.numeric("robot/motor_distance").data[0]),
     )
-    return NMPCController(hydro, boat)
+    return NMPCController(hydro, boat, **options)

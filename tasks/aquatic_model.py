@@ -42,6 +42,69 @@ class BoatModelParams:
     smoothing: float = 1e-4  # eps of the smoothed x|x|
 
 
+# the planar model's coefficients, in the order of :func:`planar_coefficients`
+COEFFICIENTS = ("mass", "inertia_z", "half_motor_distance", "smoothing", "k_x", "k_y", "k_n", "d_x", "d_y", "d_n")
+
+
+def planar_coefficients(hydro: HydroParams, boat: BoatModelParams = BoatModelParams()) -> np.ndarray:
+    """The 10 numbers the planar model depends on (``COEFFICIENTS``): ``k = 1/2 rho C A``, ``d`` linear."""
+    k = 0.5 * hydro.rho
+    cf, area, lin = hydro.drag, hydro.area, hydro.linear
+    return np.array(
+        [
+            boat.mass,
+            boat.inertia_z,
+            boat.motor_distance / 2,
+            boat.smoothing,
+            k * cf[0] * area[0],
+            k * cf[1] * area[1],
+            k * cf[5] * area[5],
+            lin[0],
+            lin[1],
+            lin[5],
+        ],
+        dtype=float,
+    )
+
+
+def planar_rhs(x, u, p, theta, thruster_lag: float | None = None):
+    """``dx/dt`` of the planar model as a casadi expression; ``theta`` as :func:`planar_coefficients`.
+
+    ``theta`` may be numbers or casadi symbols (the NMPC's generated C takes them as an input,
+    so that one compiled model serves every boat). ``thruster_lag=None``: x has 6 states and the
+    commands act at once; otherwise 8, the last two the thrusts lagging by that time constant.
+    """
+    mass, inertia_z, half_d, eps, kx, ky, kn, dx, dy, dn = (theta[i] for i in range(10))
+    psi, v1, v2, r = x[2], x[3], x[4], x[5]
+    tl, tr = (u[0], u[1]) if thruster_lag is None else (x[6], x[7])
+    c, s = ca.cos(psi), ca.sin(psi)
+    v1r = v1 - (c * p[0] + s * p[1])
+    v2r = v2 - (-s * p[0] + c * p[1])
+
+    def sq(z):
+        return z * ca.sqrt(z * z + eps)
+
+    dv1 = (tl + tr - kx * sq(v1r) - dx * v1r) / mass + v2 * r
+    dv2 = (-ky * sq(v2r) - dy * v2r) / mass - v1 * r
+    dr = ((tr - tl) * half_d - kn * sq(r) - dn * r) / inertia_z
+    rows = [c * v1 - s * v2, s * v1 + c * v2, r, dv1, dv2, dr]
+    if thruster_lag is not None:
+        rows += [(u[0] - tl) / thruster_lag, (u[1] - tr) / thruster_lag]
+    return ca.vertcat(*rows)
+
+
+def rk4(f, x, u, p, h: float, substeps: int = 1):
+    """``substeps`` RK4 steps of ``h`` of ``f(x, u, p)``, inputs held constant."""
+    xk = x
+    for _ in range(substeps):
+        k1 = f(xk, u, p)
+        k2 = f(xk + h / 2 * k1, u, p)
+        k3 = f(xk + h / 2 * k2, u, p)
+        k4 = f(xk + h * k3, u, p)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return xk
+
+
 def continuous_dynamics(
     hydro: HydroParams, boat: BoatModelParams = BoatModelParams(), thruster_lag: bool = True
 ) -> ca.Function:
@@ -50,28 +113,11 @@ def continuous_dynamics(
     ``thruster_lag=False`` drops the two thrust states (x: 6): the commands act at once, a
     smaller model for controllers whose step is longer than the 50 ms lag.
     """
-    nx = 8 if thruster_lag else 6
-    x = ca.SX.sym("x", nx)
+    x = ca.SX.sym("x", 8 if thruster_lag else 6)
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", 2)
-    psi, v1, v2, r = x[2], x[3], x[4], x[5]
-    tl, tr = (x[6], x[7]) if thruster_lag else (u[0], u[1])
-    c, s = ca.cos(psi), ca.sin(psi)
-    v1r = v1 - (c * p[0] + s * p[1])
-    v2r = v2 - (-s * p[0] + c * p[1])
-
-    def sq(z):
-        return z * ca.sqrt(z * z + boat.smoothing)
-
-    k = 0.5 * hydro.rho
-    cf, area, lin = hydro.drag, hydro.area, hydro.linear
-    dv1 = (tl + tr - k * cf[0] * area[0] * sq(v1r) - lin[0] * v1r) / boat.mass + v2 * r
-    dv2 = (-k * cf[1] * area[1] * sq(v2r) - lin[1] * v2r) / boat.mass - v1 * r
-    dr = ((tr - tl) * boat.motor_distance / 2 - k * cf[5] * area[5] * sq(r) - lin[5] * r) / boat.inertia_z
-    rows = [c * v1 - s * v2, s * v1 + c * v2, r, dv1, dv2, dr]
-    if thruster_lag:
-        rows += [(u[0] - tl) / boat.thruster_lag, (u[1] - tr) / boat.thruster_lag]
-    xdot = ca.vertcat(*rows)
+    theta = planar_coefficients(hydro, boat)
+    xdot = planar_rhs(x, u, p, theta, boat.thruster_lag if thruster_lag else None)
     return ca.Function("boat_dynamics", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
 
 
@@ -87,14 +133,7 @@ def discrete_dynamics(
     x = ca.SX.sym("x", 8 if thruster_lag else 6)
     u = ca.SX.sym("u", 2)
     p = ca.SX.sym("p", 2)
-    h = dt / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = f(xk, u, p)
-        k2 = f(xk + h / 2 * k1, u, p)
-        k3 = f(xk + h / 2 * k2, u, p)
-        k4 = f(xk + h * k3, u, p)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xk = rk4(f, x, u, p, dt / substeps, substeps)
     return ca.Function("boat_step", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
 
 

@@ -35,8 +35,8 @@ def test_the_wheels_only_top_level_name_is_safenav(wheel):
     assert top == {"safenav"}
     for layer in LAYERS:
         assert f"safenav/{layer}/__init__.py" in names
-    for ext in ("_hotpath", "_hydro"):
-        assert any(n.startswith(f"safenav/tasks/{ext}.") and n.endswith(".so") for n in names), ext
+    for ext in ("tasks/_hotpath", "tasks/_hydro", "safety/_nmpc"):
+        assert any(n.startswith(f"safenav/{ext}.") and n.endswith(".so") for n in names), ext
     for data in ("assets/turtlebot3/burger.xml", "assets/aquatic_drone/heron.xml", "assets/scenes/open_room.xml"):
         assert f"safenav/{data}" in names
     assert "safenav/agents/zoo/README.md" in names

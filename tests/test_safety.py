@@ -244,7 +244,7 @@ def test_nmpc_tracks_the_reference(boat_env, nmpc):
         env.step([0.6, 0.4])
     u, r = env.physics.surge_and_yaw_rate()
     assert u == pytest.approx(0.6, abs=0.05) and r == pytest.approx(0.4, abs=0.05)
-    assert nmpc.stats.unrecovered == 0 and nmpc.stats.sqp > 0
+    assert nmpc.stats.unrecovered == 0 and nmpc.stats.fast > 0
 
 
 def test_nmpc_falls_back_to_ipopt_then_pi(boat_env, nmpc, monkeypatch):
@@ -254,6 +254,7 @@ def test_nmpc_falls_back_to_ipopt_then_pi(boat_env, nmpc, monkeypatch):
     def fail(*args, **kwargs):
         raise RuntimeError("no convergence")
 
+    monkeypatch.setattr(nmpc, "_solve_fast", lambda *args: None)
     monkeypatch.setattr(nmpc, "_sqp", fail)
     env.step([0.8, 0.0])
     assert nmpc.stats.ipopt == 1
