@@ -41,6 +41,15 @@ class RunConfig:
     filters: tuple[bool, ...] = (False, True)
     suites: tuple[Suite, ...] = field(default_factory=tuple)
     areas: tuple[tuple[str, str], ...] = ()  # (policy, unsafe-area file): barriers for its filtered runs
+    # the boat's thrust controller in every row, filtered or not (rows differ only in the filter):
+    # "nmpc" (the paper's pipeline) or "pi" (the PI tracker of training, faster); TurtleBot3: unused
+    low_level: str = "nmpc"
+
+    def __post_init__(self):
+        from safenav.safety.presets import LOW_LEVELS
+
+        if self.low_level not in LOW_LEVELS:
+            raise ValueError(f"low_level={self.low_level!r}: expected one of {LOW_LEVELS}")
 
     def as_dict(self) -> dict:
         """JSON form (the results header); an area file is named with its checksum."""
@@ -49,6 +58,7 @@ class RunConfig:
             "policy_seeds": list(self.policy_seeds),
             "filters": list(self.filters),
             "suites": [asdict(s) for s in self.suites],
+            "low_level": self.low_level,
         }
         if self.areas:
             record["areas"] = {policy: [path, _file_sha256(path)] for policy, path in self.areas}
@@ -61,7 +71,7 @@ class RunConfig:
     def episodes(self) -> list[tuple]:
         """Every episode of the run, in a deterministic order, with its area file (or None)."""
         return [
-            (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None)
+            (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None, self.low_level)
             for suite in self.suites
             for p in self.policies
             for f in self.filters
@@ -140,20 +150,23 @@ def episode_seed(policy_seed: int, index: int) -> int:
     return policy_seed * 1_000_003 + index
 
 
-_ENVS: dict = {}  # per worker process: environments by (suite, filtered)
+_ENVS: dict = {}  # per worker process: environments by (suite, filtered, low level)
 
 
-def _environment(suite: Suite, filtered: bool):
-    key = (suite.key(), filtered)
+def _environment(suite: Suite, filtered: bool, low_level: str = "nmpc"):
+    key = (suite.key(), filtered, low_level)
     if key not in _ENVS:
         from safenav import tasks
         from safenav.safety import make_safe_env
+        from safenav.safety.presets import set_low_level
 
         kwargs = suite.load_kwargs()
         if filtered:
-            _ENVS[key] = make_safe_env(suite.domain, suite.task, kwargs)
+            env = make_safe_env(suite.domain, suite.task, kwargs, low_level=low_level)
         else:
-            _ENVS[key] = tasks.load(suite.domain, suite.task, task_kwargs=kwargs)
+            env = tasks.load(suite.domain, suite.task, task_kwargs=kwargs)
+            set_low_level(env, low_level, kwargs)  # as make_safe_env does: the rows differ only in the filter
+        _ENVS[key] = env
     return _ENVS[key]
 
 
@@ -167,9 +180,17 @@ def _checked(policy: Callable, name: str) -> Callable:
     return act
 
 
-def run_one(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, areas: str | None = None) -> dict:
+def run_one(
+    policy_spec,
+    seed: int,
+    filtered: bool,
+    suite: Suite,
+    index: int,
+    areas: str | None = None,
+    low_level: str = "nmpc",
+) -> dict:
     """Play one episode and return its record (``areas``: an unsafe-area file for the filter)."""
-    env = _environment(suite, filtered)
+    env = _environment(suite, filtered, low_level)
     if filtered:
         env.safety_filter.set_areas(_areas(areas) if areas else ())
     name = policy_name(policy_spec)

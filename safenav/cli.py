@@ -112,7 +112,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if not sep or policy not in args.policies:
             raise SystemExit(f"safenav: --areas takes POLICY=FILE for one of --policies, got {item!r}")
         areas.append((policy, path))
-    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas))
+    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas), args.low_level)
     out = Path(args.out)
     store = execute(
         config,
@@ -140,6 +140,7 @@ def _eval_zoo(args: argparse.Namespace) -> int:
         tuple(args.seeds),
         args.suite_seed,
         not args.quiet,
+        low_level=args.low_level,
     )
     for out, store in runs:
         print(format_table(summarize(store.records)))
@@ -219,7 +220,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for name in ("episodes", "seeds", "out", "transfer_scene")
         if getattr(args, name) is not None
     }
-    settings.update(workers=args.workers, progress=not args.quiet)
+    settings.update(workers=args.workers, progress=not args.quiet, low_level=args.low_level)
     cfg = ReproduceConfig.quick_run(**settings) if args.quick else ReproduceConfig(**settings)
     result = run(cfg, argv=args.argv)
     print(f"wrote {cfg.report}" + (f" and {cfg.results_json}" if cfg.results_json else ""))
@@ -327,6 +328,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster to join (default: a local Ray instance)")
     p.add_argument("--areas", nargs="*", default=[], help="POLICY=areas.json: unsafe areas for that policy's +CBF rows")
+    p.add_argument(
+        "--low-level",
+        choices=["nmpc", "pi"],
+        default="nmpc",
+        help="the boat's thrust controller in every row: NMPC (the paper's) or the PI tracker (faster)",
+    )
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("train", help="train a policy on stable-baselines3 (ppo, ppo_penalty, ppo_lag); reruns resume")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
@@ -384,6 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="results folder (default: runs/reproduce, quick: runs/reproduce_quick)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--low-level",
+        choices=["nmpc", "pi"],
+        default="nmpc",
+        help="the boat's thrust controller in every row: NMPC (the paper's, default) or the PI tracker",
+    )
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("enumerate", help="enumerate a policy's unsafe regions around its unsafe pairs -> areas")
     p.add_argument("policy", help="a policy file or zoo name")

@@ -69,6 +69,7 @@ class ReproduceConfig:
     transfer_seeds: int = 3
     progress: bool = True
     quick: bool = False  # its rates and wall time go under their own keys of the results JSON
+    low_level: str = "nmpc"  # the boat's thrust controller in every row ("pi": the training's tracker)
 
     @classmethod
     def quick_run(cls, **overrides) -> ReproduceConfig:
@@ -83,6 +84,8 @@ class ReproduceConfig:
             raise ValueError("episodes, seeds and transfer_seeds must be >= 1")
         if not (self.transfer_noise >= 0):
             raise ValueError(f"transfer_noise must be >= 0, got {self.transfer_noise}")
+        if self.low_level not in ("nmpc", "pi"):
+            raise ValueError(f"low_level={self.low_level!r}: expected 'nmpc' or 'pi'")
 
 
 def zoo_entries(robot: str, algo: str, zoo: Path = ZOO, seeds: int | None = None) -> list[str]:
@@ -119,7 +122,7 @@ def _suite(robot: str, episodes: int, scene: str | None = None, task_kwargs: dic
 def _play(policies, filters, suite, areas, path: Path, cfg: ReproduceConfig) -> list[dict]:
     from safenav.eval.harness import RunConfig, execute
 
-    config = RunConfig(tuple(policies), (0,), tuple(filters), (suite,), tuple(areas))
+    config = RunConfig(tuple(policies), (0,), tuple(filters), (suite,), tuple(areas), cfg.low_level)
     return execute(config, path, workers=cfg.workers, progress=cfg.progress, processes=cfg.workers > 1).records
 
 
@@ -275,6 +278,7 @@ def evaluate_first_seeds(
     suite_seed: int = 0,
     progress: bool = True,
     zoo: Path = ZOO,
+    low_level: str = "nmpc",
 ) -> list[tuple[Path, object]]:
     """``safenav eval`` with no arguments: each robot's first zoo seed of every algorithm on its
     training scene, with and without the filter (its own areas); ``(folder, ResultsStore)`` per robot."""
@@ -296,7 +300,7 @@ def evaluate_first_seeds(
                 areas.append((policy, str(path)))
         print(f"{robot}: {', '.join(policies)} on {scene}, {episodes} episodes, with and without the filter")
         suite = Suite(robot, task, scene, episodes, suite_seed)
-        config = RunConfig(policies, policy_seeds, (False, True), (suite,), tuple(areas))
+        config = RunConfig(policies, policy_seeds, (False, True), (suite,), tuple(areas), low_level)
         folder = Path(out) / robot
         runs.append((folder, execute(config, folder / "results.jsonl", workers=workers, progress=progress)))
     if not runs:

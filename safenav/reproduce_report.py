@@ -245,8 +245,13 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
         "episodes that fail with the robot moving less than 0.1 m (boat 0.5 m) over its last 10 s. The "
         "paper's figures (15 seeds, its own simulators) are in the last columns.",
         "",
-        "The boat's raw rows run the PI thrust tracker and its filtered rows the NMPC (the paper's "
-        "pipeline); the TurtleBot3 runs wheel-velocity actuators in both.",
+        (
+            "The boat runs the NMPC (the paper's pipeline) in every row, filtered or not, so that the rows "
+            "differ only in the filter"
+            if cfg.low_level == "nmpc"
+            else "The boat runs the PI thrust tracker (the training's) in every row, filtered or not"
+        )
+        + "; the TurtleBot3 runs wheel-velocity actuators in all of them.",
         "",
     ]
     for robot in ROBOTS:

@@ -145,7 +145,9 @@ def enumerate_entry(
 def evaluate_entry(
     name: str, work: Path | str, zoo: Path = ZOO, workers: int = 1, progress: bool = True, episodes: int = 100
 ) -> dict:
-    """Success and both collision rates without the filter on the training scene's standard suite."""
+    """Success and both collision rates without the filter on the training scene's standard suite.
+
+    The boat runs the PI thrust tracker it trained with (``safenav reproduce`` runs the NMPC)."""
     from safenav.agents.policy_file import load_policy
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.metrics import aggregate
@@ -155,7 +157,8 @@ def evaluate_entry(
     meta = load_policy(policy).metadata
     domain, _, task = meta["task"].partition("/")
     suite = Suite(domain, task, meta["scene"], episodes, 0)
-    config = RunConfig(policies=(str(policy),), filters=(False,), suites=(suite,))
+    # the PI tracker the boat trained with: the index reports the policy as trained, not a pipeline
+    config = RunConfig(policies=(str(policy),), filters=(False,), suites=(suite,), low_level="pi")
     results = Path(work) / f"{name.replace('/', '_')}.jsonl"
     store = execute(config, results, workers=workers, progress=progress, processes=workers > 1)
     rates = aggregate(store.records)
@@ -339,7 +342,8 @@ def write_readme(zoo: Path = ZOO) -> Path:
     lines += [
         "",
         "Rates **without the filter**, on the training scene's standard suite (100 episodes, suite",
-        "seed 0, 60 s TurtleBot3 / 90 s boat episodes). Every seed trained is listed, good or bad.",
+        "seed 0, 60 s TurtleBot3 / 90 s boat episodes; the boat on the PI thrust tracker it trained",
+        "with, where `safenav reproduce` runs the NMPC). Every seed trained is listed, good or bad.",
         "",
         "| entry | algorithm | seed | steps | wall time | success % | collision % (episodes) | collision % (steps) |",
         "|---|---|---|---|---|---|---|---|",

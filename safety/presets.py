@@ -79,10 +79,23 @@ def make_safe_env(
     paper's pipeline) unless ``task_kwargs`` names a controller or ``low_level="pi"``.
     """
     env = tasks.load(domain, task, task_kwargs=task_kwargs)
+    set_low_level(env, low_level, task_kwargs)
+    return SafeEnvironment(env, filter_for(env, **filter_overrides))
+
+
+LOW_LEVELS = ("nmpc", "pi")
+
+
+def set_low_level(env, low_level: str, task_kwargs: dict | None = None) -> None:
+    """Give an aquatic-drone env the NMPC (``"nmpc"``) or leave its PI tracker (``"pi"``).
+
+    A controller named in ``task_kwargs`` is kept; other robots are left as they are.
+    """
+    if low_level not in LOW_LEVELS:
+        raise ValueError(f"low_level={low_level!r}: expected one of {LOW_LEVELS}")
     if isinstance(env.task, aquatic_drone.AquaticMonitoring) and low_level == "nmpc":
         if "controller" not in (task_kwargs or {}):
             env.task.controller = nmpc_for(env)
-    return SafeEnvironment(env, filter_for(env, **filter_overrides))
 
 
 def nmpc_for(env, **options) -> NMPCController:

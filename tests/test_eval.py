@@ -263,3 +263,18 @@ def test_a_policy_with_reset_is_reset_and_seeded_per_episode(tmp_path):
     config = RunConfig((policy,), (3,), (False,), (Suite("turtlebot3", "goal", "open_room", 2),))
     execute(config, tmp_path / "r.jsonl", progress=False)
     assert policy.resets == [episode_seed(3, 0), episode_seed(3, 1)]
+
+
+def test_the_boats_rows_differ_only_in_the_filter(tmp_path):
+    """Unfiltered boat episodes run the NMPC too (the paper's pipeline); the PI tracker on request."""
+    suite = Suite("aquatic_drone", "monitoring", "lake_buoys", 1, 0, {"time_limit": 5.0})
+    records = {}
+    for low_level in ("nmpc", "pi"):
+        config = RunConfig(("goal_seeker",), (0,), (False, True), (suite,), low_level=low_level)
+        store = execute(config, tmp_path / f"{low_level}.jsonl", progress=False)
+        records[low_level] = {r["filtered"]: r for r in store.records}
+    assert all("nmpc_unrecovered" in r for r in records["nmpc"].values())  # both rows on the NMPC
+    assert not any("nmpc_unrecovered" in r for r in records["pi"].values())
+    assert records["nmpc"][False]["path"] != records["pi"][False]["path"]  # another controller steered
+    with pytest.raises(ValueError, match="low_level='bogus'"):
+        RunConfig(("goal_seeker",), low_level="bogus")
