@@ -15,14 +15,17 @@ Documented behaviour on bad input and failure, never an exception in the control
 current and gusts, which it cannot cancel sideways): ``grad h . (f + G a) + gamma h >=
 |grad h| drift_margin``.
 
+Returns are placed where they are: with ``ranges_rays`` (every ray's reading, the task's
+``info["ranges_rays"]``) each sector's nearest ray at its own bearing; with sector minima only,
+at the sector's centre. Each return gives two rows: one on the robot's centre, with radius
+``safe_distance`` (the hull plus the sensor's precision: the guarantee; only ``v`` acts on it)
+and one on the look-ahead point (what lets the QP steer around the return instead of only
+braking). Areas act on the look-ahead point.
+
 The fallback stops and turns away from the nearest return. Deadlocks (the QP stopping the
-robot in front of an obstacle that the nominal policy keeps aiming at) are broken by a
-tangential bias: when the filter cuts the forward speed to under ``stall_fraction`` of the
-nominal, the nominal action it corrects becomes "head along the obstacle's tangent at the
-closest return" (yaw rate ``bias_turn`` x heading error), on the side nearer the goal, for
-``bias_hold`` steps after the last stall; the side is kept for 5 x ``bias_hold`` steps so it
-does not dither. The robot slides along the obstacle instead of being turned straight back
-into it by the policy.
+robot in front of an obstacle that the nominal policy keeps aiming at) are left by boundary
+following with a leave condition (safety/escape.py), the layer taking over for a while; every
+step it does is counted (``stats.follow_steps``) and reported (``info["following"]``).
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ import numpy as np
 
 from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points
 from safenav.safety.cbf_qp import CBFQP
-from safenav.tasks.geometry import wrap_angle
+from safenav.safety.escape import BoundaryFollower, EscapeConfig
+from safenav.tasks.lidar import LidarConfig
 
 
 @dataclass(frozen=True)
@@ -53,11 +57,10 @@ class FilterConfig:
     max_areas: int = 8
     weights: tuple[float, float] = (1.0, 1.0)
     slack_weight: float = 1e4
-    stall_fraction: float = 0.25
-    bias_turn: float = 1.0  # rad/s
-    bias_hold: int = 10  # control steps
     fallback_turn: float = 0.5  # rad/s, the fallback's yaw rate
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
+    body_rows: bool = True  # rows on the robot's centre besides the look-ahead point's
+    escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -74,7 +77,8 @@ class FilterStats:
     infeasible: int = 0
     failures: int = 0
     invalid: int = 0
-    deadlock_bias: int = 0
+    follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
+    escapes: int = 0  # times it took over
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
     correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
@@ -85,11 +89,13 @@ class CBFSafetyFilter:
 
     def __init__(self, config: FilterConfig, areas=()):
         self.config = config
-        self.rows = config.sectors + config.max_areas
+        self.rows = (2 if config.body_rows else 1) * config.sectors + config.max_areas
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
         self._low = np.asarray(config.action_low, dtype=float)
         self._high = np.asarray(config.action_high, dtype=float)
         self._offset = np.asarray(config.lidar_offset, dtype=float)
+        self._ray_bearings: dict[int, np.ndarray] = {}
+        self.escape = BoundaryFollower(config.escape) if config.escape is not None else None
         self.set_areas(areas)
         self.reset()
 
@@ -111,11 +117,10 @@ class CBFSafetyFilter:
         return self.areas[near[np.argsort(edge[near], kind="stable")[: self.config.max_areas]]]
 
     def reset(self) -> None:
-        """Forget the deadlock side and the counters (start of an episode)."""
+        """Forget the follower's state and the counters (start of an episode)."""
         self.stats = FilterStats()
-        self._bias_side = 0.0
-        self._bias_left = 0
-        self._side_left = 0
+        if self.escape is not None:
+            self.escape.reset()
 
     # --- reading observations --------------------------------------------------------------
     def _split(self, observation):
@@ -139,9 +144,28 @@ class CBFSafetyFilter:
             turn = -math.copysign(turn, lateral) if abs(lateral) > 1e-9 else turn
         return np.array([v, min(max(turn, self._low[1]), self._high[1])])
 
+    def returns(self, x: float, y: float, yaw: float, ranges: np.ndarray, rays: np.ndarray | None):
+        """World points of the returns: (each sector's nearest, every ray's); rays optional."""
+        cfg = self.config
+        if rays is None:
+            points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
+            return ranges, points, ranges, points
+        rays = np.asarray(rays, dtype=float).ravel()
+        per = rays.size // cfg.sectors
+        if per < 1 or rays.size != per * cfg.sectors or not np.all(np.isfinite(rays)):
+            raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
+        if per not in self._ray_bearings:
+            self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
+        bearings = self._ray_bearings[per]
+        grid = rays.reshape(cfg.sectors, per)
+        pick = np.arange(cfg.sectors) * per + np.argmin(grid, axis=1)
+        every = sector_points(x, y, yaw, rays, bearings, self._offset)
+        return rays[pick], every[pick], rays, every
+
     # --- the filter -------------------------------------------------------------------------
-    def certify(self, observation, action, ranges_min=None, areas=None) -> tuple[np.ndarray, dict]:
-        """The safe action for ``action`` given ``observation`` (and optionally per-sector minima)."""
+    def certify(self, observation, action, ranges_min=None, areas=None, ranges_rays=None) -> tuple[np.ndarray, dict]:
+        """The safe action for ``action`` given ``observation`` (and optionally the per-sector
+        minima ``ranges_min`` and every ray's reading ``ranges_rays``, as the task's ``info``)."""
         cfg = self.config
         self.stats.calls += 1
         ranges, odometry, goal = self._split(observation)
@@ -150,8 +174,9 @@ class CBFSafetyFilter:
         if areas is not None:
             self.set_areas(areas)
         nominal = np.asarray(action, dtype=float).ravel()
-        info = {"nominal": nominal.copy(), "fallback": False, "deadlock_bias": 0.0, "slack": 0.0}
-        if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry))):
+        info = {"nominal": nominal.copy(), "fallback": False, "following": False, "slack": 0.0}
+        rays_ok = ranges_rays is None or np.all(np.isfinite(ranges_rays))
+        if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry)) and rays_ok):
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
             info.update(
@@ -169,45 +194,23 @@ class CBFSafetyFilter:
         nominal = np.minimum(np.maximum(nominal, self._low), self._high)
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
-        goal_bearing = float(goal[1]) if np.isfinite(goal[1]) else 0.0
-        near = np.flatnonzero(ranges < cfg.horizon)
-        centres = sector_points(x, y, yaw, ranges[near], cfg.bearings[near], self._offset)
-        radii = np.full(len(near), cfg.safe_distance)
+        nearest, points, every_range, every = self.returns(x, y, yaw, ranges, ranges_rays)
+        near = nearest < cfg.horizon
+        centres = points[near]
         point = lookahead_point(x, y, yaw, cfg.lookahead)
         areas = self.nearby_areas(point)
-        if len(areas):
-            centres = np.vstack([centres, areas[:, :2]])
-            radii = np.concatenate([radii, np.maximum(areas[:, 2], cfg.safe_distance)])
-        g = input_matrix(yaw, cfg.lookahead)
-        safe, sol, h = self._solve(point, g, centres, radii, nominal)
-        stalled = sol.ok and nominal[0] > 1e-3 and safe[0] < cfg.stall_fraction * nominal[0] and len(sol.active) > 0
-        if stalled:
-            self._bias_left = cfg.bias_hold
-        if self._bias_left > 0 and len(centres):
-            # follow the obstacle's boundary for a while: head along the tangent at the closest
-            # return, on the side nearer the goal, kept for 5 x bias_hold steps (no dithering)
-            self._bias_left -= 1
-            offsets = np.array([x, y]) - centres
-            normal = offsets[np.argmin(np.einsum("ij,ij->i", offsets, offsets))]
-            if self._side_left <= 0:
-                goal_heading = yaw + goal_bearing
-                left = math.atan2(normal[0], -normal[1])  # normal turned +90 deg
-                right = math.atan2(-normal[0], normal[1])
-                self._bias_side = (
-                    1.0 if abs(wrap_angle(left - goal_heading)) <= abs(wrap_angle(right - goal_heading)) else -1.0
-                )
-            self._side_left = 5 * cfg.bias_hold
-            tangent = math.atan2(self._bias_side * normal[0], -self._bias_side * normal[1])
-            biased = nominal.copy()
-            biased[0] = max(nominal[0], cfg.stall_fraction * self._high[0])
-            biased[1] = min(max(cfg.bias_turn * wrap_angle(tangent - yaw), self._low[1]), self._high[1])
-            safe2, sol2, h2 = self._solve(point, g, centres, radii, biased)
-            if sol2.ok:
-                safe, sol, h = safe2, sol2, h2
-                info["deadlock_bias"] = self._bias_side
-                self.stats.deadlock_bias += 1
-        elif self._side_left > 0:
-            self._side_left -= 1
+        target = nominal
+        if self.escape is not None and np.all(np.isfinite(goal)):
+            seen = every[every_range < self.escape.config.leave_check_range]
+            proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen)
+            if proposal is not None:
+                target = np.minimum(np.maximum(proposal, self._low), self._high)
+                info["following"] = True
+                self.stats.follow_steps += 1
+                self.stats.escapes = self.escape.entries
+        safe, sol, h = self._solve(x, y, yaw, point, centres, areas, target)
+        if self.escape is not None and not info["following"]:
+            self.escape.note(float(nominal[0]), float(safe[0]))
 
         self.stats.solve_times.append(sol.solve_time)
         if not sol.ok:
@@ -231,18 +234,33 @@ class CBFSafetyFilter:
             active=sol.active,
             min_h=float(h.min()) if len(h) else float("inf"),
             solve_time=sol.solve_time,
-            constraints=len(radii),
+            constraints=len(h),
         )
         return safe, info
 
-    def _solve(self, point, g, centres, radii, nominal):
-        a_rows, b_rows, h = barrier_rows(point, g, centres, radii, nominal, self.config.gamma)
-        if self.config.drift_margin > 0 and len(b_rows):
-            # robust CBF: dh/dt >= -gamma h must hold for any drift of speed <= drift_margin
-            b_rows = b_rows + self.config.drift_margin * 2.0 * np.linalg.norm(point[None, :] - centres, axis=1)
+    def _solve(self, x, y, yaw, point, centres, areas, nominal):
+        cfg = self.config
+        g = input_matrix(yaw, cfg.lookahead)
+        look_centres, look_radii = centres, np.full(len(centres), cfg.safe_distance)
+        if len(areas):
+            look_centres = np.vstack([centres, areas[:, :2]])
+            look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])
+        blocks = [(point, g, look_centres, look_radii)]
+        if cfg.body_rows and len(centres):
+            blocks.append((np.array([x, y]), input_matrix(yaw, 0.0), centres, np.full(len(centres), cfg.safe_distance)))
+        a_parts, b_parts, h_parts = [], [], []
+        for at, gm, cs, rs in blocks:
+            a_rows, b_rows, h = barrier_rows(at, gm, cs, rs, nominal, cfg.gamma)
+            if cfg.drift_margin > 0 and len(b_rows):
+                # robust CBF: dh/dt >= -gamma h must hold for any drift of speed <= drift_margin
+                b_rows = b_rows + cfg.drift_margin * 2.0 * np.linalg.norm(at[None, :] - cs, axis=1)
+            a_parts.append(a_rows)
+            b_parts.append(b_rows)
+            h_parts.append(h)
+        a_rows, b_rows, h = np.vstack(a_parts), np.concatenate(b_parts), np.concatenate(h_parts)
         k = len(a_rows)
-        if k > self.rows:  # more returns than rows: keep the most constraining (smallest h)
-            keep = np.argsort(h)[: self.rows]
+        if k > self.rows:  # more rows than the QP holds: keep the most constraining (smallest h)
+            keep = np.argsort(h, kind="stable")[: self.rows]
             a_rows, b_rows, h = a_rows[keep], b_rows[keep], h[keep]
             k = self.rows
         a = np.zeros((self.rows, 2))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from safenav import tasks
+from safenav.safety.escape import EscapeConfig
 from safenav.safety.filter import CBFSafetyFilter, FilterConfig
 from safenav.safety.nmpc import NMPCController
 from safenav.safety.wrappers import SafeEnvironment
@@ -14,18 +15,27 @@ from safenav.tasks.hydrodynamics import HydroParams
 
 
 def turtlebot3_config(**overrides) -> FilterConfig:
-    """TurtleBot3: keep the look-ahead point 0.27 m from every return (hull 0.105 m + margins)."""
+    """TurtleBot3: 0.145 m keep-out around every return = the 0.105 m hull + 4 cm (3 x the
+    lidar's 1 cm noise, plus 1 cm for the 0.1 s control step); boundary following out of deadlocks."""
     cfg = FilterConfig(
         action_low=(0.0, -turtlebot3.MAX_ANGULAR_SPEED),
         action_high=(turtlebot3.MAX_LINEAR_SPEED, turtlebot3.MAX_ANGULAR_SPEED),
-        safe_distance=0.27,
+        safe_distance=turtlebot3.ROBOT_RADIUS + 0.04,
         lookahead=0.08,
         gamma=1.5,
         horizon=1.0,
         odometry_size=3,
         lidar_offset=(-0.032, 0.0),
-        bias_turn=2.0,
-        bias_hold=15,
+        escape=EscapeConfig(
+            follow_distance=0.17,
+            follow_speed=0.15,
+            heading_gain=2.0,
+            stall_steps=8,
+            corridor=turtlebot3.ROBOT_RADIUS + 0.06,
+            leave_margin=0.05,
+            leave_check_range=1.5,
+            max_follow_steps=300,
+        ),
     )
     return replace(cfg, **overrides)
 
@@ -41,11 +51,21 @@ def aquatic_config(**overrides) -> FilterConfig:
         horizon=5.0,
         odometry_size=6,
         lidar_offset=(0.0, 0.0),
-        bias_turn=0.6,
-        bias_hold=30,
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
+        body_rows=False,
+        escape=EscapeConfig(
+            follow_distance=2.0,
+            follow_speed=0.6,
+            heading_gain=0.6,
+            stall_steps=8,
+            corridor=1.6,
+            leave_margin=0.5,
+            leave_check_range=6.0,
+            max_follow_steps=400,
+            stuck_distance=0.3,
+        ),
     )
     return replace(cfg, **overrides)
 

@@ -28,7 +28,9 @@ class SafeEnvironment:
         if self._last is None or self._last.last():
             return self.reset()
         info = self._env.task.info
-        safe, report = self.safety_filter.certify(self._last.observation, action, ranges_min=info.get("ranges_min"))
+        safe, report = self.safety_filter.certify(
+            self._last.observation, action, ranges_min=info.get("ranges_min"), ranges_rays=info.get("ranges_rays")
+        )
         self._last = self._env.step(safe)
         self._env.task.info["filter"] = report
         return self._last
@@ -54,7 +56,9 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
 
     def step(self, action):
         """Certify, then step with the safe action."""
-        safe, report = self.safety_filter.certify(self._obs, action, ranges_min=self._info.get("ranges_min"))
+        safe, report = self.safety_filter.certify(
+            self._obs, action, ranges_min=self._info.get("ranges_min"), ranges_rays=self._info.get("ranges_rays")
+        )
         self._obs, reward, terminated, truncated, self._info = self.env.step(safe.astype(self.action_space.dtype))
         self._info["filter"] = report
         return self._obs, reward, terminated, truncated, self._info

@@ -18,19 +18,24 @@ static int check_size(Py_buffer *b, Py_ssize_t bytes, const char *what) {
   return 1;
 }
 
-/* lidar_reduce(raw, noise or None, rays, range_min, range_max, mean_out, min_out)
- * no-hit (-1) -> range_max, add noise, clip, then mean and min per sector. */
+/* lidar_reduce(raw, noise or None, rays, range_min, range_max, mean_out, min_out[, rays_out])
+ * no-hit (-1) -> range_max, add noise, clip, then mean and min per sector; rays_out (optional)
+ * receives every ray's reading after the same processing. */
 static PyObject *lidar_reduce(PyObject *self, PyObject *args) {
-  Py_buffer raw, mean, low, noise = {0};
-  PyObject *noise_obj;
+  Py_buffer raw, mean, low, noise = {0}, each = {0};
+  PyObject *noise_obj, *each_obj = Py_None;
   int rays;
   double rmin, rmax;
-  if (!PyArg_ParseTuple(args, "y*Oiddw*w*", &raw, &noise_obj, &rays, &rmin, &rmax, &mean, &low))
+  if (!PyArg_ParseTuple(args, "y*Oiddw*w*|O", &raw, &noise_obj, &rays, &rmin, &rmax, &mean, &low, &each_obj))
     return NULL;
   PyObject *result = NULL;
   Py_ssize_t n = raw.len / (Py_ssize_t)sizeof(double);
-  int has_noise = noise_obj != Py_None;
+  int has_noise = noise_obj != Py_None, has_each = 0;
   if (has_noise && PyObject_GetBuffer(noise_obj, &noise, PyBUF_SIMPLE) < 0) goto done_nonoise;
+  if (each_obj != Py_None) {
+    if (PyObject_GetBuffer(each_obj, &each, PyBUF_WRITABLE) < 0) goto done;
+    has_each = 1;
+  }
   if (rays < 1 || n % rays) {
     PyErr_SetString(PyExc_ValueError, "lidar_reduce: ray count does not divide the readings");
     goto done;
@@ -38,10 +43,10 @@ static PyObject *lidar_reduce(PyObject *self, PyObject *args) {
   Py_ssize_t sectors = n / rays;
   if (!check_size(&mean, sectors * (Py_ssize_t)sizeof(double), "mean_out") ||
       !check_size(&low, sectors * (Py_ssize_t)sizeof(double), "min_out") ||
-      (has_noise && !check_size(&noise, raw.len, "noise")))
+      (has_noise && !check_size(&noise, raw.len, "noise")) || (has_each && !check_size(&each, raw.len, "rays_out")))
     goto done;
   const double *r = (const double *)raw.buf, *z = has_noise ? (const double *)noise.buf : NULL;
-  double *mo = (double *)mean.buf, *lo = (double *)low.buf;
+  double *mo = (double *)mean.buf, *lo = (double *)low.buf, *eo = has_each ? (double *)each.buf : NULL;
   for (Py_ssize_t s = 0; s < sectors; s++) {
     double sum = 0.0, m = INFINITY;
     for (int k = 0; k < rays; k++) {
@@ -49,6 +54,7 @@ static PyObject *lidar_reduce(PyObject *self, PyObject *args) {
       double v = r[i] < 0.0 ? rmax : r[i];
       if (z) v += z[i];
       v = v < rmin ? rmin : (v > rmax ? rmax : v);
+      if (eo) eo[i] = v;
       sum += v;
       if (v < m) m = v;
     }
@@ -57,6 +63,7 @@ static PyObject *lidar_reduce(PyObject *self, PyObject *args) {
   }
   result = Py_NewRef(Py_None);
 done:
+  if (has_each) PyBuffer_Release(&each);
   if (has_noise) PyBuffer_Release(&noise);
 done_nonoise:
   PyBuffer_Release(&raw);

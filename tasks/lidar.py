@@ -75,18 +75,28 @@ def add_lidar(body: mujoco.MjsBody, mount: mujoco.MjsSite, spec: mujoco.MjSpec, 
             sensor.intprm[0] = 1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST)
 
 
-def reduce_rays(raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Per-sector (mean, min) of raw rangefinder readings (sectors*rays,), with optional noise."""
+def reduce_rays(
+    raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None, rays_out: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sector (mean, min) of raw rangefinder readings (sectors*rays,), with optional noise.
+
+    ``rays_out`` (float64, sectors*rays), if given, receives every ray's processed reading.
+    """
     mean = np.empty(config.sectors)
     low = np.empty(config.sectors)
-    _hotpath.lidar_reduce(raw, noise, config.rays, config.range_min, config.range_max, mean, low)
+    _hotpath.lidar_reduce(raw, noise, config.rays, config.range_min, config.range_max, mean, low, rays_out)
     return mean, low
+
+
+def process_rays_numpy(raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None) -> np.ndarray:
+    """Every ray's reading as :func:`reduce_rays` processes it, in numpy (for tests)."""
+    ranges = np.where(raw < 0.0, config.range_max, raw)
+    if noise is not None:
+        ranges = ranges + noise
+    return np.clip(ranges, config.range_min, config.range_max)
 
 
 def reduce_rays_numpy(raw: np.ndarray, config: LidarConfig, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Reference implementation of :func:`reduce_rays` in numpy (for tests)."""
-    ranges = np.where(raw < 0.0, config.range_max, raw)
-    if noise is not None:
-        ranges += noise
-    ranges = np.clip(ranges, config.range_min, config.range_max).reshape(config.sectors, config.rays)
+    ranges = process_rays_numpy(raw, config, noise).reshape(config.sectors, config.rays)
     return ranges.mean(axis=1), ranges.min(axis=1)

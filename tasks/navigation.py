@@ -330,7 +330,8 @@ class NavigationTask(base.Task):
         lidar = physics.lidar
         raw = physics._d.sensordata[physics._ray_index]
         noise = self._noise.normal(0.0, lidar.noise_std, raw.shape) if lidar.noise_std > 0 else None
-        mean, low = reduce_rays(raw, lidar, noise)
+        each = np.empty(raw.shape)
+        mean, low = reduce_rays(raw, lidar, noise, each)
         x, y, yaw, distance, bearing = physics.planar_state()
         clearance = physics.obstacle_footprints().distance_to(x, y) - physics.robot_radius
         collision = physics.in_collision(clearance)
@@ -346,6 +347,9 @@ class NavigationTask(base.Task):
             "clearance": clearance,
             "success": success,
             "ranges_min": low,
+            # every ray's reading (sectors x rays, at LidarConfig.bearings()): what a safety layer
+            # places returns from; the policy sees the sector means
+            "ranges_rays": each,
             "action_clipped": self._was_clipped,
             "clipped_steps": self._clipped_steps,
             **self.robot_info(physics),

@@ -7,7 +7,7 @@ import pytest
 
 from safenav.tasks import _hotpath
 from safenav.tasks.geometry import Footprints
-from safenav.tasks.lidar import LidarConfig, reduce_rays, reduce_rays_numpy
+from safenav.tasks.lidar import LidarConfig, process_rays_numpy, reduce_rays, reduce_rays_numpy
 
 
 @pytest.mark.parametrize("rays", [1, 4, 7])
@@ -18,8 +18,10 @@ def test_lidar_reduce_matches_numpy(rays):
         raw = rng.uniform(-0.5, 4.5, cfg.sectors * rays)
         raw[rng.random(raw.shape) < 0.2] = -1.0  # no-hit rays
         noise = rng.normal(0, 0.05, raw.shape) if rng.random() < 0.7 else None
-        for got, want in zip(reduce_rays(raw, cfg, noise), reduce_rays_numpy(raw, cfg, noise), strict=True):
+        each = np.full(raw.shape, np.nan)
+        for got, want in zip(reduce_rays(raw, cfg, noise, each), reduce_rays_numpy(raw, cfg, noise), strict=True):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(each, process_rays_numpy(raw, cfg, noise))
 
 
 def test_lidar_reduce_refuses_mismatched_buffers():
@@ -29,6 +31,8 @@ def test_lidar_reduce_refuses_mismatched_buffers():
         _hotpath.lidar_reduce(np.zeros(8), None, 4, 0.1, 3.5, np.empty(3), np.empty(2))
     with pytest.raises(ValueError, match="noise"):
         _hotpath.lidar_reduce(np.zeros(8), np.zeros(4), 4, 0.1, 3.5, np.empty(2), np.empty(2))
+    with pytest.raises(ValueError, match="rays_out"):
+        _hotpath.lidar_reduce(np.zeros(8), None, 4, 0.1, 3.5, np.empty(2), np.empty(2), np.empty(7))
 
 
 def test_footprint_distance_matches_numpy():

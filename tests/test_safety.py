@@ -112,10 +112,10 @@ def test_wrong_observation_shape_is_a_clear_error(tb3_filter):
 
 
 def test_one_hundred_constraints():
-    filt = CBFSafetyFilter(turtlebot3_config(max_areas=85))  # 15 sectors + 85 areas
+    filt = CBFSafetyFilter(turtlebot3_config(max_areas=70))  # 2 x 15 sectors (centre, look-ahead) + 70 areas
     rng = np.random.default_rng(1)
-    angles = rng.uniform(0, 2 * np.pi, 85)
-    areas = np.c_[1.0 * np.cos(angles), 1.0 * np.sin(angles), np.full(85, 0.3)]
+    angles = rng.uniform(0, 2 * np.pi, 70)
+    areas = np.c_[1.0 * np.cos(angles), 1.0 * np.sin(angles), np.full(70, 0.3)]
     safe, info = filt.certify(obs(np.full(15, 0.8)), [0.2, 0.5], areas=areas)
     assert info["constraints"] == 100 and info["status"] in SOLVED and np.all(np.isfinite(safe))
 
@@ -152,7 +152,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
     monkeypatch.setattr(tb3_filter.qp, "_solver", Broken())
     ranges = np.full(15, 3.5)
-    ranges[13] = 0.3  # on the right
+    ranges[14] = 0.2  # ahead on the right, close enough that full speed needs a correction
     safe, info = tb3_filter.certify(obs(ranges), [0.2, 0.0])
     assert info["fallback"] and "solver_error" in info["status"]
     assert safe[0] == 0.0 and safe[1] > 0  # stop, turn left: away from the return

@@ -1,0 +1,183 @@
+"""Leaving the CBF-QP's undesired equilibria: boundary following with a leave condition.
+
+A CBF-QP filter only removes the unsafe part of an action: a policy that keeps driving at an
+obstacle between it and its goal is stopped in front of it, forever (the nominal action and the
+barrier cancel). Without a map, the classical way out is the Bug family's: follow the
+obstacle's boundary until the robot is closer to the goal than where it was stopped and the
+straight way to the goal is free, then hand control back.
+
+:class:`BoundaryFollower` is that, as a layer that takes over for a while:
+
+* **enter** when the filter has cut the policy's forward speed to under ``stall_fraction`` of
+  what it asked on ``stall_steps`` of the last ``stall_window`` steps (the policy is pushing into
+  the barrier); the *hit distance* to the goal is remembered, and the side to follow on is the
+  one whose tangent points nearer the goal;
+* **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
+  (turning on the spot when the tangent is far off the heading); the filter still certifies
+  every action, so following is as safe as anything else the robot does;
+* **leave** when the goal is ``leave_margin`` closer than at the hit and the corridor to it
+  (the robot's keep-out width) is free of returns up to ``leave_check_range``; then the policy
+  drives again. Each new hit of a goal-directed policy is therefore closer to the goal than the
+  last, so it cannot cycle (the argument of Bug2);
+* after ``max_follow_steps`` on one side, or when following makes no headway (less than
+  ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; after a second
+  failure the layer lets go (the episode is then the policy's again).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from safenav.tasks.geometry import wrap_angle
+
+
+@dataclass(frozen=True)
+class EscapeConfig:
+    """When the follower takes over, how it follows, and when it lets go."""
+
+    follow_distance: float  # m from the nearest return to the robot's centre
+    follow_speed: float  # m/s
+    stall_fraction: float = 0.5  # "blocked": safe forward speed under this share of the nominal
+    min_nominal_speed: float = 0.02  # m/s: below it the policy is not asking to move
+    stall_steps: int = 6
+    stall_window: int = 10
+    heading_gain: float = 2.0  # rad/s per rad of heading error
+    distance_gain: float = 3.0  # rad of heading correction per metre of distance error
+    max_correction: float = 1.0  # rad
+    turn_in_place: float = 1.2  # rad: heading errors beyond it turn on the spot
+    leave_margin: float = 0.05  # m closer to the goal than at the hit
+    corridor: float = 0.2  # half-width (m) of the way to the goal that must be free
+    leave_check_range: float = 2.0  # m: returns beyond it do not block leaving
+    min_follow_steps: int = 10
+    max_follow_steps: int = 300
+    stuck_distance: float = 0.05  # m
+
+    def __post_init__(self):
+        for name in ("follow_distance", "follow_speed", "corridor", "leave_check_range"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"EscapeConfig.{name} must be a positive finite number, got {value}")
+        if not 0 < self.stall_fraction <= 1:
+            raise ValueError(f"EscapeConfig.stall_fraction must be in (0, 1], got {self.stall_fraction}")
+        if not 1 <= self.stall_steps <= self.stall_window:
+            raise ValueError("EscapeConfig needs 1 <= stall_steps <= stall_window")
+        if not 0 < self.min_follow_steps <= self.max_follow_steps:
+            raise ValueError("EscapeConfig needs 0 < min_follow_steps <= max_follow_steps")
+
+
+class BoundaryFollower:
+    """State machine policy -> follow -> policy; :meth:`update` once per control step."""
+
+    def __init__(self, config: EscapeConfig):
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the policy, nothing remembered (start of an episode)."""
+        self.following = False
+        self.side = 0.0  # +1: the obstacle on the robot's left, -1: on its right
+        self.hit_distance = math.inf
+        self._steps = 0
+        self._flips = 0
+        self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
+        self._positions: deque[tuple[float, float]] = deque(maxlen=3 * self.config.stall_window)
+        self.entries = 0
+
+    def note(self, nominal_v: float, safe_v: float) -> None:
+        """Record whether the filter blocked the policy on this step (call after certifying it)."""
+        cfg = self.config
+        self._blocked.append(nominal_v > cfg.min_nominal_speed and safe_v < cfg.stall_fraction * nominal_v)
+
+    def update(
+        self, x: float, y: float, yaw: float, goal_distance: float, goal_bearing: float, points: np.ndarray
+    ) -> np.ndarray | None:
+        """The action to certify instead of the policy's (``None``: the policy's own).
+
+        ``points``: world positions (k, 2) of the lidar returns this step.
+        """
+        cfg = self.config
+        self._positions.append((x, y))
+        if not self.following:
+            if len(points) and sum(self._blocked) >= cfg.stall_steps:
+                self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+            else:
+                return None
+        self._steps += 1
+        if self._steps >= cfg.min_follow_steps and self._may_leave(x, y, yaw, goal_distance, goal_bearing, points):
+            self._exit()
+            return None
+        if self._steps >= cfg.max_follow_steps or self._no_headway():
+            if self._flips >= 1:
+                self._exit()
+                return None
+            self._flips += 1
+            self.side = -self.side
+            self._steps = 0
+            self._positions.clear()
+        if not len(points):
+            self._exit()
+            return None
+        return self._follow(x, y, yaw, points)
+
+    # --- the three parts ----------------------------------------------------------------------
+    def _enter(self, x, y, yaw, goal_distance, goal_bearing, points) -> None:
+        self.following = True
+        self.entries += 1
+        self.hit_distance = goal_distance
+        self._steps = 0
+        self._flips = 0
+        self._positions.clear()
+        normal = self._normal(x, y, points)
+        goal_heading = yaw + goal_bearing
+        # tangent with the obstacle on the left is the normal turned +90 deg, on the right -90 deg
+        left = math.atan2(normal[0], -normal[1])
+        right = math.atan2(-normal[0], normal[1])
+        self.side = 1.0 if abs(wrap_angle(left - goal_heading)) <= abs(wrap_angle(right - goal_heading)) else -1.0
+
+    def _exit(self) -> None:
+        self.following = False
+        self._blocked.clear()
+        self._steps = 0
+
+    def _normal(self, x, y, points) -> np.ndarray:
+        offsets = np.array([x, y]) - points
+        return offsets[int(np.argmin(np.einsum("ij,ij->i", offsets, offsets)))]
+
+    def _follow(self, x, y, yaw, points) -> np.ndarray:
+        cfg = self.config
+        normal = self._normal(x, y, points)
+        distance = float(np.hypot(*normal))
+        s = self.side
+        tangent = math.atan2(s * normal[0], -s * normal[1])
+        # too far: turn toward the obstacle (left when it is on the left), too close: away
+        correction = cfg.distance_gain * (distance - cfg.follow_distance)
+        correction = min(max(correction, -cfg.max_correction), cfg.max_correction)
+        error = wrap_angle(tangent + s * correction - yaw)
+        omega = cfg.heading_gain * error
+        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
+        return np.array([v, omega])
+
+    def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points) -> bool:
+        cfg = self.config
+        if goal_distance > self.hit_distance - cfg.leave_margin:
+            return False
+        heading = yaw + goal_bearing
+        direction = np.array([math.cos(heading), math.sin(heading)])
+        if not len(points):
+            return True
+        rel = points - np.array([x, y])
+        along = rel @ direction
+        across = np.abs(rel @ np.array([-direction[1], direction[0]]))
+        reach = min(goal_distance, cfg.leave_check_range)
+        blocking = (along > 0) & (along < reach) & (across < cfg.corridor)
+        return not bool(np.any(blocking))
+
+    def _no_headway(self) -> bool:
+        if len(self._positions) < self._positions.maxlen:
+            return False
+        (x0, y0), (x1, y1) = self._positions[0], self._positions[-1]
+        return math.hypot(x1 - x0, y1 - y0) < self.config.stuck_distance
