@@ -10,18 +10,26 @@ straight way to the goal is free, then hand control back.
 
 * **enter** when the filter has cut the policy's forward speed to under ``stall_fraction`` of
   what it asked on ``stall_steps`` of the last ``stall_window`` steps (the policy is pushing into
-  the barrier); the *hit distance* to the goal is remembered, and the side to follow on is the
-  one whose tangent points nearer the goal;
+  the barrier) *and* the robot moved less than ``min_progress`` over those steps (being slowed
+  down on the way is not a deadlock: an equilibrium is) *and* a return is within
+  ``engage_distance``; the
+  *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
+  points nearer the goal;
 * **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
   (turning on the spot when the tangent is far off the heading); the filter still certifies
-  every action, so following is as safe as anything else the robot does;
+  every action, so following is as safe as anything else the robot does; when no return is
+  within ``lost_distance`` the boundary is lost and the policy drives again;
 * **leave** when the goal is ``leave_margin`` closer than at the hit and the corridor to it
-  (the robot's keep-out width) is free of returns up to ``leave_check_range``; then the policy
-  drives again. Each new hit of a goal-directed policy is therefore closer to the goal than the
-  last, so it cannot cycle (the argument of Bug2);
-* after ``max_follow_steps`` on one side, or when following makes no headway (less than
-  ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; after a second
-  failure the layer lets go (the episode is then the policy's again).
+  (``corridor``: the robot's keep-out half-width) is free of returns up to
+  ``leave_check_range``, or when the corridor is free all the way to the goal or for
+  ``open_range`` (an opening, such as a door in the wall being followed); then the policy drives
+  again. Each new hit of a goal-directed policy is then closer to the goal than the last, or
+  comes after a long free run toward it, so it does not cycle (the argument of Bug2);
+* when following the first side has taken the robot ``flip_distance`` farther from the goal
+  than the hit, after ``max_follow_steps``, or when following makes no headway (less than
+  ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
+  followed however far from the goal it leads; when it too runs out of steps or headway the
+  layer lets go (the episode is then the policy's again).
 """
 
 from __future__ import annotations
@@ -45,19 +53,35 @@ class EscapeConfig:
     min_nominal_speed: float = 0.02  # m/s: below it the policy is not asking to move
     stall_steps: int = 6
     stall_window: int = 10
+    min_progress: float = 0.05  # m moved over the window that rules a deadlock out
     heading_gain: float = 2.0  # rad/s per rad of heading error
     distance_gain: float = 3.0  # rad of heading correction per metre of distance error
     max_correction: float = 1.0  # rad
     turn_in_place: float = 1.2  # rad: heading errors beyond it turn on the spot
     leave_margin: float = 0.05  # m closer to the goal than at the hit
     corridor: float = 0.2  # half-width (m) of the way to the goal that must be free
-    leave_check_range: float = 2.0  # m: returns beyond it do not block leaving
+    leave_check_range: float = 2.0  # m: returns beyond it do not block leaving closer to the goal
+    open_range: float = 4.0  # m (or to the goal) free: leave wherever the robot is
+    engage_distance: float | None = None  # m; default 1.25 x follow_distance
+    lost_distance: float | None = None  # m; default 2 x follow_distance
+    flip_distance: float = 0.75  # m farther from the goal than at the hit: the other side is tried
     min_follow_steps: int = 10
     max_follow_steps: int = 300
     stuck_distance: float = 0.05  # m
 
     def __post_init__(self):
-        for name in ("follow_distance", "follow_speed", "corridor", "leave_check_range"):
+        if self.engage_distance is None:
+            object.__setattr__(self, "engage_distance", 1.25 * self.follow_distance)
+        if self.lost_distance is None:
+            object.__setattr__(self, "lost_distance", 2.0 * self.follow_distance)
+        for name in (
+            "follow_distance",
+            "follow_speed",
+            "corridor",
+            "leave_check_range",
+            "engage_distance",
+            "lost_distance",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EscapeConfig.{name} must be a positive finite number, got {value}")
@@ -84,6 +108,7 @@ class BoundaryFollower:
         self._steps = 0
         self._flips = 0
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
+        self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._positions: deque[tuple[float, float]] = deque(maxlen=3 * self.config.stall_window)
         self.entries = 0
 
@@ -101,16 +126,26 @@ class BoundaryFollower:
         """
         cfg = self.config
         self._positions.append((x, y))
+        self._recent.append((x, y))
+        nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
         if not self.following:
-            if len(points) and sum(self._blocked) >= cfg.stall_steps:
+            (x0, y0) = self._recent[0]
+            moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
+            blocked = sum(self._blocked) >= cfg.stall_steps and moved < cfg.min_progress
+            if blocked and nearest < cfg.engage_distance:
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
             else:
                 return None
+        if nearest > cfg.lost_distance:  # nothing left to follow
+            self._exit()
+            return None
         self._steps += 1
         if self._steps >= cfg.min_follow_steps and self._may_leave(x, y, yaw, goal_distance, goal_bearing, points):
             self._exit()
             return None
-        if self._steps >= cfg.max_follow_steps or self._no_headway():
+        # going astray only flips the first side: the second is followed as far as it takes (Bug2)
+        astray = self._flips == 0 and goal_distance > self.hit_distance + cfg.flip_distance
+        if self._steps >= cfg.max_follow_steps or self._no_headway() or astray:
             if self._flips >= 1:
                 self._exit()
                 return None
@@ -118,9 +153,6 @@ class BoundaryFollower:
             self.side = -self.side
             self._steps = 0
             self._positions.clear()
-        if not len(points):
-            self._exit()
-            return None
         return self._follow(x, y, yaw, points)
 
     # --- the three parts ----------------------------------------------------------------------
@@ -141,6 +173,7 @@ class BoundaryFollower:
     def _exit(self) -> None:
         self.following = False
         self._blocked.clear()
+        self._recent.clear()
         self._steps = 0
 
     def _normal(self, x, y, points) -> np.ndarray:
@@ -163,17 +196,23 @@ class BoundaryFollower:
 
     def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points) -> bool:
         cfg = self.config
-        if goal_distance > self.hit_distance - cfg.leave_margin:
-            return False
-        heading = yaw + goal_bearing
-        direction = np.array([math.cos(heading), math.sin(heading)])
+        closer = goal_distance <= self.hit_distance - cfg.leave_margin
+        # closer than at the hit with a short free way (Bug), or a long free way whatever the
+        # distance (an opening: a door passed while following the wall it is in)
+        return (closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.leave_check_range)) or (
+            self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+        )
+
+    def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach) -> bool:
+        """No return in the corridor toward the goal, up to ``reach`` (or the goal)."""
         if not len(points):
             return True
+        heading = yaw + goal_bearing
+        direction = np.array([math.cos(heading), math.sin(heading)])
         rel = points - np.array([x, y])
         along = rel @ direction
         across = np.abs(rel @ np.array([-direction[1], direction[0]]))
-        reach = min(goal_distance, cfg.leave_check_range)
-        blocking = (along > 0) & (along < reach) & (across < cfg.corridor)
+        blocking = (along > 0) & (along < min(goal_distance, reach)) & (across < self.config.corridor)
         return not bool(np.any(blocking))
 
     def _no_headway(self) -> bool:

@@ -19,8 +19,9 @@ Returns are placed where they are: with ``ranges_rays`` (every ray's reading, th
 ``info["ranges_rays"]``) each sector's nearest ray at its own bearing; with sector minima only,
 at the sector's centre. Each return gives two rows: one on the robot's centre, with radius
 ``safe_distance`` (the hull plus the sensor's precision: the guarantee; only ``v`` acts on it)
-and one on the look-ahead point (what lets the QP steer around the return instead of only
-braking). Areas act on the look-ahead point.
+and one on the look-ahead point with radius ``safe_distance - lookahead`` (implied by the first,
+so it never forbids turning on the spot; what lets the QP steer around the return instead of
+only braking). Areas act on the look-ahead point.
 
 The fallback stops and turns away from the nearest return. Deadlocks (the QP stopping the
 robot in front of an obstacle that the nominal policy keeps aiming at) are left by boundary
@@ -201,7 +202,8 @@ class CBFSafetyFilter:
         areas = self.nearby_areas(point)
         target = nominal
         if self.escape is not None and np.all(np.isfinite(goal)):
-            seen = every[every_range < self.escape.config.leave_check_range]
+            esc = self.escape.config
+            seen = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
             proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen)
             if proposal is not None:
                 target = np.minimum(np.maximum(proposal, self._low), self._high)
@@ -241,7 +243,11 @@ class CBFSafetyFilter:
     def _solve(self, x, y, yaw, point, centres, areas, nominal):
         cfg = self.config
         g = input_matrix(yaw, cfg.lookahead)
-        look_centres, look_radii = centres, np.full(len(centres), cfg.safe_distance)
+        # with the centre's rows holding the hull off, the look-ahead point's rows are only there
+        # to steer: radius safe_distance - lookahead, which the centre's rows already imply, so
+        # they never forbid turning on the spot where the centre is safe
+        look = cfg.safe_distance - cfg.lookahead if cfg.body_rows else cfg.safe_distance
+        look_centres, look_radii = centres, np.full(len(centres), max(look, 0.0))
         if len(areas):
             look_centres = np.vstack([centres, areas[:, :2]])
             look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])

@@ -28,12 +28,14 @@ def turtlebot3_config(**overrides) -> FilterConfig:
         lidar_offset=(-0.032, 0.0),
         escape=EscapeConfig(
             follow_distance=0.17,
-            follow_speed=0.15,
+            follow_speed=0.2,
             heading_gain=2.0,
             stall_steps=8,
-            corridor=turtlebot3.ROBOT_RADIUS + 0.06,
+            corridor=turtlebot3.ROBOT_RADIUS + 0.045,
             leave_margin=0.05,
-            leave_check_range=1.5,
+            leave_check_range=0.6,
+            open_range=1.5,
+            flip_distance=1.5,
             max_follow_steps=300,
         ),
     )
@@ -41,28 +43,34 @@ def turtlebot3_config(**overrides) -> FilterConfig:
 
 
 def aquatic_config(**overrides) -> FilterConfig:
-    """Aquatic drone: a 0.84 m hull, metres of stopping distance, drift: much wider margins."""
+    """Aquatic drone: 1.2 m keep-out around every return = the hull's 0.84 m half-diagonal +
+    0.06 m (3 x the range noise) + 0.3 m for what the lidar 0.4 m above the water does not see
+    (a rock wider at the waterline than in the scan plane) and the boat's momentum; robust to
+    0.1 m/s of drift; boundary following out of deadlocks."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
-        safe_distance=1.5,
+        safe_distance=aquatic_drone.ROBOT_RADIUS + 0.36,
         lookahead=0.4,
         gamma=0.5,
-        horizon=5.0,
+        horizon=4.0,
         odometry_size=6,
         lidar_offset=(0.0, 0.0),
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
-        body_rows=False,
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,
             heading_gain=0.6,
-            stall_steps=8,
-            corridor=1.6,
+            stall_window=30,
+            stall_steps=24,
+            min_progress=0.3,
+            corridor=1.3,
             leave_margin=0.5,
-            leave_check_range=6.0,
+            leave_check_range=3.0,
+            open_range=8.0,
+            flip_distance=4.0,
             max_follow_steps=400,
             stuck_distance=0.3,
         ),
