@@ -1,0 +1,51 @@
+"""Leaving deadlocks: the boundary follower inside the filter, on the trap scenes it exists for."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safenav.agents import GoalSeeker
+from safenav.eval.rollout import run_episode
+from safenav.safety import make_safe_env
+from safenav.safety.escape import EscapeConfig
+from safenav.tasks import EpisodeSpec
+
+
+def play(scene: str, start, goal, escape: bool = True, policy=None):
+    overrides = {} if escape else {"escape": None}
+    env = make_safe_env("turtlebot3", "goal", {"scene": scene}, **overrides)
+    spec = EpisodeSpec(start=start, goal=goal, layout=env.task.scene.nominal_layout, noise_seed=3)
+    traj = run_episode(env, policy or GoalSeeker(), spec)
+    return traj, env.safety_filter.stats
+
+
+def test_goal_seeker_gets_out_of_the_dead_end_and_needs_the_follower_for_it():
+    # straight at the goal means straight into the U's bottom
+    traj, stats = play("dead_end", (0.0, -1.3, np.pi / 2), (0.1, 1.3))
+    assert traj.success and not any(traj.collisions)
+    assert stats.escapes >= 1 and stats.follow_steps > 20
+    trapped, no_escape = play("dead_end", (0.0, -1.3, np.pi / 2), (0.1, 1.3), escape=False)
+    assert not trapped.success and not any(trapped.collisions) and no_escape.follow_steps == 0
+
+
+@pytest.mark.parametrize("offset", [-0.1, 0.0, 0.08])
+def test_goal_seeker_passes_the_door_its_line_goes_through(offset):
+    """0.35 m door, 0.21 m robot: the 0.145 m keep-out leaves room, also for a line off the axis."""
+    traj, _ = play("doorway", (offset, -1.2, np.pi / 2), (offset, 1.2))
+    assert traj.success and not any(traj.collisions)
+
+
+def test_a_policy_away_from_everything_is_left_alone():
+    """In the open room's middle, circling 0.25 m wide: never a correction, never a takeover."""
+    traj, stats = play("open_room", (0.0, 0.0, 0.0), (1.5, 1.5), policy=lambda obs: np.array([0.1, 0.8]))
+    assert stats.calls > 100 and stats.interventions == 0 and stats.follow_steps == 0
+
+
+def test_escape_config_refuses_nonsense():
+    with pytest.raises(ValueError, match="follow_distance"):
+        EscapeConfig(follow_distance=0.0, follow_speed=0.2)
+    with pytest.raises(ValueError, match="stall_steps"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
+    with pytest.raises(ValueError, match="stall_fraction"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
