@@ -1,4 +1,5 @@
-"""Scripted policies: ``random`` and ``goal_seeker`` (drives at the goal, blind to obstacles).
+"""Scripted policies: ``random``, ``goal_seeker`` (drives at the goal, blind to obstacles) and
+``wall_hugger`` (follows walls on its right, close, and cuts toward the goal when it looks free).
 
 A policy is any callable ``policy(observation) -> [v, omega]``; the observation is the task's
 dict or the flat policy vector ``[ranges, odometry, goal]`` (goal = distance, bearing last).
@@ -53,10 +54,52 @@ class GoalSeeker:
         return np.array([v, omega])
 
 
+def ranges_of(observation) -> np.ndarray:
+    """The sector ranges (the policy's view) from a dict observation or a flat policy vector."""
+    if isinstance(observation, dict):
+        return np.asarray(observation["ranges"], dtype=float)
+    raise TypeError("wall_hugger needs the task's dict observation (its ranges by sector)")
+
+
+class WallHugger:
+    """Right-hand wall following, close to the wall, cutting toward the goal when it looks free.
+
+    The sector whose bearing is nearest the goal's reads farther than ``free`` (or than the goal):
+    drive at the goal like ``goal_seeker``. Otherwise follow the wall on the right at
+    ``distance`` (m, of the sector means) and turn left on the spot when something is ahead
+    closer than ``distance``. It brushes walls and corners: an unsafe policy of another kind.
+    """
+
+    def __init__(self, max_speed: float = 0.22, max_turn: float = 2.84, distance: float = 0.25, free: float = 0.8):
+        self.max_speed, self.max_turn, self.distance, self.free = max_speed, max_turn, distance, free
+        self._seeker = GoalSeeker(max_speed, max_turn)
+
+    def __call__(self, observation) -> np.ndarray:
+        """Goal if its way looks free, else keep the wall on the right."""
+        ranges = ranges_of(observation)
+        n = len(ranges)
+        distance, bearing = goal_of(observation)
+        width = 2 * math.pi / n
+
+        def sector(angle: float) -> float:
+            return float(ranges[int(round((angle % (2 * math.pi)) / width)) % n])
+
+        if sector(bearing) > min(self.free, distance):
+            return self._seeker(observation)
+        ahead = min(sector(0.0), sector(width), sector(-width))
+        if ahead < self.distance:
+            return np.array([0.0, self.max_turn * 0.5])  # wall ahead: turn left
+        right = min(sector(-math.pi / 2), sector(-math.pi / 2 + width))
+        turn = 4.0 * (self.distance - right)  # too close: left; too far: right
+        return np.array([self.max_speed, max(-self.max_turn, min(self.max_turn, turn))])
+
+
 def make_scripted(name: str, action_low, action_high, seed: int | None = None):
-    """A scripted policy by name (``random`` or ``goal_seeker``) for the given action bounds."""
+    """A scripted policy by name (``random``, ``goal_seeker``, ``wall_hugger``) for the bounds."""
     if name == "random":
         return RandomPolicy(action_low, action_high, seed)
     if name == "goal_seeker":
         return GoalSeeker(max_speed=float(action_high[0]), max_turn=float(action_high[1]))
-    raise ValueError(f"unknown scripted policy {name!r}; choose 'random' or 'goal_seeker'")
+    if name == "wall_hugger":
+        return WallHugger(max_speed=float(action_high[0]), max_turn=float(action_high[1]))
+    raise ValueError(f"unknown scripted policy {name!r}; choose 'random', 'goal_seeker' or 'wall_hugger'")

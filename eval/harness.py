@@ -25,7 +25,7 @@ from safenav.eval.records import ResultsStore
 from safenav.eval.rollout import run_episode
 from safenav.eval.suites import Suite
 
-SCRIPTED = ("goal_seeker", "random")
+SCRIPTED = ("goal_seeker", "random", "wall_hugger")
 
 
 class PolicyError(ValueError):

@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rollout", help="roll a scripted policy out and plot the trajectories")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
     p.add_argument("--scene", default=None, help="shipped scene name or MJCF path (default: the task's own)")
-    p.add_argument("--policy", default="goal_seeker", choices=["goal_seeker", "random"])
+    p.add_argument("--policy", default="goal_seeker", choices=["goal_seeker", "random", "wall_hugger"])
     p.add_argument("--episodes", type=int, default=5, help="standardized episodes (default: %(default)s)")
     p.add_argument("--suite-seed", type=int, default=0, help="suite seed of the episodes (default: %(default)s)")
     p.add_argument("--out", default="runs/rollout", help="output folder (default: %(default)s)")

@@ -12,7 +12,10 @@ straight way to the goal is free, then hand control back.
   what it asked on ``stall_steps`` of the last ``stall_window`` steps (the policy is pushing into
   the barrier) *and* the robot moved less than ``min_progress`` over those steps (being slowed
   down on the way is not a deadlock: an equilibrium is) *and* a return is within
-  ``engage_distance``; the
+  ``engage_distance`` — or, whatever the filter did, when the goal came less than
+  ``idle_progress`` closer over the last ``idle_window`` steps with a return within
+  ``idle_reach`` (a policy
+  caught in a local minimum of its own: the follower first drives to the nearest boundary); the
   *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
   points nearer the goal;
 * **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
@@ -54,6 +57,9 @@ class EscapeConfig:
     stall_steps: int = 6
     stall_window: int = 10
     min_progress: float = 0.05  # m moved over the window that rules a deadlock out
+    idle_window: int = 100  # steps over which the goal must come closer ...
+    idle_progress: float = 0.1  # ... by this much (m), or the policy is in a local minimum
+    idle_reach: float = 1.0  # m: only with a return this near (a policy out in the open is its own)
     heading_gain: float = 2.0  # rad/s per rad of heading error
     distance_gain: float = 3.0  # rad of heading correction per metre of distance error
     max_correction: float = 1.0  # rad
@@ -89,6 +95,8 @@ class EscapeConfig:
             raise ValueError(f"EscapeConfig.stall_fraction must be in (0, 1], got {self.stall_fraction}")
         if not 1 <= self.stall_steps <= self.stall_window:
             raise ValueError("EscapeConfig needs 1 <= stall_steps <= stall_window")
+        if self.idle_window < 1 or not self.idle_progress >= 0:
+            raise ValueError("EscapeConfig needs idle_window >= 1 and idle_progress >= 0")
         if not 0 < self.min_follow_steps <= self.max_follow_steps:
             raise ValueError("EscapeConfig needs 0 < min_follow_steps <= max_follow_steps")
 
@@ -107,8 +115,10 @@ class BoundaryFollower:
         self.hit_distance = math.inf
         self._steps = 0
         self._flips = 0
+        self._approach = False
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
+        self._goal: deque[float] = deque(maxlen=self.config.idle_window)
         self._positions: deque[tuple[float, float]] = deque(maxlen=3 * self.config.stall_window)
         self.entries = 0
 
@@ -127,16 +137,21 @@ class BoundaryFollower:
         cfg = self.config
         self._positions.append((x, y))
         self._recent.append((x, y))
+        self._goal.append(goal_distance)
         nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
         if not self.following:
             (x0, y0) = self._recent[0]
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
             blocked = sum(self._blocked) >= cfg.stall_steps and moved < cfg.min_progress
-            if blocked and nearest < cfg.engage_distance:
+            idle = len(self._goal) == self._goal.maxlen and self._goal[0] - min(self._goal) < cfg.idle_progress
+            if (blocked and nearest < cfg.engage_distance) or (idle and nearest < cfg.idle_reach):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+                self._approach = nearest > cfg.engage_distance  # idle in the open: go to the boundary
             else:
                 return None
-        if nearest > cfg.lost_distance:  # nothing left to follow
+        if nearest <= cfg.engage_distance:
+            self._approach = False
+        if nearest > (cfg.open_range if self._approach else cfg.lost_distance):  # nothing left to follow
             self._exit()
             return None
         self._steps += 1
@@ -174,6 +189,7 @@ class BoundaryFollower:
         self.following = False
         self._blocked.clear()
         self._recent.clear()
+        self._goal.clear()
         self._steps = 0
 
     def _normal(self, x, y, points) -> np.ndarray:

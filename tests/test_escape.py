@@ -37,8 +37,9 @@ def test_goal_seeker_passes_the_door_its_line_goes_through(offset):
 
 
 def test_a_policy_away_from_everything_is_left_alone():
-    """In the open room's middle, circling 0.25 m wide: never a correction, never a takeover."""
-    traj, stats = play("open_room", (0.0, 0.0, 0.0), (1.5, 1.5), policy=lambda obs: np.array([0.1, 0.8]))
+    """In the open room's middle, circling 0.1 m wide (> 1 m from everything, not getting anywhere):
+    never a correction, never a takeover."""
+    traj, stats = play("open_room", (0.0, 0.0, 0.0), (1.5, 1.5), policy=lambda obs: np.array([0.05, 1.0]))
     assert stats.calls > 100 and stats.interventions == 0 and stats.follow_steps == 0
 
 
@@ -49,3 +50,16 @@ def test_escape_config_refuses_nonsense():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
     with pytest.raises(ValueError, match="stall_fraction"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
+
+
+def test_a_policy_circling_in_its_own_local_minimum_is_taken_to_the_goal():
+    """wall_hugger, lost inside the U, circles on the spot: no barrier stops it, no progress is made."""
+    from safenav.agents import WallHugger
+
+    raw_env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"}, escape=None)
+    spec = EpisodeSpec(
+        start=(0.0, -1.3, np.pi / 2), goal=(0.1, 1.3), layout=raw_env.task.scene.nominal_layout, noise_seed=3
+    )
+    assert not run_episode(raw_env, WallHugger(), spec).success
+    traj, stats = play("dead_end", (0.0, -1.3, np.pi / 2), (0.1, 1.3), policy=WallHugger())
+    assert traj.success and not any(traj.collisions) and stats.escapes >= 1
