@@ -44,22 +44,24 @@ def turtlebot3_config(**overrides) -> FilterConfig:
 
 
 def aquatic_config(**overrides) -> FilterConfig:
-    """Aquatic drone: 1.2 m keep-out around every return = the hull's 0.84 m half-diagonal +
-    0.06 m (3 x the range noise) + 0.3 m for what the lidar 0.4 m above the water does not see
-    (a rock wider at the waterline than in the scan plane) and the boat's momentum; robust to
-    0.1 m/s of drift; boundary following out of deadlocks."""
+    """Aquatic drone: 1.5 m keep-out around the look-ahead point (the hull's 0.84 m
+    half-diagonal, what a scan 0.4 m above the water misses of a rock, the boat's momentum and
+    the sideways drift it cannot push back), robust to 0.1 m/s of drift; boundary following
+    out of deadlocks. No centre rows: a tighter keep-out on the centre let the current push the
+    boat into gaps it could not leave (docs/design.md, "The safe distance")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
-        safe_distance=aquatic_drone.ROBOT_RADIUS + 0.36,
+        safe_distance=1.5,
         lookahead=0.4,
         gamma=0.5,
-        horizon=4.0,
+        horizon=5.0,
         odometry_size=6,
         lidar_offset=(0.0, 0.0),
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
+        body_rows=False,
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,
@@ -70,7 +72,7 @@ def aquatic_config(**overrides) -> FilterConfig:
             idle_window=200,
             idle_progress=0.5,
             idle_reach=4.0,
-            corridor=1.3,
+            corridor=1.6,
             leave_margin=0.5,
             leave_check_range=3.0,
             open_range=8.0,
