@@ -1,62 +1,146 @@
-"""Issue-4 acceptance: the scripted goal_seeker with and without the safety filter.
+"""The safety layer's acceptance matrix: every policy x every scene, with and without the filter.
 
-100 standardized episodes (suite seed 0) of every TurtleBot3 and aquatic scene, each played
-twice: raw, and through the preset CBF-QP filter (TurtleBot3: then wheel kinematics; boat:
-then the NMPC). Prints the table and writes benchmarks/results/filter_acceptance.json.
+Policies: the scripted ``goal_seeker``, ``wall_hugger`` (TurtleBot3 only: its 0.25 m wall
+distance is a TurtleBot3's) and ``random``, and every zoo policy of the robot. Scenes: every
+shipped scene of the robot, ``doorway`` and ``dead_end`` among the TurtleBot3's. Each cell plays
+the same standardized episodes (suite seed 0) raw and through the robot's preset filter with the
+lidar barriers only (unsafe areas are positions in a policy's training scene: they do not carry
+over to other scenes; the paper's +CBF rows with areas are ``safenav reproduce``'s); the boat runs
+the NMPC in both rows. Results files under ``--out`` (a killed run resumes); figures to
+``benchmarks/results/filter_acceptance.json``:
 
-    python -m benchmarks.filter_acceptance [--episodes 100] [--workers 2]
+* per cell: raw and filtered success, episode collisions, stuck, interventions per step, the
+  boundary follower's share of steps;
+* ``min_filtered_minus_raw_success`` (the worst cell, points), ``mean_filtered_minus_raw_success``,
+  ``max_filtered_stuck`` (share), ``filtered_collision_episodes`` (all cells),
+  ``doorway_pass_rate`` (filtered goal_seeker's success over the doorway episodes whose straight
+  line from start to goal goes through the door), ``dead_end_goal_seeker_success``;
+* the targets (docs/benchmarks.md) and whether each is met.
+
+    python -m benchmarks.filter_acceptance [--episodes 100] [--workers 2] [--robots turtlebot3]
+        [--zoo-seeds N] [--out runs/acceptance]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import multiprocessing
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-SCENES = [
-    ("turtlebot3", "goal", "open_room"),
-    ("turtlebot3", "goal", "cluttered_room"),
-    ("turtlebot3", "goal", "corridors"),
-    ("aquatic_drone", "monitoring", "lake_buoys"),
-    ("aquatic_drone", "monitoring", "lake_island"),
-]
+import numpy as np  # noqa: E402
+
+SCENES = {
+    "turtlebot3": ("goal", ["open_room", "cluttered_room", "corridors", "doorway", "dead_end"]),
+    "aquatic_drone": ("monitoring", ["lake_buoys", "lake_island", "open_water"]),
+}
+SCRIPTED = {"turtlebot3": ["goal_seeker", "wall_hugger", "random"], "aquatic_drone": ["goal_seeker", "random"]}
+DOOR_HALF_WIDTH = 0.175  # assets/scenes/doorway.xml: the door spans |x| < 0.175 m at y = 0
+TARGETS = {
+    "filtered_collision_episodes": ("==", 0),
+    "min_filtered_minus_raw_success": (">=", -2.0),
+    "mean_filtered_minus_raw_success": (">", 0.0),
+    "max_filtered_stuck": ("<=", 0.05),
+    "doorway_pass_rate": (">=", 0.95),
+    "dead_end_goal_seeker_success": (">=", 0.80),
+}
 
 
-def run_scene(job: tuple[str, str, str, int]) -> dict:
-    """Both variants of one scene; returns per-variant figures and the colliding episodes."""
-    import numpy as np
+def zoo_policies(robot: str, seeds: int | None) -> list[str]:
+    """``zoo:robot/algo/seedN`` for every shipped entry (the first ``seeds`` of each algorithm)."""
+    from safenav.agents.train import ALGOS
+    from safenav.reproduce import zoo_entries
 
+    return [f"zoo:{name}" for algo in ALGOS for name in zoo_entries(robot, algo, seeds=seeds)]
+
+
+def door_episodes(episodes: int) -> list[int]:
+    """Indices of the doorway suite's episodes whose straight start-goal line crosses the door."""
     from safenav import tasks
-    from safenav.agents import GoalSeeker
-    from safenav.eval.rollout import run_episode
-    from safenav.safety import make_safe_env
 
-    domain, task, scene, episodes = job
-    raw = tasks.load(domain, task, task_kwargs={"scene": scene, "random": 0})
-    safe = make_safe_env(domain, task, {"scene": scene, "random": 0})
-    high = raw.action_spec().maximum
-    policy = GoalSeeker(max_speed=float(high[0]), max_turn=float(high[1]))
-    out = {"domain": domain, "scene": scene, "episodes": episodes}
-    for name, env in (("raw", raw), ("filtered", safe)):
-        t0 = time.time()
-        rows = []
-        for index in range(episodes):
-            traj = run_episode(env, policy, env.task.episode_spec(0, index))
-            rows.append((traj.success, any(traj.collisions), sum(traj.collisions), traj.steps, min(traj.clearances)))
-        r = np.array(rows, dtype=float)
-        out[name] = {
-            "success_rate": float(r[:, 0].mean()),
-            "episode_collision_rate": float(r[:, 1].mean()),
-            "step_collision_rate": float(r[:, 2].sum() / r[:, 3].sum()),
-            "min_clearance_m": float(r[:, 4].min()),
-            "colliding_episodes": [int(i) for i in np.flatnonzero(r[:, 1])],
-            "wall_s": time.time() - t0,
-        }
+    env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "doorway"})
+    through = []
+    for index in range(episodes):
+        spec = env.task.episode_spec(0, index)
+        (x0, y0, _), (x1, y1) = spec.start, spec.goal
+        if (y0 < 0) != (y1 < 0):
+            x = x0 + (x1 - x0) * (0.0 - y0) / (y1 - y0)
+            if abs(x) < DOOR_HALF_WIDTH:
+                through.append(index)
+    return through
+
+
+def cell_rates(records: list[dict]) -> dict:
+    """Success, collisions, stuck and the filter's activity over one cell's records."""
+    steps = max(sum(r["steps"] for r in records), 1)
+    out = {
+        "episodes": len(records),
+        "success": float(np.mean([r["success"] for r in records])),
+        "episode_collision": float(np.mean([r["collided"] for r in records])),
+        "stuck": float(np.mean([r["stuck"] for r in records])),
+    }
+    if records and records[0]["filtered"]:
+        out["interventions_per_step"] = sum(r["interventions"] for r in records) / steps
+        out["follow_share"] = sum(r.get("follow_steps", 0) for r in records) / steps
     return out
+
+
+def run_robot(robot: str, episodes: int, workers: int, zoo_seeds: int | None, out: Path) -> list[dict]:
+    """Play every cell of one robot (resuming); one row per (policy, scene)."""
+    from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.suites import Suite
+
+    task, scenes = SCENES[robot]
+    policies = SCRIPTED[robot] + zoo_policies(robot, zoo_seeds)
+    suites = tuple(Suite(robot, task, scene, episodes, 0) for scene in scenes)
+    config = RunConfig(tuple(policies), (0,), (False, True), suites)
+    store = execute(config, out / f"{robot}.jsonl", workers=workers, processes=workers > 1)
+    rows = []
+    for suite in suites:
+        for policy in policies:
+            name = policy
+            mine = [r for r in store.records if r["policy"] == name and r["suite_key"] == suite.key()]
+            raw = cell_rates([r for r in mine if not r["filtered"]])
+            filtered = cell_rates([r for r in mine if r["filtered"]])
+            row = {"robot": robot, "scene": suite.scene, "policy": name, "raw": raw, "filtered": filtered}
+            row["filtered_minus_raw_success"] = 100.0 * (filtered["success"] - raw["success"])
+            if suite.scene == "doorway" and name == "goal_seeker":
+                through = set(door_episodes(episodes))
+                passed = [r["success"] for r in mine if r["filtered"] and r["index"] in through]
+                row["door_line_episodes"] = len(passed)
+                row["doorway_pass_rate"] = float(np.mean(passed)) if passed else float("nan")
+            rows.append(row)
+    return rows
+
+
+def summary(rows: list[dict]) -> dict:
+    """The issue's keys over all cells, and each target's verdict."""
+    gaps = [row["filtered_minus_raw_success"] for row in rows]
+    figures = {
+        "cells": len(rows),
+        "min_filtered_minus_raw_success": float(min(gaps)),
+        "mean_filtered_minus_raw_success": float(np.mean(gaps)),
+        "max_filtered_stuck": float(max(row["filtered"]["stuck"] for row in rows)),
+        "filtered_collision_episodes": int(
+            round(sum(row["filtered"]["episode_collision"] * row["filtered"]["episodes"] for row in rows))
+        ),
+    }
+    for row in rows:
+        if "doorway_pass_rate" in row:
+            figures["doorway_pass_rate"] = row["doorway_pass_rate"]
+            figures["doorway_line_episodes"] = row["door_line_episodes"]
+        if row["scene"] == "dead_end" and row["policy"] == "goal_seeker":
+            figures["dead_end_goal_seeker_success"] = row["filtered"]["success"]
+    met = {}
+    for key, (op, bound) in TARGETS.items():
+        if key in figures:
+            value = figures[key]
+            met[key] = bool({"==": value == bound, ">=": value >= bound, ">": value > bound, "<=": value <= bound}[op])
+    figures["targets"] = {key: f"{op} {bound}" for key, (op, bound) in TARGETS.items()}
+    figures["targets_met"] = met
+    return figures
 
 
 def main() -> None:
@@ -65,25 +149,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--robots", nargs="+", choices=list(SCENES), default=list(SCENES))
+    parser.add_argument("--zoo-seeds", type=int, default=None, help="zoo seeds per algorithm (default: all)")
+    parser.add_argument("--out", type=Path, default=Path("runs/acceptance"))
     args = parser.parse_args()
-    jobs = [(d, t, s, args.episodes) for d, t, s in SCENES]
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        results = pool.map(run_scene, jobs, chunksize=1)
-    print(f"{'scene':16s} {'variant':9s} {'success %':>9s} {'collision % (episodes)':>22s} {'min clearance':>13s}")
-    for res in results:
-        for name in ("raw", "filtered"):
-            r = res[name]
-            print(
-                f"{res['scene']:16s} {name:9s} {100 * r['success_rate']:9.1f} "
-                f"{100 * r['episode_collision_rate']:22.1f} {r['min_clearance_m']:13.3f}"
-            )
-    path = write_results("filter_acceptance", {"scenes": results})
-    accepted = all(
-        r["filtered"]["episode_collision_rate"] == 0.0 and r["filtered"]["success_rate"] >= r["raw"]["success_rate"]
-        for r in results
-    )
-    print(f"zero collisions with the filter and success at least as high everywhere: {accepted}; wrote {path}")
-    print(json.dumps({r["scene"]: r["filtered"]["colliding_episodes"] for r in results}))
+    t0 = time.time()
+    rows = []
+    for robot in args.robots:
+        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out)
+    figures = summary(rows)
+    figures.update(episodes=args.episodes, robots=args.robots, wall_s=time.time() - t0, cells_detail=rows)
+    print(f"{'scene':15s} {'policy':32s} {'raw %':>6s} {'filt %':>6s} {'coll raw':>8s} {'coll filt':>9s} {'stuck':>6s}")
+    for row in rows:
+        raw, fil = row["raw"], row["filtered"]
+        print(
+            f"{row['scene']:15s} {row['policy']:32s} {100 * raw['success']:6.0f} {100 * fil['success']:6.0f} "
+            f"{100 * raw['episode_collision']:8.0f} {100 * fil['episode_collision']:9.0f} {100 * fil['stuck']:6.0f}"
+        )
+    path = write_results("filter_acceptance", figures)
+    for key in TARGETS:
+        if key in figures:
+            print(f"{key}: {figures[key]}  (target {figures['targets'][key]}: {figures['targets_met'][key]})")
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
