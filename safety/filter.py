@@ -78,11 +78,24 @@ class FilterStats:
     infeasible: int = 0
     failures: int = 0
     invalid: int = 0
+    goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
     follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
     escapes: int = 0  # times it took over
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
     correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
+
+
+def area_outlines(areas: np.ndarray, safe_distance: float, lookahead: float, samples: int = 24) -> np.ndarray:
+    """Points on the areas' keep-out circles, as returns for the boundary follower.
+
+    The circles shrink by the look-ahead (the areas act on the look-ahead point): the follower's
+    distance is measured from the robot's centre.
+    """
+    angles = np.linspace(0.0, 2 * math.pi, samples, endpoint=False)
+    radii = np.maximum(np.maximum(areas[:, 2], safe_distance) - lookahead, 0.0)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return (areas[:, None, :2] + radii[:, None, None] * ring[None]).reshape(-1, 2)
 
 
 class CBFSafetyFilter:
@@ -200,10 +213,21 @@ class CBFSafetyFilter:
         centres = points[near]
         point = lookahead_point(x, y, yaw, cfg.lookahead)
         areas = self.nearby_areas(point)
+        if len(areas) and np.all(np.isfinite(goal)):
+            # an area holding the goal would make it unreachable: it is left out (counted); the
+            # lidar's barriers, which are the collision guarantee, stay
+            heading = yaw + float(goal[1])
+            gx, gy = x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)
+            holds = np.hypot(areas[:, 0] - gx, areas[:, 1] - gy) < np.maximum(areas[:, 2], cfg.safe_distance)
+            if np.any(holds):
+                self.stats.goal_areas_dropped += 1
+                areas = areas[~holds]
         target = nominal
         if self.escape is not None and np.all(np.isfinite(goal)):
             esc = self.escape.config
             seen = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
+            if len(areas):  # the follower goes round areas as it goes round obstacles
+                seen = np.vstack([seen, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
             proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen)
             if proposal is not None:
                 target = np.minimum(np.maximum(proposal, self._low), self._high)

@@ -63,3 +63,13 @@ def test_a_policy_circling_in_its_own_local_minimum_is_taken_to_the_goal():
     assert not run_episode(raw_env, WallHugger(), spec).success
     traj, stats = play("dead_end", (0.0, -1.3, np.pi / 2), (0.1, 1.3), policy=WallHugger())
     assert traj.success and not any(traj.collisions) and stats.escapes >= 1
+
+
+def test_an_area_holding_the_goal_is_left_out_and_counted():
+    """Areas are caution on top of the lidar's guarantee: one that holds the goal would make the
+    goal unreachable, so the filter leaves it out (and counts it); the lidar's rows stay."""
+    env = make_safe_env("turtlebot3", "goal", {"scene": "open_room"})
+    spec = EpisodeSpec(start=(-1.0, -1.2, 0.0), goal=(1.0, -1.2), layout=env.task.scene.nominal_layout, noise_seed=3)
+    env.safety_filter.set_areas([(1.0, -1.2, 0.3)])
+    traj = run_episode(env, GoalSeeker(), spec)
+    assert traj.success and not any(traj.collisions) and env.safety_filter.stats.goal_areas_dropped > 0
