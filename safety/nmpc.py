@@ -53,6 +53,25 @@ class NMPCStats:
         return self.pi
 
 
+class _CasadiSolver:
+    """``controller._sqp`` / ``._ipopt``: the casadi solver of that name, built on first use
+    (assignable, so that tests can put a failing solver there)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.key = name.lstrip("_")
+
+    def __get__(self, controller, owner=None):
+        if controller is None:
+            return self
+        if controller._casadi_solvers is None:
+            controller._build_casadi()
+        return controller._casadi_solvers[self.key]
+
+    def __set__(self, controller, solver) -> None:
+        self.__get__(controller)  # build first: the other solver must exist too
+        controller._casadi_solvers[self.key] = solver
+
+
 class NMPCController:
     """Nonlinear MPC on thrusts; implements the task's ThrustController protocol."""
 
@@ -153,29 +172,8 @@ class NMPCController:
         )
         self._casadi_solvers = {"sqp": sqp, "ipopt": ipopt}
 
-    @property
-    def _sqp(self):
-        if self._casadi_solvers is None:
-            self._build_casadi()
-        return self._casadi_solvers["sqp"]
-
-    @_sqp.setter
-    def _sqp(self, solver) -> None:  # tests put a failing solver here
-        if self._casadi_solvers is None:
-            self._build_casadi()
-        self._casadi_solvers["sqp"] = solver
-
-    @property
-    def _ipopt(self):
-        if self._casadi_solvers is None:
-            self._build_casadi()
-        return self._casadi_solvers["ipopt"]
-
-    @_ipopt.setter
-    def _ipopt(self, solver) -> None:
-        if self._casadi_solvers is None:
-            self._build_casadi()
-        self._casadi_solvers["ipopt"] = solver
+    _sqp = _CasadiSolver()
+    _ipopt = _CasadiSolver()
 
     def reset(self, physics) -> None:
         """Forget the warm start and the statistics (start of an episode)."""
