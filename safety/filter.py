@@ -16,12 +16,13 @@ current and gusts, which it cannot cancel sideways): ``grad h . (f + G a) + gamm
 |grad h| drift_margin``.
 
 Returns are placed where they are: with ``ranges_rays`` (every ray's reading, the task's
-``info["ranges_rays"]``) each sector's nearest ray at its own bearing; with sector minima only,
-at the sector's centre. Each return gives two rows: one on the robot's centre, with radius
-``safe_distance`` (the hull plus the sensor's precision: the guarantee; only ``v`` acts on it)
-and one on the look-ahead point with radius ``safe_distance - lookahead`` (implied by the first,
-so it never forbids turning on the spot; what lets the QP steer around the return instead of
-only braking). Areas act on the look-ahead point.
+``info["ranges_rays"]``) each sector's ray nearest the robot's footprint at its own bearing;
+with sector minima only, at the sector's centre. Each return gives two rows: one keeping
+``safe_distance`` between it and the robot's footprint (a rectangle, ``footprint``; a point for
+a round robot, where it is the paper's barrier on the robot's centre: the guarantee) and one on
+the look-ahead point with the largest radius that the first implies (so it never forbids a
+state the first allows, turning on the spot included; what lets the QP steer around the return
+instead of only braking). Areas act on the look-ahead point.
 
 The fallback stops and turns away from the nearest return. Deadlocks (the QP stopping the
 robot in front of an obstacle that the nominal policy keeps aiming at) are left by boundary
@@ -36,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points
+from safenav.safety.barriers import body_rows, footprint_distance, lookahead_point, sector_points
 from safenav.safety.cbf_qp import CBFQP
 from safenav.safety.escape import BoundaryFollower, EscapeConfig
 from safenav.tasks.lidar import LidarConfig
@@ -48,10 +49,11 @@ class FilterConfig:
 
     action_low: tuple[float, float]
     action_high: tuple[float, float]
-    safe_distance: float  # sigma: keep-out radius around every lidar return (m)
+    safe_distance: float  # sigma: distance kept between every lidar return and the footprint (m)
     lookahead: float  # l (m)
+    footprint: tuple[float, float] = (0.0, 0.0)  # half-extents of the hull's rectangle, robot frame (m)
     gamma: float = 1.0  # alpha(h) = gamma h
-    horizon: float = 1.5  # returns closer than this become barriers (m)
+    horizon: float = 1.5  # returns closer than this to the footprint become barriers (m)
     sectors: int = 15
     odometry_size: int = 3  # flat observations: [ranges (sectors), odometry, goal (2)]
     lidar_offset: tuple[float, float] = (0.0, 0.0)  # lidar position in the robot frame (m)
@@ -60,8 +62,18 @@ class FilterConfig:
     slack_weight: float = 1e4
     fallback_turn: float = 0.5  # rad/s, the fallback's yaw rate
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
-    body_rows: bool = True  # rows on the robot's centre besides the look-ahead point's
+    velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
+    body_rows: bool = True  # the footprint's rows (False: the look-ahead point's only, radius safe_distance)
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
+
+    @property
+    def lookahead_radius(self) -> float:
+        """Radius of the look-ahead point's rows: the largest disc around it inside the
+        footprint grown by ``safe_distance`` (``safe_distance - lookahead`` for a point)."""
+        if not self.body_rows:
+            return self.safe_distance
+        hx, hy = self.footprint
+        return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -76,6 +88,7 @@ class FilterStats:
     calls: int = 0
     interventions: int = 0
     infeasible: int = 0
+    capped_rows: int = 0  # rows that asked more than any action gives, capped at the most it does
     failures: int = 0
     invalid: int = 0
     goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
@@ -96,6 +109,18 @@ def area_outlines(areas: np.ndarray, safe_distance: float, lookahead: float, sam
     radii = np.maximum(np.maximum(areas[:, 2], safe_distance) - lookahead, 0.0)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     return (areas[:, None, :2] + radii[:, None, None] * ring[None]).reshape(-1, 2)
+
+
+def cap_unmeetable_rows(a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray):
+    """Rows ``a x >= b`` that no ``low <= x <= high`` meets ask for the most the box gives them.
+
+    Under the QP's single slack one such row (a return beside the hull, which a unicycle cannot
+    move away from at once) would relax every other row by as much, the one ahead included.
+    Returns the capped ``b`` and which rows were capped.
+    """
+    reach = np.maximum(a * low, a * high).sum(axis=1)
+    capped = b > reach
+    return np.where(capped, reach, b), capped
 
 
 class CBFSafetyFilter:
@@ -159,27 +184,30 @@ class CBFSafetyFilter:
         return np.array([v, min(max(turn, self._low[1]), self._high[1])])
 
     def returns(self, x: float, y: float, yaw: float, ranges: np.ndarray, rays: np.ndarray | None):
-        """World points of the returns: (each sector's nearest, every ray's); rays optional."""
+        """World points of the returns and their footprint distances: (each sector's nearest to
+        the footprint, its distance, every ray's range, every ray's point); rays optional."""
         cfg = self.config
         if rays is None:
             points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
-            return ranges, points, ranges, points
+            return points, footprint_distance(x, y, yaw, cfg.footprint, points), ranges, points
         rays = np.asarray(rays, dtype=float).ravel()
         per = rays.size // cfg.sectors
         if per < 1 or rays.size != per * cfg.sectors or not np.all(np.isfinite(rays)):
             raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
         if per not in self._ray_bearings:
             self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
-        bearings = self._ray_bearings[per]
-        grid = rays.reshape(cfg.sectors, per)
-        pick = np.arange(cfg.sectors) * per + np.argmin(grid, axis=1)
-        every = sector_points(x, y, yaw, rays, bearings, self._offset)
-        return rays[pick], every[pick], rays, every
+        every = sector_points(x, y, yaw, rays, self._ray_bearings[per], self._offset)
+        distance = footprint_distance(x, y, yaw, cfg.footprint, every)
+        pick = np.arange(cfg.sectors) * per + np.argmin(distance.reshape(cfg.sectors, per), axis=1)
+        return every[pick], distance[pick], rays, every
 
     # --- the filter -------------------------------------------------------------------------
-    def certify(self, observation, action, ranges_min=None, areas=None, ranges_rays=None) -> tuple[np.ndarray, dict]:
+    def certify(
+        self, observation, action, ranges_min=None, areas=None, ranges_rays=None, body_velocity=None
+    ) -> tuple[np.ndarray, dict]:
         """The safe action for ``action`` given ``observation`` (and optionally the per-sector
-        minima ``ranges_min`` and every ray's reading ``ranges_rays``, as the task's ``info``)."""
+        minima ``ranges_min``, every ray's reading ``ranges_rays`` and the measured
+        ``body_velocity`` ``(surge, sway, yaw rate)``, as the task's ``info``)."""
         cfg = self.config
         self.stats.calls += 1
         ranges, odometry, goal = self._split(observation)
@@ -190,7 +218,15 @@ class CBFSafetyFilter:
         nominal = np.asarray(action, dtype=float).ravel()
         info = {"nominal": nominal.copy(), "fallback": False, "following": False, "slack": 0.0}
         rays_ok = ranges_rays is None or np.all(np.isfinite(ranges_rays))
-        if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry)) and rays_ok):
+        velocity = None
+        if body_velocity is not None:
+            velocity = np.asarray(body_velocity, dtype=float).ravel()
+            if velocity.shape != (3,):
+                raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
+        elif cfg.velocity_lag is not None:
+            raise ValueError("FilterConfig.velocity_lag needs body_velocity (surge, sway, yaw rate) on every call")
+        velocity_ok = velocity is None or np.all(np.isfinite(velocity))
+        if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry)) and rays_ok and velocity_ok):
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
             info.update(
@@ -208,8 +244,8 @@ class CBFSafetyFilter:
         nominal = np.minimum(np.maximum(nominal, self._low), self._high)
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
-        nearest, points, every_range, every = self.returns(x, y, yaw, ranges, ranges_rays)
-        near = nearest < cfg.horizon
+        points, distance, every_range, every = self.returns(x, y, yaw, ranges, ranges_rays)
+        near = distance < cfg.horizon
         centres = points[near]
         point = lookahead_point(x, y, yaw, cfg.lookahead)
         areas = self.nearby_areas(point)
@@ -234,7 +270,7 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
-        safe, sol, h = self._solve(x, y, yaw, point, centres, areas, target)
+        safe, sol, h = self._solve(x, y, yaw, centres, areas, target, velocity)
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))
 
@@ -264,38 +300,46 @@ class CBFSafetyFilter:
         )
         return safe, info
 
-    def _solve(self, x, y, yaw, point, centres, areas, nominal):
+    def _solve(self, x, y, yaw, centres, areas, nominal, velocity):
         cfg = self.config
-        g = input_matrix(yaw, cfg.lookahead)
-        # with the centre's rows holding the hull off, the look-ahead point's rows are only there
-        # to steer: radius safe_distance - lookahead, which the centre's rows already imply, so
-        # they never forbid turning on the spot where the centre is safe
-        look = cfg.safe_distance - cfg.lookahead if cfg.body_rows else cfg.safe_distance
-        look_centres, look_radii = centres, np.full(len(centres), max(look, 0.0))
+        # the look-ahead point's rows only steer: the footprint's rows, which hold the hull off,
+        # imply them (cfg.lookahead_radius), so they never forbid what those allow
+        look_centres, look_radii = centres, np.full(len(centres), cfg.lookahead_radius)
         if len(areas):
             look_centres = np.vstack([centres, areas[:, :2]])
             look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])
-        blocks = [(point, g, look_centres, look_radii)]
-        if cfg.body_rows and len(centres):
-            blocks.append((np.array([x, y]), input_matrix(yaw, 0.0), centres, np.full(len(centres), cfg.safe_distance)))
-        a_parts, b_parts, h_parts = [], [], []
-        for at, gm, cs, rs in blocks:
-            a_rows, b_rows, h = barrier_rows(at, gm, cs, rs, nominal, cfg.gamma)
-            if cfg.drift_margin > 0 and len(b_rows):
-                # robust CBF: dh/dt >= -gamma h must hold for any drift of speed <= drift_margin
-                b_rows = b_rows + cfg.drift_margin * 2.0 * np.linalg.norm(at[None, :] - cs, axis=1)
-            a_parts.append(a_rows)
-            b_parts.append(b_rows)
-            h_parts.append(h)
-        a_rows, b_rows, h = np.vstack(a_parts), np.concatenate(b_parts), np.concatenate(h_parts)
+        motion = dict(velocity=velocity, lag=cfg.velocity_lag, drift=cfg.drift_margin)
+        a_look, b_look, h_look, _ = body_rows(
+            x, y, yaw, look_centres, look_radii, nominal, cfg.gamma, offset=cfg.lookahead, **motion
+        )
+        a_hull, b_hull, h_hull, _ = body_rows(
+            x,
+            y,
+            yaw,
+            centres[: len(centres) if cfg.body_rows else 0],
+            cfg.safe_distance,
+            nominal,
+            cfg.gamma,
+            half_extents=cfg.footprint,
+            **motion,
+        )
+        a_rows, b_rows = np.vstack([a_look, a_hull]), np.concatenate([b_look, b_hull])
+        h = np.concatenate([h_look, h_hull])
         k = len(a_rows)
         if k > self.rows:  # more rows than the QP holds: keep the most constraining (smallest h)
             keep = np.argsort(h, kind="stable")[: self.rows]
             a_rows, b_rows, h = a_rows[keep], b_rows[keep], h[keep]
             k = self.rows
+        low, high = self._low - nominal, self._high - nominal
+        asked = b_rows
+        b_rows, capped = cap_unmeetable_rows(a_rows, b_rows, low, high)
+        self.stats.capped_rows += int(capped.sum())
         a = np.zeros((self.rows, 2))
         b = np.full(self.rows, -1.0)
         a[:k], b[:k] = a_rows, b_rows
-        sol = self.qp.solve(a, b, self._low - nominal, self._high - nominal)
+        sol = self.qp.solve(a, b, low, high)
+        if sol.ok and k:
+            # the slack reported is what the rows asked and did not get, the capped part included
+            sol.slack = max(float(sol.slack), float(np.max(asked - a_rows @ sol.correction)), 0.0)
         safe = nominal + sol.correction if sol.ok else nominal
         return np.minimum(np.maximum(safe, self._low), self._high), sol, h

@@ -46,9 +46,10 @@ def turtlebot3_config(**overrides) -> FilterConfig:
 def aquatic_config(**overrides) -> FilterConfig:
     """Aquatic drone: 1.5 m keep-out around the look-ahead point (the hull's 0.84 m
     half-diagonal, what a scan 0.4 m above the water misses of a rock, the boat's momentum and
-    the sideways drift it cannot push back), robust to 0.1 m/s of drift; boundary following
-    out of deadlocks. No centre rows: a tighter keep-out on the centre let the current push the
-    boat into gaps it could not leave (docs/design.md, "The safe distance")."""
+    the sideways drift it cannot push back), robust to 0.1 m/s of drift beside the measured sway;
+    boundary following out of deadlocks. No footprint rows: a tighter keep-out on the hull let
+    the current push the boat into places it could not leave (docs/design.md, "The safe
+    distance")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),

@@ -29,7 +29,11 @@ class SafeEnvironment:
             return self.reset()
         info = self._env.task.info
         safe, report = self.safety_filter.certify(
-            self._last.observation, action, ranges_min=info.get("ranges_min"), ranges_rays=info.get("ranges_rays")
+            self._last.observation,
+            action,
+            ranges_min=info.get("ranges_min"),
+            ranges_rays=info.get("ranges_rays"),
+            body_velocity=info.get("body_velocity"),
         )
         self._last = self._env.step(safe)
         self._env.task.info["filter"] = report
@@ -57,7 +61,11 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
     def step(self, action):
         """Certify, then step with the safe action."""
         safe, report = self.safety_filter.certify(
-            self._obs, action, ranges_min=self._info.get("ranges_min"), ranges_rays=self._info.get("ranges_rays")
+            self._obs,
+            action,
+            ranges_min=self._info.get("ranges_min"),
+            ranges_rays=self._info.get("ranges_rays"),
+            body_velocity=self._info.get("body_velocity"),
         )
         self._obs, reward, terminated, truncated, self._info = self.env.step(safe.astype(self.action_space.dtype))
         self._info["filter"] = report

@@ -210,8 +210,15 @@ class AquaticMonitoring(NavigationTask):
         return odo
 
     def robot_info(self, physics: AquaticPhysics) -> dict:
-        """The thrusts last commanded and the gust acting now."""
-        return {"thrust_command": self._thrust_command, "gust": tuple(self._gust.tolist())}
+        """The thrusts last commanded, the gust acting now, and the body-frame velocity over
+        ground ``(surge, sway, yaw rate)`` as the low-level controller reads it (what a safety
+        layer needs of the drift: the hull cannot push back sideways)."""
+        v = physics.body_velocity6()
+        return {
+            "thrust_command": self._thrust_command,
+            "gust": tuple(self._gust.tolist()),
+            "body_velocity": (float(v[0]), float(v[1]), float(v[5])),
+        }
 
 
 def build_physics(scene, lidar: LidarConfig = DEFAULT_LIDAR) -> AquaticPhysics:

@@ -1,0 +1,98 @@
+"""Barrier rows in the robot frame: the paper's barrier for a point, a hull's footprint, the
+measured sway, second-order rows on a lagging velocity, and rows no action can meet."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from safenav.safety import CBFQP
+from safenav.safety.barriers import barrier_rows, body_rows, input_matrix, lookahead_point
+from safenav.safety.filter import cap_unmeetable_rows
+
+HULL = (0.675, 0.51)
+
+
+def test_point_rows_are_the_papers_barrier_on_the_centre_and_the_lookahead_point():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x, y, yaw = rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-math.pi, math.pi)
+        points, radii, nominal = rng.uniform(-3, 3, (6, 2)), rng.uniform(0.1, 0.6, 6), rng.uniform(-1, 1, 2)
+        for offset in (0.0, 0.3):
+            ref = barrier_rows(
+                lookahead_point(x, y, yaw, offset), input_matrix(yaw, offset), points, radii, nominal, 1.5
+            )
+            mine = body_rows(x, y, yaw, points, radii, nominal, 1.5, offset=offset)
+            for r, m in zip(ref, mine[:3], strict=True):
+                np.testing.assert_allclose(m, r, atol=1e-12)
+
+
+def test_the_footprint_keeps_the_margin_from_each_side_of_the_hull():
+    # heading +y: a return 0.8 m to the robot's right is 0.29 m from the hull's side, one 0.8 m
+    # ahead 0.125 m from its bow; a disc round the 0.84 m half-diagonal would call both inside
+    points = np.array([[0.8, 0.0], [0.0, 0.8]])
+    _, _, h, dist = body_rows(0.0, 0.0, math.pi / 2, points, 0.1, np.zeros(2), 1.0, half_extents=HULL)
+    np.testing.assert_allclose(dist, [0.8 - 0.51, 0.8 - 0.675], atol=1e-12)
+    np.testing.assert_allclose(h, dist**2 - 0.01, atol=1e-12)
+
+
+def test_measured_sway_toward_a_return_tightens_its_row():
+    point = np.array([[0.0, 1.0]])  # on the left of a robot heading +x
+    _, still, _, _ = body_rows(0.0, 0.0, 0.0, point, 0.3, np.zeros(2), 1.0, half_extents=HULL)
+    _, toward, _, _ = body_rows(0, 0, 0, point, 0.3, np.zeros(2), 1.0, half_extents=HULL, velocity=(0, 0.2, 0))
+    _, away, _, _ = body_rows(0, 0, 0, point, 0.3, np.zeros(2), 1.0, half_extents=HULL, velocity=(0, -0.2, 0))
+    gap = 1.0 - 0.51
+    np.testing.assert_allclose([toward[0] - still[0], away[0] - still[0]], [2 * gap * 0.2, -2 * gap * 0.2])
+
+
+def _lag_model(state, action, tau):
+    x, y, yaw, u, w, r = state
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([u * c - w * s, u * s + w * c, r, (action[0] - u) / tau[0], 0.0, (action[1] - r) / tau[1]])
+
+
+def _rk4(state, action, tau, t, n=50):
+    step = t / n
+    for _ in range(n):
+        k1 = _lag_model(state, action, tau)
+        k2 = _lag_model(state + step / 2 * k1, action, tau)
+        k3 = _lag_model(state + step / 2 * k2, action, tau)
+        k4 = _lag_model(state + step * k3, action, tau)
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return state
+
+
+def test_second_order_rows_are_exact_on_the_lag_model():
+    tau, gamma, dt = (0.5, 0.3), 1.2, 1e-3
+    rng = np.random.default_rng(1)
+    for trial in range(12):
+        state = np.array([0, 0, rng.uniform(-3, 3), rng.uniform(-1, 1.5), rng.uniform(-0.3, 0.3), rng.uniform(-1, 1)])
+        point, action = rng.uniform(-3, 3, (1, 2)), np.array([rng.uniform(-0.5, 1.5), rng.uniform(-1, 1)])
+        shape = dict(offset=0.4) if trial % 2 else dict(half_extents=HULL)
+
+        def h_at(s, shape=shape, point=point):
+            return body_rows(s[0], s[1], s[2], point, 0.35, np.zeros(2), 0.0, velocity=s[3:], lag=tau, **shape)[2][0]
+
+        hp, h0, hm = h_at(_rk4(state, action, tau, dt)), h_at(state), h_at(_rk4(state, action, tau, -dt))
+        psi = (hp - 2 * h0 + hm) / dt**2 + 2 * gamma * (hp - hm) / (2 * dt) + gamma**2 * h0
+        a, b, _, _ = body_rows(*state[:3], point, 0.35, action, gamma, velocity=state[3:], lag=tau, **shape)
+        # the row at the nominal action (x = 0) is 0 >= b, b = -psi(action)
+        assert abs(-b[0] - psi) < 1e-4 * max(1.0, abs(psi))
+        # and it is linear in the action, through a
+        other = action + np.array([0.3, -0.2])
+        _, b2, _, _ = body_rows(*state[:3], point, 0.35, other, gamma, velocity=state[3:], lag=tau, **shape)
+        np.testing.assert_allclose(b[0] - b2[0], a[0] @ (other - action), atol=1e-9)
+
+
+def test_a_row_no_action_meets_does_not_relax_the_others():
+    qp = CBFQP(2)
+    a = np.array([[0.0, 0.0], [-1.0, 0.0]])  # 0 >= 0.5: nothing meets it; dv <= -0.3: brake
+    b = np.array([0.5, 0.3])
+    low, high = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    capped_b, capped = cap_unmeetable_rows(a, b, low, high)
+    assert capped.tolist() == [True, False] and capped_b[0] == 0.0
+    sol = qp.solve(a, capped_b, low, high)
+    assert sol.ok and sol.correction[0] <= -0.3 + 1e-6  # the brake row holds
+    uncapped = qp.solve(a, b, low, high)  # the single slack of 0.5 would have excused it
+    assert uncapped.correction[0] > -0.3 + 1e-3
