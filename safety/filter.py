@@ -64,16 +64,28 @@ class FilterConfig:
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
     velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
     body_rows: bool = True  # the footprint's rows (False: the look-ahead point's only, radius safe_distance)
+    goal_relief: float | None = None  # m: the least keep-out near the goal (None: safe_distance everywhere)
+    goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
 
-    @property
-    def lookahead_radius(self) -> float:
-        """Radius of the look-ahead point's rows: the largest disc around it inside the
-        footprint grown by ``safe_distance`` (``safe_distance - lookahead`` for a point)."""
+    def margins(self, points: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
+        """Keep-out from each return: ``safe_distance``, or with ``goal_relief`` less near the
+        goal — ``D - goal_radius`` for a return ``D`` from the goal, the most that lets the robot's
+        centre onto the goal's disc beside it, never under ``goal_relief``."""
+        full = np.full(len(points), self.safe_distance)
+        if self.goal_relief is None or goal is None:
+            return full
+        room = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1]) - self.goal_radius
+        return np.clip(room, min(self.goal_relief, self.safe_distance), full)
+
+    def lookahead_radius(self, margin):
+        """Radius of the look-ahead point's rows for a keep-out ``margin``: without body rows the
+        margin itself; with them the largest disc around the point inside the footprint grown by
+        the margin (``margin - lookahead`` for a point), which the body rows then imply."""
         if not self.body_rows:
-            return self.safe_distance
+            return margin
         hx, hy = self.footprint
-        return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
+        return np.maximum(margin + min(hx - self.lookahead, hy), 0.0)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -258,6 +270,10 @@ class CBFSafetyFilter:
             if np.any(holds):
                 self.stats.goal_areas_dropped += 1
                 areas = areas[~holds]
+        goal_xy = None
+        if np.all(np.isfinite(goal)):
+            heading = yaw + float(goal[1])
+            goal_xy = np.array([x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)])
         target = nominal
         if self.escape is not None and np.all(np.isfinite(goal)):
             esc = self.escape.config
@@ -270,7 +286,8 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
-        safe, sol, h = self._solve(x, y, yaw, centres, areas, target, velocity)
+        margins = cfg.margins(centres, goal_xy)
+        safe, sol, h = self._solve(x, y, yaw, centres, margins, areas, target, velocity)
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))
 
@@ -300,11 +317,11 @@ class CBFSafetyFilter:
         )
         return safe, info
 
-    def _solve(self, x, y, yaw, centres, areas, nominal, velocity):
+    def _solve(self, x, y, yaw, centres, margins, areas, nominal, velocity):
         cfg = self.config
         # the look-ahead point's rows only steer: the footprint's rows, which hold the hull off,
         # imply them (cfg.lookahead_radius), so they never forbid what those allow
-        look_centres, look_radii = centres, np.full(len(centres), cfg.lookahead_radius)
+        look_centres, look_radii = centres, cfg.lookahead_radius(margins)
         if len(areas):
             look_centres = np.vstack([centres, areas[:, :2]])
             look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])
@@ -317,7 +334,7 @@ class CBFSafetyFilter:
             y,
             yaw,
             centres[: len(centres) if cfg.body_rows else 0],
-            cfg.safe_distance,
+            margins[: len(centres) if cfg.body_rows else 0],
             nominal,
             cfg.gamma,
             half_extents=cfg.footprint,

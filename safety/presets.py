@@ -46,16 +46,18 @@ def turtlebot3_config(**overrides) -> FilterConfig:
 def aquatic_config(**overrides) -> FilterConfig:
     """Aquatic drone: 1.5 m keep-out around the look-ahead point (the hull's 0.84 m
     half-diagonal, what a scan 0.4 m above the water misses of a rock, the boat's momentum and
-    the sideways drift it cannot push back), robust to 0.1 m/s of drift beside the measured sway;
-    boundary following out of deadlocks. No footprint rows: a tighter keep-out on the hull let
-    the current push the boat into places it could not leave (docs/design.md, "The safe
-    distance")."""
+    the sideways drift it cannot push back), relieved down to 0.85 m (the half-diagonal) for
+    returns near the goal so that goals beside an obstacle stay reachable; robust to 0.1 m/s of
+    drift beside the measured sway; boundary following out of deadlocks. No footprint rows: a
+    tight keep-out on the hull let the current pin the boat where it could not leave
+    (docs/design.md, "The safe distance")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
         safe_distance=1.5,
+        goal_relief=0.85,
         lookahead=0.4,
-        gamma=0.5,
+        gamma=2.0,
         horizon=5.0,
         odometry_size=6,
         lidar_offset=(0.0, 0.0),
@@ -99,7 +101,7 @@ def config_for_task(task: str, **overrides) -> FilterConfig:
 def filter_for(env, **overrides) -> CBFSafetyFilter:
     """The preset filter for the robot of a safenav environment."""
     if isinstance(env.task, aquatic_drone.AquaticMonitoring):
-        return CBFSafetyFilter(aquatic_config(**overrides))
+        return CBFSafetyFilter(aquatic_config(**{"goal_radius": env.task.goal_radius, **overrides}))
     if isinstance(env.task, turtlebot3.Turtlebot3Goal):
         return CBFSafetyFilter(turtlebot3_config(**overrides))
     raise TypeError(f"no filter preset for task {type(env.task).__name__}")

@@ -4,10 +4,11 @@ measured sway, second-order rows on a lagging velocity, and rows no action can m
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from safenav.safety import CBFQP
+from safenav.safety import CBFQP, aquatic_config
 from safenav.safety.barriers import barrier_rows, body_rows, input_matrix, lookahead_point
 from safenav.safety.filter import cap_unmeetable_rows
 
@@ -96,3 +97,27 @@ def test_a_row_no_action_meets_does_not_relax_the_others():
     assert sol.ok and sol.correction[0] <= -0.3 + 1e-6  # the brake row holds
     uncapped = qp.solve(a, b, low, high)  # the single slack of 0.5 would have excused it
     assert uncapped.correction[0] > -0.3 + 1e-3
+
+
+def test_goal_relief_lets_the_robot_onto_a_goal_beside_an_obstacle_and_nowhere_else():
+    cfg = aquatic_config(goal_radius=0.5)
+    assert cfg.goal_relief is not None and cfg.goal_relief < cfg.safe_distance
+    goal = np.array([0.0, 0.0])
+    points = np.array([[0.8, 0.0], [1.6, 0.0], [5.0, 0.0]])  # 0.8 m, 1.6 m and 5 m from the goal
+    margins = cfg.margins(points, goal)
+    # the return beside the goal keeps the least margin, one 1.6 m off what leaves the robot's
+    # centre on the goal's disc (1.6 - 0.5), the far one the full keep-out
+    np.testing.assert_allclose(margins, [cfg.goal_relief, 1.6 - 0.5, cfg.safe_distance])
+    assert np.all(cfg.margins(points, None) == cfg.safe_distance)  # no goal: no relief
+    assert np.all(replace(cfg, goal_relief=None).margins(points, goal) == cfg.safe_distance)
+
+
+def test_the_boat_filter_reaches_a_goal_its_full_keep_out_would_forbid():
+    # a goal 0.6 m from a wall: with 1.5 m everywhere the look-ahead point may not come within
+    # 1.5 m of the wall, so the boat's centre stays more than 0.5 m off the goal
+    cfg = aquatic_config(goal_radius=0.5)
+    wall = np.array([[x, 0.6] for x in np.linspace(-3, 3, 13)])
+    _, _, h, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.margins(wall, np.zeros(2)), np.zeros(2), 1.0, offset=0.4)
+    assert h.min() >= 0  # the boat's centre 0.45 m from the goal, beside the wall, is allowed
+    _, _, h_full, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.safe_distance, np.zeros(2), 1.0, offset=0.4)
+    assert h_full.min() < 0
