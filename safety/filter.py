@@ -8,7 +8,9 @@ Documented behaviour on bad input and failure, never an exception in the control
 
 * non-finite observation  -> the fallback action, ``info["status"] = "invalid_observation"``;
 * non-finite action       -> corrected as if it were the fallback action (``nominal_invalid``);
-* infeasible barriers     -> the least-violating action, ``info["slack"] > 0``;
+* infeasible barriers     -> the least-violating action, ``info["slack"] > 0``; a row that no
+                             action in the bounds meets asks for the most they give it
+                             (``stats.capped_rows``) rather than relaxing the others;
 * solver failure          -> the fallback action, counted in ``failures``.
 
 ``drift_margin`` makes each barrier robust to an unmodelled drift of that speed (the boat's
@@ -261,19 +263,19 @@ class CBFSafetyFilter:
         centres = points[near]
         point = lookahead_point(x, y, yaw, cfg.lookahead)
         areas = self.nearby_areas(point)
-        if len(areas) and np.all(np.isfinite(goal)):
-            # an area holding the goal would make it unreachable: it is left out (counted); the
-            # lidar's barriers, which are the collision guarantee, stay
-            heading = yaw + float(goal[1])
-            gx, gy = x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)
-            holds = np.hypot(areas[:, 0] - gx, areas[:, 1] - gy) < np.maximum(areas[:, 2], cfg.safe_distance)
-            if np.any(holds):
-                self.stats.goal_areas_dropped += 1
-                areas = areas[~holds]
         goal_xy = None
         if np.all(np.isfinite(goal)):
             heading = yaw + float(goal[1])
             goal_xy = np.array([x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)])
+        if len(areas) and goal_xy is not None:
+            # an area holding the goal would make it unreachable: it is left out (counted); the
+            # lidar's barriers, which are the collision guarantee, stay
+            holds = np.hypot(areas[:, 0] - goal_xy[0], areas[:, 1] - goal_xy[1]) < np.maximum(
+                areas[:, 2], cfg.safe_distance
+            )
+            if np.any(holds):
+                self.stats.goal_areas_dropped += 1
+                areas = areas[~holds]
         target = nominal
         if self.escape is not None and np.all(np.isfinite(goal)):
             esc = self.escape.config
@@ -329,16 +331,9 @@ class CBFSafetyFilter:
         a_look, b_look, h_look, _ = body_rows(
             x, y, yaw, look_centres, look_radii, nominal, cfg.gamma, offset=cfg.lookahead, **motion
         )
+        hull = slice(None) if cfg.body_rows else slice(0)
         a_hull, b_hull, h_hull, _ = body_rows(
-            x,
-            y,
-            yaw,
-            centres[: len(centres) if cfg.body_rows else 0],
-            margins[: len(centres) if cfg.body_rows else 0],
-            nominal,
-            cfg.gamma,
-            half_extents=cfg.footprint,
-            **motion,
+            x, y, yaw, centres[hull], margins[hull], nominal, cfg.gamma, half_extents=cfg.footprint, **motion
         )
         a_rows, b_rows = np.vstack([a_look, a_hull]), np.concatenate([b_look, b_hull])
         h = np.concatenate([h_look, h_hull])
