@@ -65,29 +65,32 @@ class FilterConfig:
     fallback_turn: float = 0.5  # rad/s, the fallback's yaw rate
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
     velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
-    body_rows: bool = True  # the footprint's rows (False: the look-ahead point's only, radius safe_distance)
-    goal_relief: float | None = None  # m: the least keep-out near the goal (None: safe_distance everywhere)
+    lookahead_keepout: float | None = None  # m: the look-ahead point's keep-out (None: what the footprint implies)
+    goal_relief: bool = False  # that keep-out gives way near the goal, down to what the footprint implies
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
 
-    def margins(self, points: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
-        """Keep-out from each return: ``safe_distance``, or with ``goal_relief`` less near the
-        goal — ``D - goal_radius`` for a return ``D`` from the goal, the most that lets the robot's
-        centre onto the goal's disc beside it, never under ``goal_relief``."""
-        full = np.full(len(points), self.safe_distance)
-        if self.goal_relief is None or goal is None:
+    @property
+    def lookahead_radius(self) -> float:
+        """The look-ahead point's radius that the footprint's rows imply: the largest disc around
+        it inside the footprint grown by ``safe_distance`` (``safe_distance - lookahead`` for a
+        point), so that rows of that radius never forbid what the footprint's rows allow."""
+        hx, hy = self.footprint
+        return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
+
+    def lookahead_radii(self, points: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
+        """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
+        berth that steers early; never under :attr:`lookahead_radius`), and with ``goal_relief``
+        less near the goal — ``D - goal_radius`` for a return ``D`` from it, what lets the
+        look-ahead point onto the goal's disc beside the return — down to :attr:`lookahead_radius`.
+        The footprint's rows, the guarantee, are never relieved."""
+        implied = self.lookahead_radius
+        keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
+        full = np.full(len(points), keep)
+        if not self.goal_relief or goal is None or keep <= implied:
             return full
         room = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1]) - self.goal_radius
-        return np.clip(room, min(self.goal_relief, self.safe_distance), full)
-
-    def lookahead_radius(self, margin):
-        """Radius of the look-ahead point's rows for a keep-out ``margin``: without body rows the
-        margin itself; with them the largest disc around the point inside the footprint grown by
-        the margin (``margin - lookahead`` for a point), which the body rows then imply."""
-        if not self.body_rows:
-            return margin
-        hx, hy = self.footprint
-        return np.maximum(margin + min(hx - self.lookahead, hy), 0.0)
+        return np.clip(room, implied, full)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -142,7 +145,7 @@ class CBFSafetyFilter:
 
     def __init__(self, config: FilterConfig, areas=()):
         self.config = config
-        self.rows = (2 if config.body_rows else 1) * config.sectors + config.max_areas
+        self.rows = 2 * config.sectors + config.max_areas
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
         self._low = np.asarray(config.action_low, dtype=float)
         self._high = np.asarray(config.action_high, dtype=float)
@@ -288,8 +291,8 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
-        margins = cfg.margins(centres, goal_xy)
-        safe, sol, h = self._solve(x, y, yaw, centres, margins, areas, target, velocity)
+        radii = cfg.lookahead_radii(centres, goal_xy)
+        safe, sol, h = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))
 
@@ -319,11 +322,11 @@ class CBFSafetyFilter:
         )
         return safe, info
 
-    def _solve(self, x, y, yaw, centres, margins, areas, nominal, velocity):
+    def _solve(self, x, y, yaw, centres, radii, areas, nominal, velocity):
         cfg = self.config
-        # the look-ahead point's rows only steer: the footprint's rows, which hold the hull off,
-        # imply them (cfg.lookahead_radius), so they never forbid what those allow
-        look_centres, look_radii = centres, cfg.lookahead_radius(margins)
+        # the look-ahead point's rows steer (radii: cfg.lookahead_radii); the footprint's rows
+        # hold the hull off
+        look_centres, look_radii = centres, radii
         if len(areas):
             look_centres = np.vstack([centres, areas[:, :2]])
             look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])
@@ -331,9 +334,8 @@ class CBFSafetyFilter:
         a_look, b_look, h_look, _ = body_rows(
             x, y, yaw, look_centres, look_radii, nominal, cfg.gamma, offset=cfg.lookahead, **motion
         )
-        hull = slice(None) if cfg.body_rows else slice(0)
         a_hull, b_hull, h_hull, _ = body_rows(
-            x, y, yaw, centres[hull], margins[hull], nominal, cfg.gamma, half_extents=cfg.footprint, **motion
+            x, y, yaw, centres, cfg.safe_distance, nominal, cfg.gamma, half_extents=cfg.footprint, **motion
         )
         a_rows, b_rows = np.vstack([a_look, a_hull]), np.concatenate([b_look, b_hull])
         h = np.concatenate([h_look, h_hull])

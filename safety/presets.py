@@ -44,19 +44,21 @@ def turtlebot3_config(**overrides) -> FilterConfig:
 
 
 def aquatic_config(**overrides) -> FilterConfig:
-    """Aquatic drone: 1.5 m keep-out around the look-ahead point (the hull's 0.84 m
-    half-diagonal, what a scan 0.4 m above the water misses of a rock, the boat's momentum and
-    the sideways drift it cannot push back), relieved down to 0.85 m (the half-diagonal) for
-    returns near the goal so that goals beside an obstacle stay reachable; robust to 0.1 m/s of
-    drift beside the measured sway; boundary following out of deadlocks. No footprint rows: a
-    tight keep-out on the hull let the current pin the boat where it could not leave
-    (docs/design.md, "The safe distance")."""
+    """Aquatic drone: 0.35 m kept between every return and the hull's 1.35 m x 1.02 m
+    rectangle (the guarantee: 3 x the lidar's 2 cm noise and what a scan 0.4 m above the water
+    misses of a rock, wider at the waterline), and a 1.5 m berth around the look-ahead point that
+    steers early (the boat's momentum, and the drift it cannot push back sideways), giving way
+    near the goal so that goals beside an obstacle stay reachable; robust to 0.1 m/s of drift
+    beside the measured sway; boundary following out of deadlocks (docs/design.md, "The safe
+    distance")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
-        safe_distance=1.5,
-        goal_relief=0.85,
+        safe_distance=0.35,
+        footprint=aquatic_drone.HULL_HALF_EXTENTS,
         lookahead=0.4,
+        lookahead_keepout=1.5,
+        goal_relief=True,
         gamma=2.0,
         horizon=5.0,
         odometry_size=6,
@@ -64,7 +66,6 @@ def aquatic_config(**overrides) -> FilterConfig:
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
-        body_rows=False,
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,

@@ -31,6 +31,7 @@ from safenav.tasks.scene import load_scene
 
 TIMESTEP = 0.005
 ROBOT_RADIUS = 0.84  # half-diagonal of the 1.35 m x 1.0 m footprint
+HULL_HALF_EXTENTS = (0.675, 0.51)  # the two hull capsules' rectangle (assets/aquatic_drone/heron.xml)
 MAX_SURGE = 1.5  # m/s (reference bound; flat-out thrust gives ~1.7 m/s)
 MAX_REVERSE = 0.5  # m/s astern, so that a filter can back away from what drifts it
 MAX_YAW_RATE = 1.0  # rad/s

@@ -99,25 +99,40 @@ def test_a_row_no_action_meets_does_not_relax_the_others():
     assert uncapped.correction[0] > -0.3 + 1e-3
 
 
-def test_goal_relief_lets_the_robot_onto_a_goal_beside_an_obstacle_and_nowhere_else():
+def test_goal_relief_lets_the_berth_give_way_near_the_goal_and_nowhere_else():
     cfg = aquatic_config(goal_radius=0.5)
-    assert cfg.goal_relief is not None and cfg.goal_relief < cfg.safe_distance
+    implied, keep = cfg.lookahead_radius, cfg.lookahead_keepout
+    assert cfg.goal_relief and implied < keep
     goal = np.array([0.0, 0.0])
     points = np.array([[0.8, 0.0], [1.6, 0.0], [5.0, 0.0]])  # 0.8 m, 1.6 m and 5 m from the goal
-    margins = cfg.margins(points, goal)
-    # the return beside the goal keeps the least margin, one 1.6 m off what leaves the robot's
-    # centre on the goal's disc (1.6 - 0.5), the far one the full keep-out
-    np.testing.assert_allclose(margins, [cfg.goal_relief, 1.6 - 0.5, cfg.safe_distance])
-    assert np.all(cfg.margins(points, None) == cfg.safe_distance)  # no goal: no relief
-    assert np.all(replace(cfg, goal_relief=None).margins(points, goal) == cfg.safe_distance)
+    # the return beside the goal keeps only what the footprint's rows imply, one 1.6 m off what
+    # leaves the look-ahead point on the goal's disc (1.6 - 0.5), the far one the full berth
+    np.testing.assert_allclose(cfg.lookahead_radii(points, goal), [implied, 1.6 - 0.5, keep])
+    assert np.all(cfg.lookahead_radii(points, None) == keep)  # no goal: no relief
+    assert np.all(replace(cfg, goal_relief=False).lookahead_radii(points, goal) == keep)
 
 
-def test_the_boat_filter_reaches_a_goal_its_full_keep_out_would_forbid():
-    # a goal 0.6 m from a wall: with 1.5 m everywhere the look-ahead point may not come within
-    # 1.5 m of the wall, so the boat's centre stays more than 0.5 m off the goal
+def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():
+    # a goal 0.6 m from a wall: the relieved look-ahead rows let the boat's centre onto the
+    # goal's disc beside the wall, and the footprint's rows (0.35 m from the hull's side) too
     cfg = aquatic_config(goal_radius=0.5)
     wall = np.array([[x, 0.6] for x in np.linspace(-3, 3, 13)])
-    _, _, h, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.margins(wall, np.zeros(2)), np.zeros(2), 1.0, offset=0.4)
-    assert h.min() >= 0  # the boat's centre 0.45 m from the goal, beside the wall, is allowed
-    _, _, h_full, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.safe_distance, np.zeros(2), 1.0, offset=0.4)
-    assert h_full.min() < 0
+    radii = cfg.lookahead_radii(wall, np.zeros(2))
+    _, _, h_look, _ = body_rows(0.0, -0.45, 0.0, wall, radii, np.zeros(2), 1.0, offset=cfg.lookahead)
+    assert h_look.min() >= 0
+    _, _, h_full, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.lookahead_keepout, np.zeros(2), 1.0, offset=cfg.lookahead)
+    assert h_full.min() < 0  # the unrelieved berth would forbid it
+    _, _, h_hull, dist = body_rows(
+        0.0, -0.45, 0.0, wall, cfg.safe_distance, np.zeros(2), 1.0, half_extents=cfg.footprint
+    )
+    assert h_hull.min() >= 0 and dist.min() > cfg.safe_distance
+    # and every return the footprint's rows allow (at least safe_distance from the hull) is at
+    # least the implied radius from the look-ahead point: those rows forbid nothing more
+    hx, hy = cfg.footprint
+    for angle in np.linspace(0, 2 * np.pi, 72, endpoint=False):
+        direction = np.array([np.cos(angle), np.sin(angle)])
+        corner = np.clip(direction * 10, [-hx, -hy], [hx, hy])  # nearest hull point that way
+        p = corner + cfg.safe_distance * direction
+        _, _, _, d = body_rows(0.0, 0.0, 0.0, p[None], 0.0, np.zeros(2), 1.0, half_extents=cfg.footprint)
+        assert d[0] <= cfg.safe_distance + 1e-9  # on or inside the grown rectangle's edge
+        assert np.hypot(p[0] - cfg.lookahead, p[1]) >= cfg.lookahead_radius - 1e-9
