@@ -66,7 +66,7 @@ class FilterConfig:
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
     velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
     lookahead_keepout: float | None = None  # m: the look-ahead point's keep-out (None: what the footprint implies)
-    goal_relief: bool = False  # that keep-out gives way near the goal, down to what the footprint implies
+    goal_relief: float | None = None  # m: that keep-out gives way near the goal down to this (None: never)
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
 
@@ -78,19 +78,26 @@ class FilterConfig:
         hx, hy = self.footprint
         return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
 
-    def lookahead_radii(self, points: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
+    def lookahead_radii(
+        self, points: np.ndarray, goal: np.ndarray | None, robot: tuple[float, float] = (0.0, 0.0)
+    ) -> np.ndarray:
         """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
         berth that steers early; never under :attr:`lookahead_radius`), and with ``goal_relief``
-        less near the goal — ``D - goal_radius`` for a return ``D`` from it, what lets the
-        look-ahead point onto the goal's disc beside the return — down to :attr:`lookahead_radius`.
-        The footprint's rows, the guarantee, are never relieved."""
+        less on the final approach — ``max(D, d) - goal_radius`` for a return ``D`` from the goal
+        and a robot ``d`` from it, what lets the look-ahead point onto the goal's disc beside the
+        return — but never under ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's
+        rows, the guarantee, are never relieved."""
         implied = self.lookahead_radius
         keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
         full = np.full(len(points), keep)
-        if not self.goal_relief or goal is None or keep <= implied:
+        if self.goal_relief is None or goal is None or keep <= implied:
             return full
-        room = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1]) - self.goal_radius
-        return np.clip(room, implied, full)
+        least = min(max(implied, self.goal_relief), keep)
+        # only on the final approach: a return near the goal that the robot passes on its way
+        # keeps the full berth until the robot itself is that near the goal
+        near = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1])
+        room = np.maximum(near, math.hypot(robot[0] - goal[0], robot[1] - goal[1])) - self.goal_radius
+        return np.clip(room, least, full)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -291,7 +298,7 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
-        radii = cfg.lookahead_radii(centres, goal_xy)
+        radii = cfg.lookahead_radii(centres, goal_xy, (x, y))
         safe, sol, h = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))

@@ -58,7 +58,7 @@ def aquatic_config(**overrides) -> FilterConfig:
         footprint=aquatic_drone.HULL_HALF_EXTENTS,
         lookahead=0.4,
         lookahead_keepout=1.5,
-        goal_relief=True,
+        goal_relief=0.0,
         gamma=2.0,
         horizon=5.0,
         odometry_size=6,

@@ -102,14 +102,16 @@ def test_a_row_no_action_meets_does_not_relax_the_others():
 def test_goal_relief_lets_the_berth_give_way_near_the_goal_and_nowhere_else():
     cfg = aquatic_config(goal_radius=0.5)
     implied, keep = cfg.lookahead_radius, cfg.lookahead_keepout
-    assert cfg.goal_relief and implied < keep
+    assert cfg.goal_relief is not None and implied < keep
     goal = np.array([0.0, 0.0])
     points = np.array([[0.8, 0.0], [1.6, 0.0], [5.0, 0.0]])  # 0.8 m, 1.6 m and 5 m from the goal
     # the return beside the goal keeps only what the footprint's rows imply, one 1.6 m off what
     # leaves the look-ahead point on the goal's disc (1.6 - 0.5), the far one the full berth
     np.testing.assert_allclose(cfg.lookahead_radii(points, goal), [implied, 1.6 - 0.5, keep])
     assert np.all(cfg.lookahead_radii(points, None) == keep)  # no goal: no relief
-    assert np.all(replace(cfg, goal_relief=False).lookahead_radii(points, goal) == keep)
+    # only on the final approach: a robot 5 m from the goal passes those returns at full berth
+    assert np.all(cfg.lookahead_radii(points, goal, robot=(5.0, 0.0)) == keep)
+    assert np.all(replace(cfg, goal_relief=None).lookahead_radii(points, goal) == keep)
 
 
 def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():
