@@ -9,8 +9,9 @@ Documented behaviour on bad input and failure, never an exception in the control
 * non-finite observation  -> the fallback action, ``info["status"] = "invalid_observation"``;
 * non-finite action       -> corrected as if it were the fallback action (``nominal_invalid``);
 * infeasible barriers     -> the least-violating action, ``info["slack"] > 0``; a row that no
-                             action in the bounds meets asks for the most they give it
-                             (``stats.capped_rows``) rather than relaxing the others;
+                             action in the bounds meets asks for the most they give (a
+                             return's) or is set aside (an area's), counted in
+                             ``stats.unmeetable_rows``, rather than relaxing the rest;
 * solver failure          -> the fallback action, counted in ``failures``.
 
 ``drift_margin`` makes each barrier robust to an unmodelled drift of that speed (the boat's
@@ -112,7 +113,7 @@ class FilterStats:
     calls: int = 0
     interventions: int = 0
     infeasible: int = 0
-    capped_rows: int = 0  # rows that asked more than any action gives, capped at the most it does
+    unmeetable_rows: int = 0  # rows no action in the bounds meets (summed over steps)
     failures: int = 0
     invalid: int = 0
     goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
@@ -135,16 +136,21 @@ def area_outlines(areas: np.ndarray, safe_distance: float, lookahead: float, sam
     return (areas[:, None, :2] + radii[:, None, None] * ring[None]).reshape(-1, 2)
 
 
-def cap_unmeetable_rows(a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray):
-    """Rows ``a x >= b`` that no ``low <= x <= high`` meets ask for the most the box gives them.
+def set_aside_unmeetable_rows(a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray, hard: np.ndarray):
+    """Rows ``a x >= b`` that no ``low <= x <= high`` meets: a ``hard`` row (a lidar return's)
+    asks for the most the box gives it, any other (an unsafe area's) is set aside (made to hold
+    everywhere).
 
     Under the QP's single slack one such row (a return beside the hull, which a unicycle cannot
-    move away from at once) would relax every other row by as much, the one ahead included.
-    Returns the capped ``b`` and which rows were capped.
+    move away from at once; a robot inside an unsafe area) would relax every other row by as
+    much, the ones holding the hull off included; and an area's row asking for the most pushes
+    the action to a corner of the box, where the slack is then shared with the returns' rows.
+    Returns the new ``b`` and which rows were unmeetable.
     """
     reach = np.maximum(a * low, a * high).sum(axis=1)
-    capped = b > reach
-    return np.where(capped, reach, b), capped
+    floor = np.minimum(a * low, a * high).sum(axis=1)
+    unmeetable = b > reach
+    return np.where(unmeetable, np.where(hard, reach, floor - 1.0), b), unmeetable
 
 
 class CBFSafetyFilter:
@@ -346,21 +352,23 @@ class CBFSafetyFilter:
         )
         a_rows, b_rows = np.vstack([a_look, a_hull]), np.concatenate([b_look, b_hull])
         h = np.concatenate([h_look, h_hull])
+        hard = np.ones(len(h), bool)
+        hard[len(centres) : len(h_look)] = False  # the unsafe areas' rows
         k = len(a_rows)
         if k > self.rows:  # more rows than the QP holds: keep the most constraining (smallest h)
             keep = np.argsort(h, kind="stable")[: self.rows]
-            a_rows, b_rows, h = a_rows[keep], b_rows[keep], h[keep]
+            a_rows, b_rows, h, hard = a_rows[keep], b_rows[keep], h[keep], hard[keep]
             k = self.rows
         low, high = self._low - nominal, self._high - nominal
         asked = b_rows
-        b_rows, capped = cap_unmeetable_rows(a_rows, b_rows, low, high)
-        self.stats.capped_rows += int(capped.sum())
+        b_rows, unmeetable = set_aside_unmeetable_rows(a_rows, b_rows, low, high, hard)
+        self.stats.unmeetable_rows += int(unmeetable.sum())
         a = np.zeros((self.rows, 2))
         b = np.full(self.rows, -1.0)
         a[:k], b[:k] = a_rows, b_rows
         sol = self.qp.solve(a, b, low, high)
         if sol.ok and k:
-            # the slack reported is what the rows asked and did not get, the capped part included
+            # the slack reported is what the rows asked and did not get, the set-aside ones included
             sol.slack = max(float(sol.slack), float(np.max(asked - a_rows @ sol.correction)), 0.0)
         safe = nominal + sol.correction if sol.ok else nominal
         return np.minimum(np.maximum(safe, self._low), self._high), sol, h

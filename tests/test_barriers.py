@@ -10,7 +10,8 @@ import numpy as np
 
 from safenav.safety import CBFQP, aquatic_config
 from safenav.safety.barriers import barrier_rows, body_rows, input_matrix, lookahead_point
-from safenav.safety.filter import cap_unmeetable_rows
+from safenav.safety.filter import set_aside_unmeetable_rows
+from safenav.tasks.aquatic_model import rk4
 
 HULL = (0.675, 0.51)
 
@@ -53,15 +54,8 @@ def _lag_model(state, action, tau):
     return np.array([u * c - w * s, u * s + w * c, r, (action[0] - u) / tau[0], 0.0, (action[1] - r) / tau[1]])
 
 
-def _rk4(state, action, tau, t, n=50):
-    step = t / n
-    for _ in range(n):
-        k1 = _lag_model(state, action, tau)
-        k2 = _lag_model(state + step / 2 * k1, action, tau)
-        k3 = _lag_model(state + step / 2 * k2, action, tau)
-        k4 = _lag_model(state + step * k3, action, tau)
-        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return state
+def _flow(state, action, tau, t, n=50):
+    return rk4(_lag_model, state, action, tau, t / n, substeps=n)
 
 
 def test_second_order_rows_are_exact_on_the_lag_model():
@@ -75,7 +69,7 @@ def test_second_order_rows_are_exact_on_the_lag_model():
         def h_at(s, shape=shape, point=point):
             return body_rows(s[0], s[1], s[2], point, 0.35, np.zeros(2), 0.0, velocity=s[3:], lag=tau, **shape)[2][0]
 
-        hp, h0, hm = h_at(_rk4(state, action, tau, dt)), h_at(state), h_at(_rk4(state, action, tau, -dt))
+        hp, h0, hm = h_at(_flow(state, action, tau, dt)), h_at(state), h_at(_flow(state, action, tau, -dt))
         psi = (hp - 2 * h0 + hm) / dt**2 + 2 * gamma * (hp - hm) / (2 * dt) + gamma**2 * h0
         a, b, _, _ = body_rows(*state[:3], point, 0.35, action, gamma, velocity=state[3:], lag=tau, **shape)
         # the row at the nominal action (x = 0) is 0 >= b, b = -psi(action)
@@ -91,12 +85,26 @@ def test_a_row_no_action_meets_does_not_relax_the_others():
     a = np.array([[0.0, 0.0], [-1.0, 0.0]])  # 0 >= 0.5: nothing meets it; dv <= -0.3: brake
     b = np.array([0.5, 0.3])
     low, high = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
-    capped_b, capped = cap_unmeetable_rows(a, b, low, high)
-    assert capped.tolist() == [True, False] and capped_b[0] == 0.0
-    sol = qp.solve(a, capped_b, low, high)
+    new_b, unmeetable = set_aside_unmeetable_rows(a, b, low, high, np.array([True, True]))
+    assert unmeetable.tolist() == [True, False] and new_b[0] == 0.0  # asks for the most: 0
+    sol = qp.solve(a, new_b, low, high)
     assert sol.ok and sol.correction[0] <= -0.3 + 1e-6  # the brake row holds
     uncapped = qp.solve(a, b, low, high)  # the single slack of 0.5 would have excused it
     assert uncapped.correction[0] > -0.3 + 1e-3
+
+
+def test_an_unmeetable_area_row_is_set_aside_rather_than_pushing_into_a_return():
+    # an area's row wants full speed ahead (dv >= 1.5: more than the box's 1.0 gives), a
+    # return's row wants braking (dv <= -0.3); asked for the most, the area's row would pull
+    # the action forward and share the slack with the return's row
+    qp = CBFQP(2)
+    a, b = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.5, 0.3])
+    low, high = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    capped_b, _ = set_aside_unmeetable_rows(a, b, low, high, np.array([True, True]))
+    assert qp.solve(a, capped_b, low, high).correction[0] > -0.3 + 1e-3  # the brake row gives
+    soft_b, unmeetable = set_aside_unmeetable_rows(a, b, low, high, np.array([False, True]))
+    assert unmeetable.tolist() == [True, False]
+    assert qp.solve(a, soft_b, low, high).correction[0] <= -0.3 + 1e-6  # the brake row holds
 
 
 def test_goal_relief_lets_the_berth_give_way_near_the_goal_and_nowhere_else():
