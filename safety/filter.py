@@ -7,7 +7,9 @@ supplies; each becomes one barrier row of the CBF-QP (safety/barriers.py, safety
 Documented behaviour on bad input and failure, never an exception in the control loop:
 
 * non-finite observation  -> the fallback action, ``info["status"] = "invalid_observation"``;
-* non-finite action       -> corrected as if it were the fallback action (``nominal_invalid``);
+* non-finite or wrong-shaped action -> corrected as if it were the fallback action
+                             (``nominal_invalid``, counted in ``invalid_actions``);
+* a zero range (contact)  -> the fallback action (``status = "contact"``, counted);
 * infeasible barriers     -> the least-violating action, ``info["slack"] > 0``; a row that no
                              action in the bounds meets asks for the most they give (a
                              return's) or is set aside (an area's), counted in
@@ -71,6 +73,46 @@ class FilterConfig:
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
 
+    def __post_init__(self):
+        # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
+        # every field is checked once, at construction, with the field and what is allowed named
+        def number(name, value, low=0.0, strict=True):
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)
+            if not ok or (value <= low if strict else value < low):
+                sign = ">" if strict else ">="
+                raise ValueError(f"FilterConfig.{name} must be a finite number {sign} {low}, got {value!r}")
+
+        def pair(name, value):
+            try:
+                values = tuple(float(v) for v in value)
+            except TypeError:
+                values = ()
+            if len(values) != 2 or not all(math.isfinite(v) for v in values):
+                raise ValueError(f"FilterConfig.{name} must be two finite numbers, got {value!r}")
+            return values
+
+        low, high = pair("action_low", self.action_low), pair("action_high", self.action_high)
+        if any(lo > hi for lo, hi in zip(low, high, strict=True)):
+            raise ValueError(f"FilterConfig.action_low {low} must not exceed action_high {high}")
+        for name in ("safe_distance", "gamma", "horizon", "slack_weight"):
+            number(name, getattr(self, name))
+        for name in ("lookahead", "fallback_turn", "drift_margin", "goal_radius"):
+            number(name, getattr(self, name), strict=False)
+        for name in ("footprint", "weights", "lidar_offset"):
+            values = pair(name, getattr(self, name))
+            if name == "footprint" and min(values) < 0:
+                raise ValueError(f"FilterConfig.footprint half-extents must be >= 0, got {self.footprint!r}")
+            if name == "weights" and min(values) <= 0:
+                raise ValueError(f"FilterConfig.weights must be > 0, got {self.weights!r}")
+        for name, least in (("sectors", 1), ("odometry_size", 3), ("max_areas", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
+                raise ValueError(f"FilterConfig.{name} must be an integer >= {least}, got {value!r}")
+        if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
+            raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
+        if self.lookahead_keepout is not None:
+            number("lookahead_keepout", self.lookahead_keepout, strict=False)
+
     @property
     def lookahead_radius(self) -> float:
         """The look-ahead point's radius that the footprint's rows imply: the largest disc around
@@ -116,6 +158,8 @@ class FilterStats:
     unmeetable_rows: int = 0  # rows no action in the bounds meets (summed over steps)
     failures: int = 0
     invalid: int = 0
+    invalid_actions: int = 0  # wrong-shaped or non-finite actions, replaced by the fallback
+    contacts: int = 0  # steps with a zero range (a return at the lidar): the fallback action
     goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
     follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
     escapes: int = 0  # times it took over
@@ -243,6 +287,14 @@ class CBFSafetyFilter:
         ranges, odometry, goal = self._split(observation)
         if ranges_min is not None:
             ranges = np.asarray(ranges_min, dtype=float)
+        if ranges.shape != (cfg.sectors,) or odometry.shape != (cfg.odometry_size,) or goal.shape != (2,):
+            # a wiring error (another lidar, another robot's odometry): bearings would land on the
+            # wrong sectors
+            source = "ranges_min" if ranges_min is not None else "observation['ranges']"
+            raise ValueError(
+                f"{source} must hold {cfg.sectors} ranges, odometry {cfg.odometry_size} values and goal 2, "
+                f"got {ranges.shape}, {odometry.shape}, {goal.shape}"
+            )
         if areas is not None:
             self.set_areas(areas)
         nominal = np.asarray(action, dtype=float).ravel()
@@ -268,8 +320,24 @@ class CBFSafetyFilter:
                 solve_time=0.0,
             )
             return safe, info
-        if nominal.shape != (2,) or not np.all(np.isfinite(nominal)):
+        if np.any(ranges <= 0.0):
+            # a zero range is a return at the lidar itself: contact, not free space
+            self.stats.contacts += 1
+            safe = self.fallback_action(ranges)
+            info.update(
+                status="contact",
+                fallback=True,
+                intervened=True,
+                min_h=float("-inf"),
+                active=np.zeros(0, int),
+                solve_time=0.0,
+                action=safe.copy(),
+            )
+            return safe, info
+        nominal_ok = nominal.shape == (2,) and bool(np.all(np.isfinite(nominal)))
+        if not nominal_ok:
             info["nominal_invalid"] = True
+            self.stats.invalid_actions += 1
             nominal = self.fallback_action(ranges)
         nominal = np.minimum(np.maximum(nominal, self._low), self._high)
 
@@ -314,11 +382,9 @@ class CBFSafetyFilter:
             self.stats.failures += 1
             safe = self.fallback_action(ranges)
             info["fallback"] = True
-        intervened = (
-            bool(np.any(np.abs(safe - info["nominal"]) > 1e-6)) if np.all(np.isfinite(info["nominal"])) else True
-        )
+        intervened = bool(np.any(np.abs(safe - info["nominal"]) > 1e-6)) if nominal_ok else True
         self.stats.interventions += intervened
-        if intervened and np.all(np.isfinite(info["nominal"])) and info["nominal"].shape == (2,):
+        if intervened and nominal_ok:
             self.stats.correction_v += abs(float(safe[0] - info["nominal"][0]))
             self.stats.correction_omega += abs(float(safe[1] - info["nominal"][1]))
         if sol.ok and sol.slack > 1e-7:

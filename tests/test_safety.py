@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -281,3 +283,43 @@ def test_an_sb3_model_acts_and_learns_through_the_filter():
     action, _ = model.predict(obs_, deterministic=True)
     obs_, _, _, _, info = env.step(action)
     assert info["filter"]["status"] in SOLVED
+
+
+def test_a_wrong_shaped_or_nan_action_is_replaced_and_counted(tb3_filter):
+    for bad in ([0.1, 0.2, 0.3], [float("nan"), 0.0]):
+        safe, info = tb3_filter.certify(obs(np.full(15, 3.5)), bad)
+        assert info["nominal_invalid"] and info["intervened"] and safe.shape == (2,) and np.all(np.isfinite(safe))
+    assert tb3_filter.stats.invalid_actions == 2
+
+
+def test_ranges_of_another_lidar_are_refused_naming_the_input(tb3_filter):
+    with pytest.raises(ValueError, match="observation\\['ranges'\\]"):
+        tb3_filter.certify(obs(np.full(10, 3.5)), [0.1, 0.0])
+    with pytest.raises(ValueError, match="ranges_min"):
+        tb3_filter.certify(obs(np.full(15, 3.5)), [0.1, 0.0], ranges_min=np.full(3, 3.5))
+
+
+def test_a_zero_range_is_contact_not_free_space(tb3_filter):
+    safe, info = tb3_filter.certify(obs(np.zeros(15)), [0.22, 0.0])
+    assert info["status"] == "contact" and info["fallback"] and safe[0] == 0.0
+    assert tb3_filter.stats.contacts == 1
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("slack_weight", 0.0),
+        ("horizon", float("nan")),
+        ("gamma", -1.0),
+        ("safe_distance", -0.1),
+        ("weights", (1.0, -1.0)),
+        ("action_low", (0.5, -1.0)),
+        ("sectors", 0),
+        ("footprint", (-0.1, 0.0)),
+        ("velocity_lag", (0.5, 0.0)),
+        ("drift_margin", float("inf")),
+    ],
+)
+def test_a_config_that_would_switch_safety_off_is_refused_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        replace(turtlebot3_config(), **{field: value})
