@@ -22,6 +22,7 @@ from the measured state every control step is what corrects for it (docs/design.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -46,6 +47,7 @@ class NMPCStats:
     ipopt: int = 0
     pi: int = 0
     fast_failures: int = 0  # solves the C solver gave up on (a casadi solver took over)
+    invalid_references: int = 0  # non-finite references, replaced by a stop (0, 0)
 
     @property
     def unrecovered(self) -> int:
@@ -93,6 +95,11 @@ class NMPCController:
     ):
         if solver not in SOLVERS:
             raise ValueError(f"solver={solver!r}: expected one of {SOLVERS}")
+        for name, value in (("horizon", horizon), ("substeps", substeps), ("max_iter", max_iter)):
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"NMPCController {name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"NMPCController dt must be a finite number > 0, got {dt!r}")
         self.horizon, self.dt, self.substeps, self.solver = horizon, dt, substeps, solver
         self._theta = planar_coefficients(hydro, boat)
         self._fast_args = (
@@ -231,7 +238,11 @@ class NMPCController:
         return None
 
     def __call__(self, physics, v_ref: float, omega_ref: float) -> tuple[float, float]:
-        """Thrust commands for the reference; never raises on solver failure."""
+        """Thrust commands for the reference; never raises on solver failure. A non-finite
+        reference is replaced by a stop, ``(0, 0)``, and counted (``stats.invalid_references``)."""
+        if not (math.isfinite(v_ref) and math.isfinite(omega_ref)):
+            self.stats.invalid_references += 1
+            v_ref, omega_ref = 0.0, 0.0
         x0 = physics.model_state()[: self._nx]
         t0 = time.perf_counter()
         command = self._solve_fast(x0, v_ref, omega_ref) if self.solver == "fast" else None

@@ -323,3 +323,19 @@ def test_a_zero_range_is_contact_not_free_space(tb3_filter):
 def test_a_config_that_would_switch_safety_off_is_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         replace(turtlebot3_config(), **{field: value})
+
+
+def test_nmpc_replaces_a_non_finite_reference_by_a_stop_and_counts_it(boat_env, nmpc):
+    env = boat_env(controller=nmpc)
+    env.reset()
+    nmpc.stats.invalid_references = 0
+    thrusts = nmpc(env.physics, float("nan"), 0.2)
+    assert np.all(np.isfinite(thrusts)) and nmpc.stats.invalid_references == 1
+    assert np.all(np.isfinite(nmpc(env.physics, 0.5, float("inf")))) and nmpc.stats.invalid_references == 2
+
+
+@pytest.mark.parametrize("options", [{"horizon": 0}, {"dt": float("nan")}, {"substeps": 0}])
+def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
+    env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"disturbances": "calm"})
+    with pytest.raises(ValueError, match=next(iter(options))):
+        NMPCController(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), **options)
