@@ -3,7 +3,8 @@
 For a point ``p_l = p + l [cos(theta), sin(theta)]`` ahead of a unicycle (or of the boat, on
 the kinematic part of the paper's model), ``dp_l/dt = f + G(theta) [v, omega]`` with
 ``G = [[cos, -l sin], [sin, l cos]]`` (the unicycle's kinematics; the boat's sway and drift are
-not modelled here: the filter's ``drift_margin`` makes each row robust to them instead). Each
+not in this form: :func:`body_rows` below takes the measured sway, and the filter's
+``drift_margin`` makes each row robust to the rest). Each
 zone (centre ``c``, radius ``r``) gives ``h = |p_l - c|^2 - r^2`` and the CBF condition
 ``dh/dt + gamma h >= 0``, linear in the correction ``x`` of the nominal action:
 
