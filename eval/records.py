@@ -3,11 +3,14 @@
 Episodes are appended and flushed as they end, so a run that is killed loses only the episodes
 in flight; started again with the same config it skips what is there. A file written for
 another config is refused, and an unreadable line (a write cut off by a kill) is reported with
-its line number and skipped — the episode is simply run again.
+its line number and skipped — the episode is simply run again. A run owns its file: an
+exclusive lock on ``<file>.lock`` (naming the owner's pid) refuses a second writer, and
+duplicate episodes already in a file are dropped on reading, with a warning that counts them.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -21,6 +24,31 @@ FORMAT = 1
 
 class ResultsMismatchError(ValueError):
     """A results file that belongs to another run configuration."""
+
+
+class ResultsLockedError(ValueError):
+    """A results file that another run is writing."""
+
+
+def _lock(path: Path):
+    """An exclusive, non-blocking lock on ``<path>.lock``, which names the owner's pid."""
+    lock_path = path.with_name(path.name + ".lock")
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    handle = open(lock_path, "a+")
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        owner = handle.read().strip() or "unknown"
+        handle.close()
+        raise ResultsLockedError(
+            f"{path} is being written by another run (pid {owner}); wait for it to finish or choose another --out"
+        ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
 
 
 def episode_key(record: dict) -> tuple:
@@ -64,6 +92,15 @@ class ResultsStore:
         self.key = config_key(config)
         self.records: list[dict] = []
         self.done: set[tuple] = set()
+        self._lock = _lock(self.path)  # before looking at the file: two runs may start together
+        try:
+            self._open()
+        except BaseException:
+            self._lock.close()
+            raise
+
+    def _open(self) -> None:
+        config = self.config
         if self.path.exists() and self.path.stat().st_size > 0:
             header, records, corrupt = read_results(self.path)
             if header is None or header.get("config_key") != self.key:
@@ -78,10 +115,17 @@ class ResultsStore:
                     RuntimeWarning,
                     stacklevel=2,
                 )
+            duplicates = 0
             for r in records:
                 if episode_key(r) not in self.done:
                     self.done.add(episode_key(r))
                     self.records.append(r)
+                else:
+                    duplicates += 1
+            if duplicates:
+                warnings.warn(
+                    f"{self.path}: dropped {duplicates} duplicate episode record(s)", RuntimeWarning, stacklevel=3
+                )
             self._file = open(self.path, "a")
             self._terminate_partial_line()
         else:
@@ -119,5 +163,6 @@ class ResultsStore:
         self.records.append(record)
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file and release it to other runs."""
         self._file.close()
+        self._lock.close()

@@ -12,7 +12,7 @@ import pytest
 from safenav import tasks
 from safenav.eval.harness import PolicyError, RunConfig, execute
 from safenav.eval.metrics import aggregate, wilson_interval
-from safenav.eval.records import ResultsMismatchError, read_results
+from safenav.eval.records import ResultsLockedError, ResultsMismatchError, ResultsStore, read_results
 from safenav.eval.regression import CollisionRateError, assert_collision_rate
 from safenav.eval.report import format_table, report_from_file, summarize
 from safenav.eval.suites import Suite
@@ -278,3 +278,39 @@ def test_the_boats_rows_differ_only_in_the_filter(tmp_path):
     assert records["nmpc"][False]["path"] != records["pi"][False]["path"]  # another controller steered
     with pytest.raises(ValueError, match="low_level='bogus'"):
         RunConfig(("goal_seeker",), low_level="bogus")
+
+
+def _record(index):
+    return {"policy": "p", "policy_seed": 0, "filtered": False, "suite_key": "s", "index": index, "success": True}
+
+
+def test_a_second_writer_of_a_results_file_is_refused_until_the_first_closes(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "run.jsonl"
+    first = ResultsStore(path, {"a": 1})
+    with pytest.raises(ResultsLockedError, match=str(os.getpid())):
+        ResultsStore(path, {"a": 1})  # the same process, a second store
+    script = f"from safenav.eval.records import ResultsStore; ResultsStore({str(path)!r}, {{'a': 1}})"
+    other = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert other.returncode != 0 and "being written by another run" in other.stderr
+    first.add(_record(0))
+    first.close()
+    second = ResultsStore(path, {"a": 1})  # the lock is released: the run resumes
+    assert second.done == {("p", 0, False, "s", 0)}
+    second.close()
+
+
+def test_duplicate_episode_records_are_dropped_and_counted(tmp_path):
+    path = tmp_path / "run.jsonl"
+    store = ResultsStore(path, {"a": 1})
+    store.add(_record(0))
+    store.close()
+    with open(path, "a") as f:  # what two writers without a lock left behind
+        f.write(json.dumps({"type": "episode", **_record(0)}) + "\n")
+        f.write(json.dumps({"type": "episode", **_record(1)}) + "\n")
+    with pytest.warns(RuntimeWarning, match="dropped 1 duplicate"):
+        store = ResultsStore(path, {"a": 1})
+    assert len(store.records) == 2
+    store.close()
