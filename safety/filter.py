@@ -314,29 +314,12 @@ class CBFSafetyFilter:
         if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry)) and rays_ok and velocity_ok):
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
-            info.update(
-                status="invalid_observation",
-                fallback=True,
-                intervened=True,
-                min_h=float("nan"),
-                active=np.zeros(0, int),
-                solve_time=0.0,
-            )
-            return safe, info
+            return safe, self._fallback_report(info, safe, "invalid_observation", float("nan"))
         if np.any(ranges <= 0.0):
             # a zero range is a return at the lidar itself: contact, not free space
             self.stats.contacts += 1
             safe = self.fallback_action(ranges)
-            info.update(
-                status="contact",
-                fallback=True,
-                intervened=True,
-                min_h=float("-inf"),
-                active=np.zeros(0, int),
-                solve_time=0.0,
-                action=safe.copy(),
-            )
-            return safe, info
+            return safe, self._fallback_report(info, safe, "contact", float("-inf"))
         nominal_ok = nominal.shape == (2,) and bool(np.all(np.isfinite(nominal)))
         if not nominal_ok:
             info["nominal_invalid"] = True
@@ -403,6 +386,20 @@ class CBFSafetyFilter:
             constraints=len(h),
         )
         return safe, info
+
+    @staticmethod
+    def _fallback_report(info: dict, safe: np.ndarray, status: str, min_h: float) -> dict:
+        """The report of a step that skipped the QP for the fallback action."""
+        info.update(
+            status=status,
+            fallback=True,
+            intervened=True,
+            min_h=min_h,
+            active=np.zeros(0, int),
+            solve_time=0.0,
+            action=safe.copy(),
+        )
+        return info
 
     def _solve(self, x, y, yaw, centres, radii, areas, nominal, velocity):
         cfg = self.config
