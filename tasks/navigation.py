@@ -430,7 +430,17 @@ def make_environment(
     time_limit: float,
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
-    """A dm_control Environment with the 0.1 s control period."""
+    """A dm_control Environment with the 0.1 s control period.
+
+    ``time_limit`` must be a positive finite number of seconds: a NaN one never ends an
+    episode, and dm_control reads ``inf`` as no limit, which no suite or harness can wait out.
+    """
+    try:
+        limit = float(time_limit)
+    except (TypeError, ValueError):
+        limit = math.nan
+    if isinstance(time_limit, bool) or not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f"time_limit must be a finite number of seconds > 0, got {time_limit!r}")
     kwargs = dict(control_timestep=CONTROL_TIMESTEP)
     kwargs.update(environment_kwargs or {})
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)

@@ -264,3 +264,9 @@ def test_set_next_episode_checks_the_layout(tb3_env):
     env = tb3_env()
     with pytest.raises(ValueError, match="movable"):
         env.task.set_next_episode(EpisodeSpec((0, 0, 0), (1, 1), ((0.0, 0.0),), 0))
+
+
+@pytest.mark.parametrize("limit", [float("nan"), float("inf"), 0.0, -5.0, "ten"])
+def test_a_time_limit_that_never_ends_an_episode_is_refused(limit):
+    with pytest.raises(ValueError, match="time_limit"):
+        tasks.load("turtlebot3", "goal", task_kwargs={"time_limit": limit})
