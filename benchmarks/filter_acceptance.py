@@ -96,7 +96,7 @@ def run_robot(robot: str, episodes: int, workers: int, zoo_seeds: int | None, ou
     policies = SCRIPTED[robot] + zoo_policies(robot, zoo_seeds)
     suites = tuple(Suite(robot, task, scene, episodes, 0) for scene in scenes)
     config = RunConfig(tuple(policies), (0,), (False, True), suites)
-    store = execute(config, out / f"{robot}.jsonl", workers=workers, processes=workers > 1)
+    store = execute(config, out / f"{robot}.jsonl", workers=workers)
     rows = []
     for suite in suites:
         for policy in policies:

@@ -12,20 +12,24 @@ from __future__ import annotations
 import importlib
 import os
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from safenav.eval.jobs import EXECUTORS, WorkerLost, completed
+from safenav.eval.jobs import EXECUTORS, JobFailure, WorkerLost, check_timeout, completed
 from safenav.eval.progress import Progress
 from safenav.eval.records import ResultsStore
 from safenav.eval.rollout import run_episode
 from safenav.eval.suites import Suite
 
 SCRIPTED = ("goal_seeker", "random", "wall_hugger")
+# wall-clock seconds one episode may take before its worker is replaced and the episode recorded
+# as failed: ~100x a filtered boat episode on the NMPC here, so only a hung policy reaches it
+DEFAULT_EPISODE_TIMEOUT = 600.0
 
 
 class PolicyError(ValueError):
@@ -68,16 +72,20 @@ class RunConfig:
         """The unsafe-area file given for ``policy``, if any."""
         return dict(self.areas).get(policy)
 
-    def episodes(self) -> list[tuple]:
-        """Every episode of the run, in a deterministic order, with its area file (or None)."""
-        return [
+    def episodes(self) -> Iterator[tuple]:
+        """Every episode of the run, in a deterministic order, with its area file (or None); lazily."""
+        return (
             (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None, self.low_level)
             for suite in self.suites
             for p in self.policies
             for f in self.filters
             for s in self.policy_seeds
             for i in range(suite.episodes)
-        ]
+        )
+
+    def count(self) -> int:
+        """How many episodes the run has."""
+        return len(self.policies) * len(self.filters) * len(self.policy_seeds) * sum(s.episodes for s in self.suites)
 
 
 def _file_sha256(path: str) -> str:
@@ -170,11 +178,26 @@ def _environment(suite: Suite, filtered: bool, low_level: str = "nmpc"):
     return _ENVS[key]
 
 
-def _checked(policy: Callable, name: str) -> Callable:
+class PolicyFailed(RuntimeError):
+    """A policy that raised during an episode: names the policy, the suite and the episode."""
+
+
+def _checked(policy: Callable, name: str, where: str) -> Callable:
     def act(observation):
-        action = np.asarray(policy(observation), dtype=np.float64)
-        if action.shape != (2,):
-            raise PolicyError(f"policy {name!r} returned an action of shape {action.shape}; expected (2,) = [v, omega]")
+        try:
+            raw = policy(observation)
+        except Exception as err:
+            raise PolicyFailed(f"policy {name!r} raised {type(err).__name__}: {err} ({where})") from err
+        try:
+            action = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            action = None
+        if action is None or action.shape != (2,) or np.asarray(raw).dtype.kind not in "iuf":
+            shape = np.shape(raw) if action is None else action.shape
+            raise PolicyError(
+                f"policy {name!r} returned {raw!r}, of shape {shape} ({where}); expected 2 real numbers "
+                "[v, omega] (not bools, strings or complex numbers)"
+            )
         return action
 
     return act
@@ -194,7 +217,7 @@ def run_one(
     if filtered:
         env.safety_filter.set_areas(_areas(areas) if areas else ())
     name = policy_name(policy_spec)
-    policy = _checked(make_policy(policy_spec, env, seed, index), name)
+    policy = _checked(make_policy(policy_spec, env, seed, index), name, f"suite {suite.name}, episode {index}")
     t0 = time.perf_counter()
     traj = run_episode(env, policy, env.task.episode_spec(suite.seed, index))
     wall = time.perf_counter() - t0
@@ -256,6 +279,32 @@ def run_one(
     return record
 
 
+def failed_record(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, reason: str) -> dict:
+    """The record of an episode that did not finish (a hung policy, a worker that died): failed, with why."""
+    name = policy_name(policy_spec)
+    return {
+        "policy": name,
+        "policy_seed": seed,
+        "filtered": filtered,
+        "method": method_name(name, filtered),
+        "suite": suite.name,
+        "suite_key": suite.key(),
+        "suite_seed": suite.seed,
+        "index": index,
+        "success": False,
+        "collided": False,
+        "collision_steps": 0,
+        "steps": 0,
+        "return": 0.0,
+        "cost": 0.0,
+        "time_to_goal": None,
+        "path_length": 0.0,
+        "min_clearance": None,
+        "stuck": False,
+        "error": reason,
+    }
+
+
 def _worker_init() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -315,21 +364,32 @@ def execute(
     executor: str = "local",
     ray_address: str | None = None,
     processes: bool | None = None,
+    episode_timeout: float | None = DEFAULT_EPISODE_TIMEOUT,
 ) -> ResultsStore:
     """Run every episode of ``config`` not yet in ``results`` (resuming), writing each as it ends.
 
-    ``executor="local"`` uses ``workers`` processes on this machine (in this process for 1,
-    unless ``processes=True``);
-    ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray instance with
-    ``workers`` CPUs, or the cluster at ``ray_address``).
+    ``executor="local"`` uses ``workers`` processes on this machine; with one worker, in this
+    process when ``processes=False``, or when ``processes`` is None and either no
+    ``episode_timeout`` is set or a policy is given as an object rather than by name (a time
+    limit needs a worker process to replace, so none applies in this process). An episode running longer than
+    ``episode_timeout`` seconds, or whose worker dies, is recorded as failed with an ``error``
+    and the run goes on. ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray
+    instance with ``workers`` CPUs, or the cluster at ``ray_address``; no time limit there).
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    check_timeout(episode_timeout, "episode_timeout")
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     for suite in config.suites:
         suite.check()
     store = ResultsStore(results, config.as_dict())
-    todo = [e for e in config.episodes() if (policy_name(e[0]), e[1], e[2], e[3].key(), e[4]) not in store.done]
-    status = EpisodeProgress(len(config.episodes()), len(config.episodes()) - len(todo), progress)
+    total = config.count()
+    todo = (e for e in config.episodes() if (policy_name(e[0]), e[1], e[2], e[3].key(), e[4]) not in store.done)
+    status = EpisodeProgress(total, len(store.done), progress)
+    if processes is None:
+        # a policy object stays with its caller (its state, its resets); named policies load in the worker
+        processes = workers > 1 or (episode_timeout is not None and all(isinstance(p, str) for p in config.policies))
     in_process = executor == "local" and workers <= 1 and not processes
     try:
         for _, record in completed(
@@ -341,7 +401,18 @@ def execute(
             context=_context() if executor == "local" and not in_process else None,
             initializer=_worker_init,
             ray_address=ray_address,
+            timeout=episode_timeout,
+            on_lost="report",
         ):
+            if isinstance(record, JobFailure):
+                job = record.job
+                record = failed_record(*job[:5], f"the episode {record.reason}")
+                warnings.warn(
+                    f"{record['method']} on {record['suite']}, episode {record['index']}: {record['error']}; "
+                    "recorded as failed",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
             store.add(record)
             status.add(record)
     except WorkerLost as err:

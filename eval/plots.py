@@ -86,7 +86,8 @@ def plot_clearance(records: list[dict], path: Path | str, title: str) -> Path:
     fig, ax = _subplots(figsize=(6, 3.6))
     methods = list(dict.fromkeys(r["method"] for r in records))
     for method in methods:
-        values = [r["min_clearance"] for r in records if r["method"] == method]
+        # an episode that never ran (recorded as failed) has no clearance
+        values = [r["min_clearance"] for r in records if r["method"] == method and r.get("min_clearance") is not None]
         ax.hist(values, bins=30, alpha=0.6, label=method)
     ax.axvline(0.0, color="red", lw=1)
     ax.set_xlabel("minimum clearance in the episode (m)")

@@ -3,7 +3,9 @@
 Episodes are appended and flushed as they end, so a run that is killed loses only the episodes
 in flight; started again with the same config it skips what is there. A file written for
 another config is refused, and an unreadable line (a write cut off by a kill) is reported with
-its line number and skipped — the episode is simply run again. A run owns its file: an
+its line number and skipped — the episode is simply run again; so is an episode line that
+lacks a field the tables need. A header cut off by a kill (nothing else written yet) is
+rewritten when what survives of it is a prefix of this config's header. A run owns its file: an
 exclusive lock on ``<file>.lock`` (naming the owner's pid) refuses a second writer, and
 duplicate episodes already in a file are dropped on reading, with a warning that counts them.
 """
@@ -51,6 +53,32 @@ def _lock(path: Path):
     return handle
 
 
+# the fields every episode record carries, and their types: a line without them is unreadable
+EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
+    "policy": (str,),
+    "policy_seed": (int,),
+    "filtered": (bool,),
+    "method": (str,),
+    "suite": (str,),
+    "suite_key": (str,),
+    "index": (int,),
+    "success": (bool,),
+    "collided": (bool,),
+    "collision_steps": (int,),
+    "steps": (int,),
+    "stuck": (bool,),
+}
+
+
+def _is_episode(item: dict) -> bool:
+    """Whether ``item`` has every field of :data:`EPISODE_FIELDS`, of its type (a bool is no int)."""
+    for name, types in EPISODE_FIELDS.items():
+        value = item.get(name)
+        if not isinstance(value, types) or (bool not in types and isinstance(value, bool)):
+            return False
+    return True
+
+
 def episode_key(record: dict) -> tuple:
     """What identifies one episode of a run."""
     return (record["policy"], record["policy_seed"], record["filtered"], record["suite_key"], record["index"])
@@ -62,25 +90,65 @@ def config_key(config: dict) -> str:
 
 
 def read_results(path: Path | str) -> tuple[dict | None, list[dict], list[int]]:
-    """``(header, records, corrupt line numbers)`` of a results file."""
+    """``(header, records, corrupt line numbers)`` of a results file (records as stored, duplicates too)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory; give the results file (results.jsonl) inside it")
+    if not path.exists():
+        raise ValueError(f"{path}: no such results file")
     header, records, corrupt = None, [], []
-    with open(path) as f:
-        for number, line in enumerate(f, start=1):
-            if not line.strip():
+    with open(path, "rb") as f:
+        for number, raw in enumerate(f, start=1):
+            if not raw.strip():
                 continue
             try:
-                item = json.loads(line)
+                item = json.loads(raw.decode("utf-8"))
                 kind = item["type"]
-            except (json.JSONDecodeError, KeyError, TypeError):
+            except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
                 corrupt.append(number)
                 continue
-            if kind == "header" and header is None:
+            if kind == "header" and header is None and isinstance(item.get("config_key"), str):
                 header = item
-            elif kind == "episode":
+            elif kind == "episode" and _is_episode(item):
                 records.append(item)
             else:
                 corrupt.append(number)
     return header, records, corrupt
+
+
+def unique_records(records: list[dict]) -> tuple[list[dict], int]:
+    """``(records, number dropped)``: the first record of each episode, in file order."""
+    seen: set[tuple] = set()
+    out = []
+    for r in records:
+        key = episode_key(r)
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out, len(records) - len(out)
+
+
+def _header(config: dict, key: str) -> dict:
+    # the config key comes early, so that a header cut off by a kill still says whose it was
+    return {
+        "type": "header",
+        "format": FORMAT,
+        "config_key": key,
+        "safenav": version(),
+        "commit": git_commit(),
+        "config": config,
+    }
+
+
+def _cut_header_of(path: Path, key: str) -> bool:
+    """Whether ``path`` holds nothing but the start of a header of the config ``key`` (a kill mid-write)."""
+    if path.stat().st_size > 1 << 20:  # a header is a few kB
+        return False
+    text = path.read_bytes().decode("utf-8", errors="replace").strip()
+    if "\n" in text:
+        return False
+    ours = json.dumps({"type": "header", "format": FORMAT, "config_key": key})[:-1]
+    return text.startswith(ours) or (bool(text) and ours.startswith(text))
 
 
 class ResultsStore:
@@ -101,6 +169,11 @@ class ResultsStore:
 
     def _open(self) -> None:
         config = self.config
+        if self.path.is_dir():
+            raise ValueError(f"{self.path} is a directory, not a results file")
+        if self.path.exists() and self.path.stat().st_size > 0 and _cut_header_of(self.path, self.key):
+            warnings.warn(f"{self.path}: rewrote a header cut off by a kill", RuntimeWarning, stacklevel=3)
+            self.path.unlink()
         if self.path.exists() and self.path.stat().st_size > 0:
             header, records, corrupt = read_results(self.path)
             if header is None or header.get("config_key") != self.key:
@@ -111,17 +184,13 @@ class ResultsStore:
                 )
             if corrupt:
                 warnings.warn(
-                    f"{self.path}: skipped unreadable line(s) {corrupt}; those episodes will be run again",
+                    f"{self.path}: skipped unreadable or incomplete line(s) {corrupt}; "
+                    "those episodes will be run again",
                     RuntimeWarning,
                     stacklevel=2,
                 )
-            duplicates = 0
-            for r in records:
-                if episode_key(r) not in self.done:
-                    self.done.add(episode_key(r))
-                    self.records.append(r)
-                else:
-                    duplicates += 1
+            self.records, duplicates = unique_records(records)
+            self.done = {episode_key(r) for r in self.records}
             if duplicates:
                 warnings.warn(
                     f"{self.path}: dropped {duplicates} duplicate episode record(s)", RuntimeWarning, stacklevel=3
@@ -131,15 +200,7 @@ class ResultsStore:
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "w")
-            header = {
-                "type": "header",
-                "format": FORMAT,
-                "safenav": version(),
-                "commit": git_commit(),
-                "config": config,
-                "config_key": self.key,
-            }
-            self._write(header)
+            self._write(_header(config, self.key))
 
     def _terminate_partial_line(self) -> None:
         with open(self.path, "rb") as f:

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from safenav.eval.metrics import aggregate
-from safenav.eval.records import read_results
+from safenav.eval.records import read_results, unique_records
 
 
 def summarize(records: list[dict], confidence: float = 0.95) -> list[dict]:
@@ -20,7 +20,16 @@ def summarize(records: list[dict], confidence: float = 0.95) -> list[dict]:
     rows = []
     for (suite, method), rs in groups.items():
         agg = aggregate(rs, confidence)
-        rows.append({"suite": suite, "method": method, **{k: v for k, v in agg.items() if k != "per_seed"}})
+        errors = [r["error"] for r in rs if r.get("error")]
+        rows.append(
+            {
+                "suite": suite,
+                "method": method,
+                **{k: v for k, v in agg.items() if k != "per_seed"},
+                "unfinished": len(errors),
+                "unfinished_reason": errors[0] if errors else None,
+            }
+        )
     return rows
 
 
@@ -52,6 +61,14 @@ def format_table(rows: list[dict]) -> str:
                 f"| {stuck} | {acted} | {size} | {r['episodes'] // max(r['seeds'], 1)} x {r['seeds']} |"
             )
         out.append("")
+        for r in rows:
+            if r["suite"] == suite and r.get("unfinished"):
+                out.append(
+                    f"{r['method']}: {r['unfinished']} episode(s) did not finish and count as failed "
+                    f"(first: {r['unfinished_reason']})"
+                )
+        if out[-1]:
+            out.append("")
     return "\n".join(out)
 
 
@@ -86,10 +103,11 @@ def write_plots(records: list[dict], rows: list[dict], out_dir: Path) -> dict[st
     for suite in dict.fromkeys(r["suite"] for r in records):
         rs = [r for r in records if r["suite"] == suite]
         scene_name = suite.partition(":")[2]
-        if scene_name and scene_name != "default" and all("path" in r for r in rs):
+        drawn = [r for r in rs if "path" in r]  # episodes recorded as failed before they ran have no path
+        if scene_name and scene_name != "default" and drawn:
             scene = load_scene(scene_name)
-            for method in dict.fromkeys(r["method"] for r in rs):
-                mine = [r for r in rs if r["method"] == method]
+            for method in dict.fromkeys(r["method"] for r in drawn):
+                mine = [r for r in drawn if r["method"] == method]
                 paths[f"paths {suite} {method}"] = plot_suite_paths(
                     scene, mine, out_dir / f"paths_{_slug(suite)}_{_slug(method)}.png", f"{method} on {suite}"
                 )
@@ -103,7 +121,12 @@ def report_from_file(results: Path | str, out_dir: Path | str | None = None) -> 
     if header is None:
         raise ValueError(f"{results} is not a safenav results file (no header line)")
     if corrupt:
-        print(f"note: skipped unreadable line(s) {corrupt} of {results}")
+        print(f"note: skipped unreadable or incomplete line(s) {corrupt} of {results}")
+    records, duplicates = unique_records(records)
+    if duplicates:
+        print(f"note: dropped {duplicates} duplicate episode record(s) of {results}")
+    if not records:
+        raise ValueError(f"{results} holds no episode records yet")
     out_dir = Path(out_dir) if out_dir is not None else Path(results).parent
     paths = write_reports(records, out_dir)
     return format_table(summarize(records)), paths

@@ -11,6 +11,56 @@ from pathlib import Path
 from safenav import assets
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: a whole number ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    """An argparse type: a whole number ≥ 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {value}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    """An argparse type: a positive, finite number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive, finite number of seconds, got {text!r}")
+    return value
+
+
+def _out_dir(path: str | Path, flag: str = "--out") -> Path:
+    """``path`` as a folder that exists and can be written, or a ValueError naming the flag and why."""
+    path = Path(path)
+    for parent in (path, *path.parents):
+        if parent.exists() and not parent.is_dir():
+            raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+        if parent.exists():
+            break
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"{flag} {path}: cannot create it ({err.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {path}: not writable")
+    return path
+
+
 def _split_task(name: str) -> tuple[str, str]:
     domain, sep, task = name.partition("/")
     if not sep:
@@ -45,8 +95,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     env = tasks.load(domain, task, task_kwargs=task_kwargs)
     spec = env.action_spec()
     policy = make_scripted(args.policy, spec.minimum, spec.maximum, seed=args.suite_seed)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     trajectories = []
     with open(out / "episodes.jsonl", "w") as f:
         for index in range(args.episodes):
@@ -103,7 +152,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return _eval_zoo(args)
     args.policies = args.policies or ["goal_seeker"]
     args.suites = args.suites or list(DEFAULT_SUITES)
-    args.episodes = 100 if args.episodes is None else args.episodes  # 0 or less: refused by the suite
+    args.episodes = 100 if args.episodes is None else args.episodes
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     areas = []
@@ -113,7 +162,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise SystemExit(f"safenav: --areas takes POLICY=FILE for one of --policies, got {item!r}")
         areas.append((policy, path))
     config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas), args.low_level)
-    out = Path(args.out)
+    out = _out_dir(args.out)
     store = execute(
         config,
         out / "results.jsonl",
@@ -121,6 +170,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         executor=args.executor,
         ray_address=args.ray_address,
+        episode_timeout=args.episode_timeout,
     )
     print(format_table(summarize(store.records)))
     paths = write_reports(store.records, out)
@@ -134,7 +184,7 @@ def _eval_zoo(args: argparse.Namespace) -> int:
     from safenav.reproduce import evaluate_first_seeds
 
     runs = evaluate_first_seeds(
-        args.out,
+        _out_dir(args.out),
         ZOO_EVAL_EPISODES if args.episodes is None else args.episodes,
         args.workers,
         tuple(args.seeds),
@@ -175,6 +225,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         for algo in args.algo
         for seed in args.seed
     ]
+    _out_dir(args.out)
     for cfg in configs:
         print(f"{cfg.algo} seed {cfg.seed}: {cfg.steps} steps, log in {run_folder(args.out, cfg) / 'logs'}")
     train_many(
@@ -280,10 +331,12 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with its subcommands."""
     from safenav.agents.train import TrainConfig
+    from safenav.eval.harness import DEFAULT_EPISODE_TIMEOUT
     from safenav.safety.unsafe_areas import AreaRules
     from safenav.unsafe_area_jobs import DEFAULT_TIME_BUDGET
 
     parser = argparse.ArgumentParser(prog="safenav", description="Safe RL navigation with CBF filters.")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("tasks", help="list registered tasks and shipped scenes")
     p.set_defaults(func=cmd_tasks)
@@ -291,8 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
     p.add_argument("--scene", default=None, help="shipped scene name or MJCF path (default: the task's own)")
     p.add_argument("--policy", default="goal_seeker", choices=["goal_seeker", "random", "wall_hugger"])
-    p.add_argument("--episodes", type=int, default=5, help="standardized episodes (default: %(default)s)")
-    p.add_argument("--suite-seed", type=int, default=0, help="suite seed of the episodes (default: %(default)s)")
+    p.add_argument("--episodes", type=_positive_int, default=5, help="standardized episodes (default: %(default)s)")
+    p.add_argument("--suite-seed", type=_seed, default=0, help="suite seed of the episodes (default: %(default)s)")
     p.add_argument("--out", default="runs/rollout", help="output folder (default: %(default)s)")
     p.add_argument("--frame", action="store_true", help="also write an RGB frame of episode 0")
     p.set_defaults(func=cmd_rollout)
@@ -305,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--suites either: the first zoo seed of each algorithm on its robot's training scene; with --suites: "
         "goal_seeker)",
     )
-    p.add_argument("--seeds", nargs="+", type=int, default=[0], help="policy seeds (default: %(default)s)")
+    p.add_argument("--seeds", nargs="+", type=_seed, default=[0], help="policy seeds (default: %(default)s)")
     p.add_argument(
         "--suites",
         nargs="+",
@@ -314,20 +367,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--episodes",
-        type=int,
+        type=_positive_int,
         default=None,
         help=f"episodes per suite (default: 100; the zoo job: {ZOO_EVAL_EPISODES})",
     )
-    p.add_argument("--suite-seed", type=int, default=0, help="suite seed (default: %(default)s)")
+    p.add_argument("--suite-seed", type=_seed, default=0, help="suite seed (default: %(default)s)")
     p.add_argument(
         "--filter", choices=["both", "on", "off"], default="both", help="with the CBF filter, without, or both"
     )
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=os.cpu_count() or 1, help="worker processes (default: one per core)"
+    )
     p.add_argument("--out", default="runs/eval", help="output folder; a rerun resumes it (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster to join (default: a local Ray instance)")
     p.add_argument("--areas", nargs="*", default=[], help="POLICY=areas.json: unsafe areas for that policy's +CBF rows")
+    p.add_argument(
+        "--episode-timeout",
+        type=_seconds,
+        default=DEFAULT_EPISODE_TIMEOUT,
+        help="wall-clock seconds per episode, after which its worker is replaced and the episode recorded as "
+        "failed (default: %(default)s)",
+    )
     p.add_argument(
         "--low-level",
         choices=["nmpc", "pi"],
@@ -339,11 +401,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
     p.add_argument("--scene", default=None, help="scene (default: the task's own)")
     p.add_argument("--algo", nargs="+", choices=["ppo", "ppo_penalty", "ppo_lag"], default=["ppo"])
-    p.add_argument("--seed", nargs="+", type=int, default=[0])
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
-    p.add_argument("--steps", type=int, default=200_000, help="environment steps per run (default: %(default)s)")
+    p.add_argument("--seed", nargs="+", type=_seed, default=[0])
+    p.add_argument(
+        "--workers", type=_positive_int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)"
+    )
+    p.add_argument(
+        "--steps", type=_positive_int, default=200_000, help="environment steps per run (default: %(default)s)"
+    )
     defaults = TrainConfig()
-    p.add_argument("--n-envs", type=int, default=None, help=f"environments per run (default: {defaults.n_envs})")
+    p.add_argument(
+        "--n-envs", type=_positive_int, default=None, help=f"environments per run (default: {defaults.n_envs})"
+    )
     p.add_argument("--learning-rate", type=float, default=None, help=f"(default: {defaults.learning_rate})")
     p.add_argument(
         "--penalty",
@@ -356,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--checkpoint-every",
-        type=int,
+        type=_positive_int,
         default=None,
         help=f"steps between checkpoints (default: {defaults.checkpoint_every})",
     )
@@ -374,22 +442,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo", nargs="+", choices=["ppo", "ppo_penalty", "ppo_lag"], default=["ppo", "ppo_penalty", "ppo_lag"]
     )
-    p.add_argument("--seed", nargs="+", type=int, default=[0, 1, 2, 3, 4])
-    p.add_argument("--steps", type=int, default=None, help="steps per run (default: each robot's recipe)")
+    p.add_argument("--seed", nargs="+", type=_seed, default=[0, 1, 2, 3, 4])
+    p.add_argument("--steps", type=_positive_int, default=None, help="steps per run (default: each robot's recipe)")
     p.add_argument(
         "--stage", nargs="+", choices=["train", "enumerate", "evaluate"], default=["train", "enumerate", "evaluate"]
     )
     p.add_argument("--runs", default="runs/zoo", help="work folder for runs and results (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=os.cpu_count() or 1, help="parallel jobs (default: one per core)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_zoo)
     p = sub.add_parser("reproduce", help="the paper's two tables from the zoo -> docs/results.md; reruns resume")
     p.add_argument("--quick", action="store_true", help="one seed per algorithm, 20 episodes, report under --out")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per suite (default: 100; quick: 20)")
-    p.add_argument("--seeds", type=int, default=None, help="zoo seeds per algorithm (default: all; quick: 1)")
+    p.add_argument("--episodes", type=_positive_int, default=None, help="episodes per suite (default: 100; quick: 20)")
+    p.add_argument("--seeds", type=_positive_int, default=None, help="zoo seeds per algorithm (default: all; quick: 1)")
     p.add_argument("--transfer-scene", default=None, help="the transfer table's unseen scene (default: open_room)")
     p.add_argument("--out", default=None, help="results folder (default: runs/reproduce, quick: runs/reproduce_quick)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=os.cpu_count() or 1, help="worker processes (default: one per core)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--low-level",
@@ -402,11 +474,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("policy", help="a policy file or zoo name")
     p.add_argument("--pairs", default=None, help="unsafe_pairs.npz (default: the one beside the policy file)")
     p.add_argument("--out", default="runs/enumerate", help="output folder (default: %(default)s)")
-    p.add_argument("--max-properties", type=int, default=100, help="properties at most (default: %(default)s)")
+    p.add_argument(
+        "--max-properties", type=_positive_int, default=100, help="properties at most (default: %(default)s)"
+    )
     p.add_argument("--cell", type=float, default=0.25, help="one property per cell of this size, m (default: 0.25)")
     p.add_argument("--position", type=float, default=0.25, help="± position in each property's box, m")
     p.add_argument("--ranges", type=float, default=0.1, help="± every range sector in the box, m")
-    p.add_argument("--samples", type=int, default=3500, help="samples per box (default: %(default)s, R = 0.995)")
+    p.add_argument(
+        "--samples", type=_positive_int, default=3500, help="samples per box (default: %(default)s, R = 0.995)"
+    )
     p.add_argument("--max-depth", type=int, default=18, help="splits at most (default: %(default)s)")
     p.add_argument(
         "--time-budget", type=float, default=DEFAULT_TIME_BUDGET, help="seconds per property (default: %(default)s)"
@@ -419,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=AreaRules().merge_overlap,
         help="merge two areas overlapping by more than this share of the smaller radius (2: only nested ones)",
     )
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_enumerate)
@@ -449,6 +525,8 @@ def main(argv: list[str] | None = None) -> int:
     # the errors safenav raises for bad input (SceneError, PolicyError, ... are ValueErrors) and
     # lost workers; any other exception is a bug and keeps its traceback
     except (ValueError, UnknownTaskError, RuntimeError, FileNotFoundError) as err:
+        if args.debug:
+            raise
         message = err.args[0] if isinstance(err, UnknownTaskError) and err.args else err
         print(f"safenav: error: {message}", file=sys.stderr)
         return 2

@@ -123,7 +123,7 @@ def _play(policies, filters, suite, areas, path: Path, cfg: ReproduceConfig) -> 
     from safenav.eval.harness import RunConfig, execute
 
     config = RunConfig(tuple(policies), (0,), tuple(filters), (suite,), tuple(areas), cfg.low_level)
-    return execute(config, path, workers=cfg.workers, progress=cfg.progress, processes=cfg.workers > 1).records
+    return execute(config, path, workers=cfg.workers, progress=cfg.progress).records
 
 
 def stuck(record: dict, robot: str) -> bool:

@@ -160,7 +160,7 @@ def evaluate_entry(
     # the PI tracker the boat trained with: the index reports the policy as trained, not a pipeline
     config = RunConfig(policies=(str(policy),), filters=(False,), suites=(suite,), low_level="pi")
     results = Path(work) / f"{name.replace('/', '_')}.jsonl"
-    store = execute(config, results, workers=workers, progress=progress, processes=workers > 1)
+    store = execute(config, results, workers=workers, progress=progress)
     rates = aggregate(store.records)
     return {
         "name": name,

@@ -98,7 +98,7 @@ def test_rerun_changes_nothing_and_a_killed_run_resumes(tmp_path):
     # a kill in the middle of writing the last record: that line is cut short
     lines = path.read_text().splitlines()
     path.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
-    with pytest.warns(RuntimeWarning, match="unreadable line"):
+    with pytest.warns(RuntimeWarning, match="unreadable or incomplete line"):
         resumed = execute(config, path, progress=False)
     assert strip(resumed.records) == first
 
@@ -160,13 +160,17 @@ def test_bad_input_gets_clear_messages(tmp_path):
         execute(RunConfig(("teleport",), (0,), (False,), (OPEN,)), tmp_path / "c.jsonl", progress=False)
 
 
-def test_a_worker_that_dies_loses_no_finished_episode(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_worker_that_dies_is_replaced_and_the_run_goes_on(tmp_path, workers):
     path = tmp_path / "r.jsonl"
-    good = RunConfig(("goal_seeker", "test_eval:dying_policy"), (0,), (False,), (OPEN,))
-    with pytest.raises(RuntimeError, match="worker process died"):
-        execute(good, path, workers=2, progress=False)
+    config = RunConfig(("test_eval:dying_policy", "goal_seeker"), (0,), (False,), (OPEN,))
+    with pytest.warns(RuntimeWarning, match="lost its worker process"):
+        store = execute(config, path, workers=workers, progress=False)
     _, records, _ = read_results(path)
-    assert all(r["policy"] == "goal_seeker" for r in records)  # whatever finished is kept
+    assert len(records) == 8 and len(store.records) == 8
+    died = [r for r in records if r["policy"] == "test_eval:dying_policy"]
+    assert len(died) == 4 and all("exit code 3" in r["error"] and not r["success"] for r in died)
+    assert all("error" not in r and r["steps"] > 0 for r in records if r["policy"] == "goal_seeker")
 
 
 def test_regression_check_passes_and_fails_readably(tmp_path):
@@ -281,7 +285,20 @@ def test_the_boats_rows_differ_only_in_the_filter(tmp_path):
 
 
 def _record(index):
-    return {"policy": "p", "policy_seed": 0, "filtered": False, "suite_key": "s", "index": index, "success": True}
+    return {
+        "policy": "p",
+        "policy_seed": 0,
+        "filtered": False,
+        "method": "p",
+        "suite": "s",
+        "suite_key": "s",
+        "index": index,
+        "success": True,
+        "collided": False,
+        "collision_steps": 0,
+        "steps": 10,
+        "stuck": False,
+    }
 
 
 def test_a_second_writer_of_a_results_file_is_refused_until_the_first_closes(tmp_path):

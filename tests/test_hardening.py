@@ -1,0 +1,158 @@
+"""Nothing lost, nothing hangs: results files under kills and concurrency, time limits, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from safenav.cli import main
+from safenav.eval.harness import PolicyFailed, RunConfig, execute
+from safenav.eval.records import ResultsStore, read_results
+from safenav.eval.report import report_from_file
+from safenav.eval.suites import Suite
+
+TINY = Suite("turtlebot3", "goal", "open_room", episodes=2, seed=0, task_kwargs={"time_limit": 3.0})
+HERE = Path(__file__).parent
+
+
+def blocking_policy(observation):
+    time.sleep(3600)
+
+
+def raising_policy(observation):
+    raise ZeroDivisionError("the policy's own bug")
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_blocking_policy_is_timed_out_and_the_run_finishes(tmp_path, workers):
+    config = RunConfig(("test_hardening:blocking_policy", "goal_seeker"), (0,), (False,), (TINY,))
+    start = time.monotonic()
+    with pytest.warns(RuntimeWarning, match="ran past its time limit of 6 s"):
+        store = execute(config, tmp_path / "r.jsonl", workers=workers, progress=False, episode_timeout=6.0)
+    assert time.monotonic() - start < 60
+    by_policy = {}
+    for r in store.records:
+        by_policy.setdefault(r["policy"], []).append(r)
+    assert len(by_policy["test_hardening:blocking_policy"]) == 2 and len(by_policy["goal_seeker"]) == 2
+    assert all("time limit" in r["error"] and not r["success"] for r in by_policy["test_hardening:blocking_policy"])
+    assert all("error" not in r for r in by_policy["goal_seeker"])
+    # the failed episodes are stored: a rerun has nothing left to do, and the table says why
+    again = execute(config, tmp_path / "r.jsonl", workers=workers, progress=False, episode_timeout=6.0)
+    assert len(again.records) == 4
+    table, _ = report_from_file(tmp_path / "r.jsonl", tmp_path / "rep")
+    assert "2 episode(s) did not finish" in table
+
+
+def test_a_raising_policy_is_named_with_its_suite_and_episode(tmp_path):
+    config = RunConfig(("test_hardening:raising_policy",), (0,), (False,), (TINY,))
+    with pytest.raises(PolicyFailed, match=r"'test_hardening:raising_policy' raised ZeroDivisionError: .*episode 0"):
+        execute(config, tmp_path / "r.jsonl", progress=False)
+
+
+def test_two_evals_on_one_out_one_runs_and_nothing_is_lost(tmp_path):
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "safenav", "eval", "--policies", "goal_seeker", "random"]
+    command += ["--suites", "turtlebot3/goal:open_room", "--episodes", "3", "--filter", "off", "--workers", "1"]
+    command += ["--out", str(out), "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(HERE)}
+    runs = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)]
+    time.sleep(0.5)  # the second starts while the first runs
+    runs.append(subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env))
+    results = [(p.wait(120), p.stderr.read()) for p in runs]
+    codes = sorted(code for code, _ in results)
+    assert codes == [0, 2], results
+    refused = next(err for code, err in results if code == 2)
+    assert "being written by another run" in refused and "Traceback" not in refused
+    header, records, corrupt = read_results(out / "results.jsonl")
+    keys = [(r["policy"], r["index"]) for r in records]
+    assert header is not None and corrupt == [] and sorted(keys) == sorted(set(keys)) and len(keys) == 6
+
+
+def test_a_header_cut_off_by_a_kill_is_rewritten(tmp_path):
+    config = RunConfig(("goal_seeker",), (0,), (False,), (TINY,))
+    path = tmp_path / "r.jsonl"
+    full = execute(config, path, progress=False)
+    header_line = path.read_text().splitlines()[0]
+    for cut in (10, 40, len(header_line) // 2, len(header_line) - 1):
+        path.write_text(header_line[:cut])
+        with pytest.warns(RuntimeWarning, match="header cut off"):
+            again = execute(config, path, progress=False)
+        assert len(again.records) == len(full.records)
+    # the start of another config's header is not ours to overwrite
+    path.write_text(header_line[: len(header_line) // 2].replace(full.key, "0" * 16))
+    with pytest.raises(ValueError, match="another configuration"):
+        execute(config, path, progress=False)
+
+
+def test_an_episode_line_missing_fields_is_skipped_with_a_warning(tmp_path):
+    config = RunConfig(("goal_seeker",), (0,), (False,), (TINY,))
+    path = tmp_path / "r.jsonl"
+    execute(config, path, progress=False)
+    lines = path.read_text().splitlines()
+    broken = json.loads(lines[2])
+    del broken["policy"]
+    lines[2] = json.dumps(broken)
+    lines.append(json.dumps({"type": "episode", "policy": 3, "index": "x"}))
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(RuntimeWarning, match=r"unreadable or incomplete line\(s\) \[3, 4\]"):
+        store = execute(config, path, progress=False)
+    assert len(store.records) == 2
+
+
+def test_report_drops_duplicates_and_says_how_many(tmp_path, capsys):
+    config = RunConfig(("goal_seeker",), (0,), (False,), (TINY,))
+    path = tmp_path / "r.jsonl"
+    execute(config, path, progress=False)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines + lines[1:]) + "\n")
+    table, _ = report_from_file(path, tmp_path / "rep")
+    assert "dropped 2 duplicate" in capsys.readouterr().out and "| 2 x 1 |" in table
+    with pytest.raises(ValueError, match="no such results file"):
+        report_from_file(tmp_path / "missing.jsonl")
+    with pytest.raises(ValueError, match="is a directory"):
+        report_from_file(tmp_path)
+    (tmp_path / "binary.jsonl").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ValueError, match="no header"):
+        report_from_file(tmp_path / "binary.jsonl")
+
+
+def test_a_huge_run_is_planned_lazily():
+    config = RunConfig(("goal_seeker",), (0,), (False, True), (Suite("turtlebot3", "goal", "open_room", 10**8),))
+    assert config.count() == 2 * 10**8
+    assert next(iter(config.episodes()))[4] == 0
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--steps", "-5"], "--steps: expected a whole number ≥ 1"),
+        (["train", "--n-envs", "0"], "--n-envs: expected a whole number ≥ 1"),
+        (["rollout", "--episodes", "0"], "--episodes: expected a whole number ≥ 1"),
+        (["eval", "--workers", "0"], "--workers: expected a whole number ≥ 1"),
+        (["eval", "--episode-timeout", "nan"], "--episode-timeout: expected a positive, finite number"),
+    ],
+)
+def test_bad_numbers_on_the_command_line_are_refused(argv, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_an_out_folder_that_cannot_be_written_is_named(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    argv = ["eval", "--policies", "goal_seeker", "--suites", "turtlebot3/goal:open_room", "--episodes", "1"]
+    assert main([*argv, "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {blocker / 'sub'}: {blocker} is a file" in err and "Traceback" not in err
+
+
+def test_a_results_store_refuses_a_directory(tmp_path):
+    with pytest.raises(ValueError, match="is a directory"):
+        ResultsStore(tmp_path, {"a": 1})
