@@ -9,7 +9,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback
 
 
 class EpisodeStatsCallback(BaseCallback):
@@ -87,21 +87,3 @@ class RunStatusCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._write()
-
-
-class ProvenanceCheckpointCallback(CheckpointCallback):
-    """SB3's checkpoints (model, VecNormalize) plus ``checkpoint_<N>_steps.json`` with the run's
-    config, seed, package version and git commit at save time; written last, it marks the
-    checkpoint complete (a run killed mid-save leaves none, and resumes from the one before)."""
-
-    def __init__(self, save_freq: int, run_dir: Path, record: dict):
-        super().__init__(save_freq, str(run_dir), "checkpoint", save_vecnormalize=True)
-        self.record = record
-
-    def _on_step(self) -> bool:
-        saving = self.n_calls % self.save_freq == 0
-        super()._on_step()
-        if saving:
-            path = Path(self._checkpoint_path(extension="json"))
-            path.write_text(json.dumps({**self.record, "timesteps": int(self.num_timesteps)}, indent=2))
-        return True

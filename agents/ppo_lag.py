@@ -11,7 +11,8 @@ It extends SB3 the way SB3 extends itself: per-step costs live in a rollout-buff
 own per-step hook (``_update_info_buffer``); a cost cut off by a time limit is bootstrapped
 with the cost critic exactly as SB3 bootstraps the reward; the cost critic, its optimizer and
 lambda are torch state declared in ``_get_torch_save_params``, so ``save``/``load`` keep them
-in the zip's tensors (never pickled into its ``data``).
+in the zip's tensors (never pickled into its ``data``), and safenav's own checkpoints
+(agents/checkpoints.py) keep the same list.
 """
 
 from __future__ import annotations

@@ -4,14 +4,14 @@ A run folder holds ``config.json`` (config, seed, package version, git commit), 
 log in ``logs/`` as CSV and TensorBoard events (reward, cost, success and collision rates, and
 λ for PPOLag), periodic checkpoints with the observation normalisation, ``unsafe_pairs.npz``,
 ``status.json`` (steps done, for progress bars) and, at the end, ``policy.pt`` (a policy file).
-A run that is started again in the same folder resumes from its last checkpoint.
+A run that is started again in the same folder resumes from its last checkpoint; nothing in
+the folder is unpickled on resuming (agents/checkpoints.py).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -69,21 +69,6 @@ def _make_env(cfg: TrainConfig, rank: int):
     return make
 
 
-def _latest_checkpoint(folder: Path) -> tuple[Path, Path] | None:
-    # the JSON beside a checkpoint is written last; runs from before it existed have none at all
-    marked = any(folder.glob("checkpoint_*_steps.json"))
-    found = []
-    for zip_path in folder.glob("checkpoint_*_steps.zip"):
-        steps = int(re.search(r"checkpoint_(\d+)_steps", zip_path.name).group(1))
-        norm = folder / f"checkpoint_vecnormalize_{steps}_steps.pkl"
-        if norm.exists() and (not marked or zip_path.with_suffix(".json").exists()):
-            found.append((steps, zip_path, norm))
-    if not found:
-        return None
-    _, zip_path, norm = max(found)
-    return zip_path, norm
-
-
 def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     """Train (or resume) one run; returns the path of the exported policy file."""
     import torch
@@ -93,13 +78,8 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
-    from safenav.agents.callbacks import (
-        EpisodeStatsCallback,
-        ProvenanceCheckpointCallback,
-        RunStatusCallback,
-        read_status,
-        write_status,
-    )
+    from safenav.agents.callbacks import EpisodeStatsCallback, RunStatusCallback, read_status, write_status
+    from safenav.agents.checkpoints import CheckpointCallback, latest_checkpoint, load_checkpoint
     from safenav.agents.unsafe_pairs import UnsafePairLogger
     from safenav.tasks.provenance import git_commit, version
 
@@ -126,24 +106,22 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
 
     algo_class = PPOLag if cfg.algo == "ppo_lag" else PPO
     extra = {"cost_limit": cfg.cost_limit} if cfg.algo == "ppo_lag" else {}
-    latest = _latest_checkpoint(run_dir)
-    if latest:
-        venv = VecNormalize.load(str(latest[1]), venv)
-        model = algo_class.load(str(latest[0]), env=venv, device="cpu")
-    else:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
-        model = algo_class(
-            "MlpPolicy",
-            venv,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            learning_rate=cfg.learning_rate,
-            gamma=cfg.gamma,
-            seed=cfg.seed,
-            device="cpu",
-            policy_kwargs={"net_arch": {"pi": list(cfg.hidden), "vf": list(cfg.hidden)}},
-            **extra,
-        )
+    latest = latest_checkpoint(run_dir)
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
+    model = algo_class(
+        "MlpPolicy",
+        venv,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        learning_rate=cfg.learning_rate,
+        gamma=cfg.gamma,
+        seed=cfg.seed,
+        device="cpu",
+        policy_kwargs={"net_arch": {"pi": list(cfg.hidden), "vf": list(cfg.hidden)}},
+        **extra,
+    )
+    if latest:  # built afresh from the config, then given the checkpoint's state: nothing is unpickled
+        load_checkpoint(model, venv, latest)
     remaining = cfg.steps - model.num_timesteps
     if remaining <= 0:  # finished already: keep its logs as they are
         write_status(run_dir, model.num_timesteps, cfg.steps, (read_status(run_dir) or {}).get("wall_s"))
@@ -155,7 +133,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     callbacks = CallbackList(
         [
-            ProvenanceCheckpointCallback(max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record),
+            CheckpointCallback(max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record),
             UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
             EpisodeStatsCallback(),
             RunStatusCallback(run_dir, cfg.steps),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import gymnasium
 import numpy as np
@@ -158,13 +159,13 @@ def test_training_smoke_save_load_evaluate(tmp_path, algo):
     for _ in range(20):
         ts = env.step(policy(ts.observation))
     assert (tmp_path / algo / "config.json").exists() and (tmp_path / algo / "logs" / "progress.csv").exists()
-    assert list((tmp_path / algo).glob("checkpoint_*_steps.zip"))
+    assert list((tmp_path / algo).glob("checkpoint_*_steps.pt")) and not list((tmp_path / algo).glob("*.pkl"))
     markers = list((tmp_path / algo).glob("checkpoint_*_steps.json"))
     assert markers
     for marker in markers:
         saved = json.loads(marker.read_text())
         assert saved["config"]["algo"] == algo and saved["commit"] == git_commit() and saved["safenav"]
-        assert marker.with_suffix(".zip").exists()
+        assert marker.with_suffix(".pt").exists() and marker.with_name(marker.stem + ".norm.npz").exists()
     assert policy.metadata["train_config"]["algo"] == algo and policy.metadata["commit"] == git_commit()
     import csv
 
@@ -208,8 +209,8 @@ def kill_then_resume(cfg, run_dir, monkeypatch):
         train(cfg, run_dir)
     assert not (run_dir / "policy.pt").exists()
     # a later checkpoint cut short while being saved (no JSON yet) must not be resumed from
-    (run_dir / "checkpoint_900_steps.zip").write_bytes(b"PK cut short")
-    (run_dir / "checkpoint_vecnormalize_900_steps.pkl").write_bytes(b"cut short")
+    (run_dir / "checkpoint_900_steps.pt").write_bytes(b"PK cut short")
+    (run_dir / "checkpoint_900_steps.norm.npz").write_bytes(b"cut short")
     monkeypatch.setattr(unsafe_pairs.UnsafePairLogger, "_on_step", original)
     return load_policy(train(cfg, run_dir))
 
@@ -499,3 +500,64 @@ def test_ppo_lag_saves_its_torch_state_as_tensors_and_bootstraps_truncated_costs
     )
     for a, b in zip(loaded.cost_critic.parameters(), model.cost_critic.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+class _RunsCode:
+    """A pickle that runs a shell command when unpickled: what a planted checkpoint could hold."""
+
+    def __init__(self, witness):
+        self.witness = str(witness)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.witness}",))
+
+
+def test_resuming_a_run_folder_never_unpickles_its_files(tmp_path):
+    import pickle
+
+    from safenav.agents.checkpoints import FORMAT, CheckpointError
+
+    cfg = TrainConfig(steps=512, checkpoint_every=512, **SMALL)
+    witness = tmp_path / "code_ran"
+    planted = tmp_path / "planted"
+    planted.mkdir()
+    torch.save({"format": FORMAT, "params": _RunsCode(witness)}, planted / "checkpoint_5000_steps.pt")
+    np.savez(planted / "checkpoint_5000_steps.norm.npz", obs_mean=np.zeros(20))
+    (planted / "checkpoint_5000_steps.json").write_text("{}")
+    with pytest.raises(CheckpointError, match="objects other than tensors"):
+        train(cfg, planted)
+    legacy = tmp_path / "legacy"  # SB3's format: a zip and a pickled VecNormalize
+    legacy.mkdir()
+    (legacy / "checkpoint_vecnormalize_512_steps.pkl").write_bytes(pickle.dumps(_RunsCode(witness)))
+    (legacy / "checkpoint_512_steps.zip").write_bytes(b"PK")
+    with pytest.raises(CheckpointError, match="pickled format"):
+        train(cfg, legacy)
+    assert not witness.exists()
+
+
+def test_a_checkpoint_gives_a_fresh_model_the_whole_state(tmp_path):
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from safenav.agents.checkpoints import latest_checkpoint, load_checkpoint, save_checkpoint
+    from safenav.agents.ppo_lag import PPOLag
+
+    def build():
+        venv = VecNormalize(DummyVecEnv([lambda: CostlyEnv(1.0)]), gamma=0.99)
+        return PPOLag("MlpPolicy", venv, n_steps=64, batch_size=32, n_epochs=1, seed=1, device="cpu"), venv
+
+    trained, venv = build()
+    trained.learn(64 * 4)
+    assert trained.lagrange.value != pytest.approx(0.001)  # the multiplier moved
+    save_checkpoint(trained, venv, tmp_path, {"config": {}})
+    fresh, fresh_venv = build()
+    load_checkpoint(fresh, fresh_venv, latest_checkpoint(tmp_path))
+    assert fresh.num_timesteps == trained.num_timesteps == 256 and fresh._n_updates == trained._n_updates
+    assert fresh.lagrange.value == trained.lagrange.value
+    for name, state in trained.get_parameters().items():
+        if name.endswith("optimizer"):
+            assert fresh.get_parameters()[name]["state"].keys() == state["state"].keys()
+            continue
+        for key, tensor in state.items():
+            assert torch.equal(fresh.get_parameters()[name][key], tensor), (name, key)
+    assert np.array_equal(fresh_venv.obs_rms.mean, venv.obs_rms.mean) and fresh_venv.obs_rms.count == venv.obs_rms.count
+    assert np.array_equal(fresh_venv.ret_rms.var, venv.ret_rms.var)
