@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import warnings
 from pathlib import Path
 
@@ -52,13 +53,34 @@ def _need(module: str):
 
 
 def export_onnx(policy_spec: str | Path, out: str | Path | None = None, opset: int = 18) -> Path:
-    """Write the policy file's actor as a self-contained ONNX model (default: beside it, ``.onnx``)."""
+    """Write the policy file's actor as a self-contained ONNX model (default: beside it, ``.onnx``).
+
+    The model is checked by ``onnx.checker`` and, where onnxruntime is installed, against the
+    policy file on 1,000 observations before it replaces ``out``.
+    """
     onnx = _need("onnx")
     _need("onnxscript")  # torch's exporter
     source = resolve_policy_path(policy_spec)
     policy = load_policy(source)
     out = Path(out) if out is not None else source.with_suffix(".onnx")
     out.parent.mkdir(parents=True, exist_ok=True)
+    # written beside, checked, and only then moved into place: a failed export leaves no .onnx behind
+    partial = out.with_name(out.name + ".partial")
+    try:
+        _write(policy, partial, opset, onnx)
+        try:
+            import onnxruntime  # noqa: F401
+        except ImportError:
+            pass
+        else:
+            verify_export(partial, source)
+        os.replace(partial, out)
+    finally:
+        partial.unlink(missing_ok=True)
+    return out
+
+
+def _write(policy: Policy, out: Path, opset: int, onnx) -> None:
     module = DeployableActor(policy).eval()
     example = torch.zeros(1, policy.obs_dim, dtype=torch.float32)
     exporter_log = logging.getLogger("torch.onnx")
@@ -94,7 +116,6 @@ def export_onnx(policy_spec: str | Path, out: str | Path | None = None, opset: i
     model.producer_name = "safenav"
     onnx.checker.check_model(model, full_check=True)
     onnx.save(model, str(out))
-    return out
 
 
 def onnx_actions(onnx_path: str | Path, observations: np.ndarray) -> np.ndarray:

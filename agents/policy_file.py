@@ -3,14 +3,18 @@
 The file is a ``torch.save`` of plain tensors and strings, read back with
 ``torch.load(weights_only=True)`` (no pickle of arbitrary objects). Metadata (architecture,
 observation layout and normalisation, action bounds, task, training config) is JSON inside it,
-and a SHA-256 over metadata and tensors catches tampering; a truncated file fails to load.
-Both are refused with :class:`PolicyFileError`, as is a file for another observation layout.
+and a SHA-256 over metadata and tensors catches corruption (a flipped byte, a truncated file).
+It is no signature: it sits in the same file, so whoever edits a file can write a matching one.
+What a file says is therefore checked before anything is built from it (:func:`check_contents`:
+a known activation, bounded dimensions, weights of the stated shapes, finite values). Each
+failure is a :class:`PolicyFileError`, as is a file for another observation layout.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +25,9 @@ from torch import nn
 
 FORMAT = "safenav-policy-1"
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+# bounds on what a policy file may declare, checked before anything is built from it: far above
+# any navigation policy (ours: 20 inputs, 2 x 64 hidden), far below what would exhaust memory
+MAX_OBS_DIM, MAX_ACT_DIM, MAX_WIDTH, MAX_LAYERS = 4096, 64, 4096, 16
 
 
 class PolicyFileError(ValueError):
@@ -108,6 +115,68 @@ def resolve_policy_path(spec: str | Path) -> Path:
     return Path(text).expanduser()
 
 
+def _whole(value, low: int, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
+def _fail(path: Path, field: str, allowed: str, value) -> None:
+    shown = repr(value)
+    raise PolicyFileError(f"{path}: {field} must be {allowed}, got {shown[:80]}")
+
+
+def check_contents(path: Path, metadata: dict, tensors: dict[str, torch.Tensor]) -> None:
+    """Refuse a policy file whose metadata or tensors do not describe a usable actor, before building it.
+
+    The checksum only shows the file is as written (it sits in the file, so it proves nothing
+    about who wrote it); this checks what was written: a known activation, dimensions and layer
+    sizes within bounds, weights of exactly the stated shapes, finite values, non-negative
+    variances, action bounds in order.
+    """
+    obs_dim, act_dim = metadata.get("obs_dim"), metadata.get("act_dim")
+    hidden, activation = metadata.get("hidden"), metadata.get("activation")
+    if not _whole(obs_dim, 1, MAX_OBS_DIM):
+        _fail(path, "obs_dim", f"a whole number in [1, {MAX_OBS_DIM}]", obs_dim)
+    if not _whole(act_dim, 1, MAX_ACT_DIM):
+        _fail(path, "act_dim", f"a whole number in [1, {MAX_ACT_DIM}]", act_dim)
+    if not (isinstance(hidden, list) and len(hidden) <= MAX_LAYERS and all(_whole(w, 1, MAX_WIDTH) for w in hidden)):
+        _fail(path, "hidden", f"a list of at most {MAX_LAYERS} layer widths in [1, {MAX_WIDTH}]", hidden)
+    if activation not in ACTIVATIONS:
+        _fail(path, "activation", f"one of {', '.join(ACTIVATIONS)}", activation)
+    for name in ("action_low", "action_high"):
+        bound = metadata.get(name)
+        if not (
+            isinstance(bound, list)
+            and len(bound) == act_dim
+            and all(isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) for b in bound)
+        ):
+            _fail(path, name, f"a list of {act_dim} finite numbers", bound)
+    if any(lo > hi for lo, hi in zip(metadata["action_low"], metadata["action_high"], strict=True)):
+        _fail(path, "action_low", "at most action_high in every dimension", metadata["action_low"])
+    for name, allowed in (("clip_obs", (0.0, math.inf)), ("obs_epsilon", (0.0, 1.0))):
+        value = metadata.get(name, 1.0 if name == "clip_obs" else 0.0)
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not (ok and (allowed[0] < value if name == "clip_obs" else allowed[0] <= value <= allowed[1])):
+            _fail(path, name, "a positive finite number" if name == "clip_obs" else "a number in [0, 1]", value)
+    expected = {"obs_mean": (obs_dim,), "obs_var": (obs_dim,)}
+    widths = [obs_dim, *hidden, act_dim]
+    for k in range(len(widths) - 1):  # nn.Sequential numbering: a Linear every second module
+        expected[f"actor.{2 * k}.weight"] = (widths[k + 1], widths[k])
+        expected[f"actor.{2 * k}.bias"] = (widths[k + 1],)
+    if set(tensors) != set(expected):
+        missing, extra = sorted(set(expected) - set(tensors)), sorted(set(tensors) - set(expected))
+        raise PolicyFileError(
+            f"{path}: tensors do not fit the stated architecture (missing {missing[:4]}, unexpected {extra[:4]})"
+        )
+    for name, shape in expected.items():
+        tensor = tensors[name]
+        if tuple(tensor.shape) != shape or not tensor.dtype.is_floating_point:
+            _fail(path, f"tensor {name}", f"floating point of shape {shape}", f"{tensor.dtype} {tuple(tensor.shape)}")
+        if not bool(torch.isfinite(tensor).all()):
+            raise PolicyFileError(f"{path}: tensor {name} holds NaN or infinite values")
+    if bool((tensors["obs_var"] < 0).any()):
+        raise PolicyFileError(f"{path}: obs_var holds negative variances")
+
+
 def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
     """Read and check a policy file (a path or ``zoo:`` name); PolicyFileError if it is unfit."""
     path = resolve_policy_path(path)
@@ -124,10 +193,18 @@ def load_policy(path: Path | str, expect_obs_dim: int | None = None) -> Policy:
         ) from None
     except Exception as err:  # truncated zip, missing keys: all unreadable
         raise PolicyFileError(f"{path}: not a readable safenav policy file ({type(err).__name__}: {err})") from None
-    if metadata.get("format") != FORMAT:
-        raise PolicyFileError(f"{path}: format {metadata.get('format')!r}, expected {FORMAT!r}")
-    if _digest(meta_text, tensors) != digest:
+    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
+        found = metadata.get("format") if isinstance(metadata, dict) else type(metadata).__name__
+        raise PolicyFileError(f"{path}: format {found!r}, expected {FORMAT!r}")
+    if not isinstance(tensors, dict) or not all(isinstance(v, torch.Tensor) for v in tensors.values()):
+        raise PolicyFileError(f"{path}: its 'tensors' entry is not a dict of tensors")
+    try:
+        actual = _digest(meta_text, tensors)
+    except (TypeError, RuntimeError) as err:  # tensors numpy cannot hold (bfloat16, sparse, ...)
+        raise PolicyFileError(f"{path}: holds tensors of an unsupported kind ({err})") from None
+    if actual != digest:
         raise PolicyFileError(f"{path}: checksum mismatch: the file was modified after it was written")
+    check_contents(path, metadata, tensors)
     if expect_obs_dim is not None and int(metadata["obs_dim"]) != expect_obs_dim:
         raise PolicyFileError(
             f"{path}: made for {metadata['obs_dim']} observation values ({metadata.get('task')}), "

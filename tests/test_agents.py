@@ -561,3 +561,55 @@ def test_a_checkpoint_gives_a_fresh_model_the_whole_state(tmp_path):
             assert torch.equal(fresh.get_parameters()[name][key], tensor), (name, key)
     assert np.array_equal(fresh_venv.obs_rms.mean, venv.obs_rms.mean) and fresh_venv.obs_rms.count == venv.obs_rms.count
     assert np.array_equal(fresh_venv.ret_rms.var, venv.ret_rms.var)
+
+
+def _crafted(path, edit):
+    """A policy file edited by ``edit(metadata, tensors)`` and given a matching checksum, as a forger would."""
+    from safenav.agents.policy_file import _digest
+
+    actor = build_actor(20, 2, [8], "tanh")
+    meta = {"obs_dim": 20, "act_dim": 2, "hidden": [8], "activation": "tanh", "clip_obs": 5.0}
+    meta.update(action_low=[0.0, -2.84], action_high=[0.22, 2.84], task="turtlebot3/goal")
+    save_policy(path, actor, meta, np.zeros(20), np.ones(20))
+    blob = torch.load(path, weights_only=True)
+    metadata = json.loads(blob["metadata"])
+    edit(metadata, blob["tensors"])
+    text = json.dumps(metadata, sort_keys=True)
+    torch.save({"metadata": text, "tensors": blob["tensors"], "sha256": _digest(text, blob["tensors"])}, path)
+    return path
+
+
+def _set(key, value):
+    return lambda meta, tensors: meta.__setitem__(key, value)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (_set("activation", "gelu"), "activation must be one of tanh, relu"),
+        (_set("hidden", [20000, 20000]), r"hidden must be a list of at most 16 layer widths in \[1, 4096\]"),
+        (_set("hidden", [16]), r"tensor actor.0.weight must be floating point of shape \(16, 20\)"),
+        (_set("obs_dim", 10**9), r"obs_dim must be a whole number in \[1, 4096\]"),
+        (_set("act_dim", "2"), "act_dim must be"),
+        (_set("action_low", [1.0, 0.0]), "action_low must be at most action_high"),
+        (_set("action_high", [float("nan"), 1.0]), "action_high must be a list of 2 finite numbers"),
+        (_set("clip_obs", -1.0), "clip_obs must be a positive finite number"),
+        (lambda m, t: t.__setitem__("obs_mean", torch.zeros(3, dtype=torch.float64)), "tensor obs_mean must be"),
+        (lambda m, t: t["obs_var"].__setitem__(0, -1.0), "negative variances"),
+        (lambda m, t: t["actor.0.weight"].__setitem__((0, 0), float("nan")), "actor.0.weight holds NaN"),
+        (lambda m, t: t.__setitem__("extra", torch.zeros(1)), "unexpected"),
+    ],
+)
+def test_a_crafted_policy_file_with_a_valid_checksum_is_refused_before_anything_is_built(tmp_path, edit, message):
+    path = _crafted(tmp_path / "forged.pt", edit)
+    with pytest.raises(PolicyFileError, match=message):
+        load_policy(path)
+
+
+def test_export_onnx_of_a_refused_file_leaves_no_onnx(tmp_path):
+    pytest.importorskip("onnxscript")
+    from safenav.cli import main
+
+    path = _crafted(tmp_path / "forged.pt", _set("activation", "gelu"))
+    assert main(["export-onnx", str(path)]) == 2
+    assert not list(tmp_path.glob("*.onnx*"))
