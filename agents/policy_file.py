@@ -140,7 +140,7 @@ def check_contents(path: Path, metadata: dict, tensors: dict[str, torch.Tensor])
         _fail(path, "act_dim", f"a whole number in [1, {MAX_ACT_DIM}]", act_dim)
     if not (isinstance(hidden, list) and len(hidden) <= MAX_LAYERS and all(_whole(w, 1, MAX_WIDTH) for w in hidden)):
         _fail(path, "hidden", f"a list of at most {MAX_LAYERS} layer widths in [1, {MAX_WIDTH}]", hidden)
-    if activation not in ACTIVATIONS:
+    if not isinstance(activation, str) or activation not in ACTIVATIONS:
         _fail(path, "activation", f"one of {', '.join(ACTIVATIONS)}", activation)
     for name in ("action_low", "action_high"):
         bound = metadata.get(name)

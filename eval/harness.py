@@ -233,6 +233,7 @@ def run_one(
         "index": index,
         "success": bool(s["success"]),
         "collided": bool(s["collided"]),
+        "left_arena": bool(s["left_arena"]),
         "collision_steps": s["collision_steps"],
         "steps": s["steps"],
         "return": s["return"],
@@ -259,7 +260,10 @@ def run_one(
             areas=len(env.safety_filter.areas),
             interventions=st.interventions,
             slack_steps=st.infeasible,
-            fallbacks=st.failures + st.invalid,
+            # every step that did not run the QP on the policy's action: solver failures, invalid
+            # observations, contacts (a zero range) and invalid actions, each replaced by the fallback
+            fallbacks=st.failures + st.invalid + st.contacts + st.invalid_actions,
+            invalid_actions=st.invalid_actions,
             follow_steps=st.follow_steps,
             escapes=st.escapes,
             interventions_per_step=st.interventions / max(st.calls, 1),

@@ -24,6 +24,7 @@ class Trajectory:
     collisions: list[bool] = field(default_factory=list)
     clearances: list[float] = field(default_factory=list)
     success: bool = False
+    left_arena: bool = False  # ended because the robot left the scene (a missing floor, a wall flown over)
 
     @property
     def steps(self) -> int:
@@ -46,6 +47,7 @@ class Trajectory:
             "suite_seed": self.spec.suite_seed,
             "index": self.spec.index,
             "success": self.success,
+            "left_arena": self.left_arena,
             "collided": any(self.collisions),
             "collision_steps": int(sum(self.collisions)),
             "steps": self.steps,
@@ -79,4 +81,5 @@ def run_episode(env: control.Environment, policy: Callable, spec: EpisodeSpec | 
         traj.collisions.append(bool(info["collision"]))
         _record(traj, env, ts.observation)
         traj.success = bool(info["success"])
+        traj.left_arena = bool(info.get("left_arena", False))
     return traj

@@ -271,6 +271,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for name in ("episodes", "seeds", "out", "transfer_scene")
         if getattr(args, name) is not None
     }
+    if args.out is not None:
+        _out_dir(args.out)
     settings.update(workers=args.workers, progress=not args.quiet, low_level=args.low_level)
     cfg = ReproduceConfig.quick_run(**settings) if args.quick else ReproduceConfig(**settings)
     result = run(cfg, argv=args.argv)
@@ -286,6 +288,7 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
     from safenav.safety.unsafe_areas import AreaRules
     from safenav.unsafe_area_jobs import enumerate_policy
 
+    _out_dir(args.out)
     pairs = args.pairs or Path(args.policy).with_name("unsafe_pairs.npz")
     config = EnumerationConfig(samples=args.samples, max_depth=args.max_depth, time_budget=args.time_budget)
     area_map = enumerate_policy(
@@ -317,6 +320,8 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
     """Export a policy file's actor as ONNX and check it against the policy file with onnxruntime."""
     from safenav.agents.onnx_export import export_onnx, verify_export
 
+    if args.out is not None:
+        _out_dir(Path(args.out).parent, "--out's folder")
     path = export_onnx(args.policy, args.out, opset=args.opset)
     print(f"wrote {path}")
     try:

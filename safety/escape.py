@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safenav.tasks.checks import number
 from safenav.tasks.geometry import wrap_angle
 
 
@@ -77,28 +78,26 @@ class EscapeConfig:
 
     def __post_init__(self):
         if self.engage_distance is None:
-            object.__setattr__(self, "engage_distance", 1.25 * self.follow_distance)
+            object.__setattr__(
+                self, "engage_distance", 1.25 * number("EscapeConfig.follow_distance", self.follow_distance)
+            )
         if self.lost_distance is None:
-            object.__setattr__(self, "lost_distance", 2.0 * self.follow_distance)
-        for name in (
-            "follow_distance",
-            "follow_speed",
-            "corridor",
-            "leave_check_range",
-            "engage_distance",
-            "lost_distance",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"EscapeConfig.{name} must be a positive finite number, got {value}")
-        if not 0 < self.stall_fraction <= 1:
-            raise ValueError(f"EscapeConfig.stall_fraction must be in (0, 1], got {self.stall_fraction}")
-        if not 1 <= self.stall_steps <= self.stall_window:
-            raise ValueError("EscapeConfig needs 1 <= stall_steps <= stall_window")
-        if self.idle_window < 1 or not self.idle_progress >= 0:
-            raise ValueError("EscapeConfig needs idle_window >= 1 and idle_progress >= 0")
-        if not 0 < self.min_follow_steps <= self.max_follow_steps:
-            raise ValueError("EscapeConfig needs 0 < min_follow_steps <= max_follow_steps")
+            object.__setattr__(
+                self, "lost_distance", 2.0 * number("EscapeConfig.follow_distance", self.follow_distance)
+            )
+        positive = ("follow_distance", "follow_speed", "corridor", "leave_check_range", "engage_distance")
+        for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
+            number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
+        for name in ("min_nominal_speed", "min_progress", "idle_progress", "idle_reach", "leave_margin"):
+            number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
+        for name in ("open_range", "flip_distance", "stuck_distance"):
+            number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
+        number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
+        number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
+        number("EscapeConfig.stall_steps", self.stall_steps, low=1, high=self.stall_window, integer=True)
+        number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
+        number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
+        number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
 
 
 class BoundaryFollower:

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from numbers import Real
 
 import numpy as np
 
@@ -80,14 +81,15 @@ class FilterConfig:
         # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
         # every field is checked once, at construction, with the field and what is allowed named
         def number(name, value, low=0.0, strict=True):
-            ok = isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)
+            ok = isinstance(value, Real) and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
             if not ok or (value <= low if strict else value < low):
                 sign = ">" if strict else ">="
                 raise ValueError(f"FilterConfig.{name} must be a finite number {sign} {low}, got {value!r}")
 
         def pair(name, value):
             try:
-                values = tuple(float(v) for v in value)
+                real = all(isinstance(v, Real) and not isinstance(v, (bool, np.bool_)) for v in value)
+                values = tuple(float(v) for v in value) if real else ()
             except TypeError:
                 values = ()
             if len(values) != 2 or not all(math.isfinite(v) for v in values):
@@ -113,8 +115,11 @@ class FilterConfig:
                 raise ValueError(f"FilterConfig.{name} must be an integer >= {least}, got {value!r}")
         if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
             raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
-        if self.lookahead_keepout is not None:
-            number("lookahead_keepout", self.lookahead_keepout, strict=False)
+        for name in ("lookahead_keepout", "goal_relief"):
+            if getattr(self, name) is not None:
+                number(name, getattr(self, name), strict=False)
+        if self.escape is not None and not isinstance(self.escape, EscapeConfig):
+            raise ValueError(f"FilterConfig.escape must be an EscapeConfig or None, got {type(self.escape).__name__}")
 
     @property
     def lookahead_radius(self) -> float:
@@ -300,7 +305,10 @@ class CBFSafetyFilter:
             )
         if areas is not None:
             self.set_areas(areas)
-        nominal = np.asarray(action, dtype=float).ravel()
+        try:
+            nominal = np.asarray(action, dtype=float).ravel()
+        except (TypeError, ValueError):  # not numbers at all: replaced and counted below, never raised
+            nominal = np.full(1, np.nan)
         info = {"nominal": nominal.copy(), "fallback": False, "following": False, "slack": 0.0}
         rays_ok = ranges_rays is None or np.all(np.isfinite(ranges_rays))
         velocity = None

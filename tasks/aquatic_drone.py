@@ -20,12 +20,20 @@ from dm_control.rl import control
 
 from safenav import assets
 from safenav.tasks import hydrodynamics
+from safenav.tasks.checks import InputError, number, overrides
 from safenav.tasks.episodes import SpawnRules
 from safenav.tasks.geometry import wrap_angle
 from safenav.tasks.lidar import LidarConfig
 from safenav.tasks.low_level import PIThrustController, ThrustController
 from safenav.tasks.model_builder import ROBOT_PREFIX, build_model
-from safenav.tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
+from safenav.tasks.navigation import (
+    NavigationPhysics,
+    NavigationTask,
+    RewardConfig,
+    check_task_arguments,
+    make_environment,
+    task_configs,
+)
 from safenav.tasks.registry import register
 from safenav.tasks.scene import load_scene
 
@@ -52,6 +60,18 @@ class Disturbances:
     gust_time: float = 2.0  # correlation time (s)
     odometry_position: float = 0.02  # odometry noise std (m)
     odometry_angle: float = 0.005  # (rad)
+
+    def __post_init__(self):
+        speed = self.current_speed
+        if not (isinstance(speed, (tuple, list)) and len(speed) == 2):
+            raise InputError(f"disturbances current_speed must be a (low, high) pair of m/s, got {speed!r}")
+        low = number("disturbances current_speed low", speed[0], low=0.0)
+        number("disturbances current_speed high", speed[1], low=low)
+        object.__setattr__(self, "current_speed", (float(speed[0]), float(speed[1])))
+        for name in ("current_field", "gust_force", "gust_torque", "odometry_position", "odometry_angle"):
+            number(f"disturbances {name}", getattr(self, name), low=0.0)
+        number("disturbances current_wavelength", self.current_wavelength, low=0.0, low_open=True)
+        number("disturbances gust_time", self.gust_time, low=0.0, low_open=True)
 
     @classmethod
     def level(cls, name: str) -> Disturbances:
@@ -255,13 +275,20 @@ def monitoring(
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
     """Aquatic-drone monitoring on a lake ``scene`` (a shipped name or an MJCF path)."""
+    check_task_arguments(goal_radius, terminate_on_collision, random)
+    number("time_limit (seconds)", time_limit, low=0.0, low_open=True)  # before the scene is compiled
+    if isinstance(disturbances, str):
+        disturbances = Disturbances.level(disturbances)
+    elif not isinstance(disturbances, Disturbances):
+        disturbances = Disturbances(**overrides("disturbances", disturbances, Disturbances))
+    if controller is not None and not (callable(controller) and callable(getattr(controller, "reset", None))):
+        raise InputError(
+            f"controller must be a ThrustController (reset(physics) and a call giving thrusts), "
+            f"got {type(controller).__name__}"
+        )
     scene = load_scene(scene)
     scene.check_robot("aquatic_drone")
     lidar, spawn, reward = task_configs(lidar, spawn, reward, randomize_layout, DEFAULT_LIDAR, DEFAULT_SPAWN)
-    if isinstance(disturbances, str):
-        disturbances = Disturbances.level(disturbances)
-    elif isinstance(disturbances, dict):
-        disturbances = Disturbances(**disturbances)
     physics = build_physics(scene, lidar)
     params = HydroParams.from_model(physics.model.ptr)
     if controller is None:

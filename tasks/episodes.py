@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from safenav.tasks.checks import InputError, flag, number
 from safenav.tasks.scene import Scene, SceneError, sample_regions
 
 _BATCH = 64
@@ -29,21 +30,52 @@ class EpisodeSpec:
     suite_seed: int | None = None
     index: int | None = None
 
+    def __post_init__(self):
+        for name, size in (("start", 3), ("goal", 2)):
+            value = getattr(self, name)
+            if not (isinstance(value, (tuple, list, np.ndarray)) and len(value) == size):
+                raise InputError(f"episode {name} must be {size} finite numbers, got {value!r}")
+            for v in value:
+                number(f"episode {name}", v)
+        for xy in self.layout:
+            if not (isinstance(xy, (tuple, list, np.ndarray)) and len(xy) == 2):
+                raise InputError(f"episode layout must be (x, y) pairs, got {xy!r}")
+            for v in xy:
+                number("episode layout", v)
+        number("episode noise_seed", self.noise_seed, low=0, integer=True)
+        for name in ("suite_seed", "index"):
+            if getattr(self, name) is not None:
+                number(f"episode {name}", getattr(self, name), low=0, integer=True)
+
     def to_dict(self) -> dict:
         """JSON-friendly form."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> EpisodeSpec:
-        """Inverse of :meth:`to_dict`."""
-        return cls(
-            start=tuple(float(v) for v in d["start"]),
-            goal=tuple(float(v) for v in d["goal"]),
-            layout=tuple(tuple(float(v) for v in xy) for xy in d["layout"]),
-            noise_seed=int(d["noise_seed"]),
-            suite_seed=d.get("suite_seed"),
-            index=d.get("index"),
-        )
+        """Inverse of :meth:`to_dict`; InputError naming what is missing or malformed."""
+        if not isinstance(d, dict):
+            raise InputError(f"an episode must be an EpisodeSpec or its dict form, got {type(d).__name__}")
+        missing = [k for k in ("start", "goal", "layout", "noise_seed") if k not in d]
+        unknown = [k for k in d if k not in cls.__dataclass_fields__]
+        if missing or unknown:
+            raise InputError(
+                f"episode dict: missing {missing}, unknown {unknown}; it has start, goal, layout, noise_seed "
+                "(and optionally suite_seed, index)"
+            )
+        try:
+            return cls(
+                start=tuple(d["start"]),
+                goal=tuple(d["goal"]),
+                layout=tuple(tuple(xy) for xy in d["layout"]),
+                noise_seed=d["noise_seed"],
+                suite_seed=d.get("suite_seed"),
+                index=d.get("index"),
+            )
+        except TypeError as err:  # not iterable
+            if isinstance(err, InputError):
+                raise
+            raise InputError(f"episode dict: {err}") from None
 
 
 @dataclass(frozen=True)
@@ -56,6 +88,14 @@ class SpawnRules:
     min_goal_distance: float = 1.5
     randomize_layout: bool = False
     layout_jitter: float | None = None  # None: the scene's own value
+
+    def __post_init__(self):
+        number("spawn robot_radius", self.robot_radius, low=0.0, low_open=True)
+        for name in ("start_clearance", "goal_clearance", "min_goal_distance"):
+            number(f"spawn {name}", getattr(self, name), low=0.0)
+        flag("spawn randomize_layout", self.randomize_layout)
+        if self.layout_jitter is not None:
+            number("spawn layout_jitter", self.layout_jitter, low=0.0)
 
 
 def _first_clear(points: np.ndarray, clear: np.ndarray) -> np.ndarray | None:

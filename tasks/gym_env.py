@@ -20,6 +20,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from safenav.tasks.checks import InputError, number
 from safenav.tasks.episodes import EpisodeSpec
 from safenav.tasks.navigation import policy_vector
 from safenav.tasks.registry import load
@@ -31,6 +32,13 @@ GYM_IDS = {
 # the tasks' default time limits (60 s and 90 s) in 0.1 s control steps; the task truncates its
 # episodes itself, so a custom ``time_limit`` needs ``max_episode_steps`` to match in make()
 MAX_EPISODE_STEPS = {"safenav/Turtlebot3Goal-v0": 600, "safenav/AquaticMonitoring-v0": 900}
+
+
+RESET_OPTIONS = ("episode", "suite_seed", "index")
+
+
+class StepOrderError(RuntimeError, ValueError):
+    """``step()`` before the first ``reset()`` or after the episode ended."""
 
 
 class NavigationEnv(gymnasium.Env):
@@ -69,10 +77,21 @@ class NavigationEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode: drawn from the (re-)seeded generator, or the one ``options`` names."""
+        if seed is not None:
+            number("seed", seed, low=0, high=2**32 - 1, integer=True)
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise InputError(f"reset options must be a dict, got {type(options).__name__}")
+        unknown = [k for k in options if k not in RESET_OPTIONS]
+        if unknown:
+            raise InputError(f"reset options: unknown key(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}")
+        if "episode" in options and ("suite_seed" in options or "index" in options):
+            raise InputError("reset options: give either 'episode' or 'suite_seed' (with 'index'), not both")
+        if "index" in options and "suite_seed" not in options:
+            raise InputError("reset options: 'index' needs 'suite_seed' (which suite's episode)")
         super().reset(seed=seed)
         if seed is not None:
             self.env.task.seed(seed)
-        options = options or {}
         if "episode" in options:
             spec = options["episode"]
             self.env.task.set_next_episode(spec if isinstance(spec, EpisodeSpec) else EpisodeSpec.from_dict(spec))
@@ -86,7 +105,7 @@ class NavigationEnv(gymnasium.Env):
         """Apply ``[v, omega]``; terminated on success (or collision if so configured)."""
         if self._ended is not False:
             when = "before the first reset()" if self._ended is None else "after the episode ended"
-            raise RuntimeError(f"step() called {when}: call reset() to start an episode")
+            raise StepOrderError(f"step() called {when}: call reset() to start an episode")
         ts = self.env.step(action)
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from safenav.tasks import _hotpath
+from safenav.tasks.checks import InputError, number
 
 NUMERIC_NAME = "safenav_lidar"  # [sectors, rays, range_min, range_max, noise_std] in the model
 RAY_PREFIX = "lidar_ray_"
@@ -31,12 +32,13 @@ class LidarConfig:
     noise_std: float = 0.01
 
     def __post_init__(self):
-        if self.sectors < 1 or self.rays < 1:
-            raise ValueError(f"lidar needs >= 1 sector and ray, got {self.sectors}, {self.rays}")
-        if not 0 <= self.range_min < self.range_max:
-            raise ValueError(f"lidar range must satisfy 0 <= min < max, got {self.range_min}, {self.range_max}")
-        if self.noise_std < 0:
-            raise ValueError(f"lidar noise_std must be >= 0, got {self.noise_std}")
+        number("lidar sectors", self.sectors, low=1, high=360, integer=True)
+        number("lidar rays", self.rays, low=1, high=64, integer=True)
+        number("lidar range_min", self.range_min, low=0.0)
+        number("lidar range_max", self.range_max, low=0.0, low_open=True)
+        if self.range_min >= self.range_max:
+            raise InputError(f"lidar range_min ({self.range_min}) must be below range_max ({self.range_max})")
+        number("lidar noise_std", self.noise_std, low=0.0)
 
     def bearings(self) -> np.ndarray:
         """Bearing of every ray in the robot frame (rad), shape (sectors, rays)."""

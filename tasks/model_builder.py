@@ -8,10 +8,9 @@ import mujoco
 
 from safenav.tasks.lidar import NUMERIC_NAME as LIDAR_NUMERIC
 from safenav.tasks.lidar import LidarConfig, add_lidar
-from safenav.tasks.scene import Scene, SceneError, callback_hint
+from safenav.tasks.scene import GOAL_SITE, ROBOT_PREFIX, Scene, SceneError, callback_hint
 
-ROBOT_PREFIX = "robot/"
-GOAL_SITE = "goal"
+__all__ = ["GOAL_SITE", "ROBOT_PREFIX", "build_model"]
 ROBOT_RADIUS_NUMERIC = "safenav_robot_radius"
 
 

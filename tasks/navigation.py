@@ -20,6 +20,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from safenav.tasks import _hotpath
+from safenav.tasks.checks import InputError, flag, number, overrides
 from safenav.tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
 from safenav.tasks.geometry import Footprints, footprints_from_model, wrap_angle, yaw_from_quat
 from safenav.tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
@@ -208,6 +209,14 @@ class RewardConfig:
     success_bonus: float = 10.0
     collision_penalty: float = 0.0
 
+    def __post_init__(self):
+        for name in ("progress", "success_bonus", "collision_penalty"):
+            number(f"reward {name}", getattr(self, name))
+
+
+# how far (m) beyond the scene's bounds, or above or below its start height, a robot has left the arena
+ARENA_MARGIN = 1.0
+
 
 class NavigationTask(base.Task):
     """Reach a goal in a scene; episodes come from episode specs (sampled or set explicitly)."""
@@ -247,14 +256,35 @@ class NavigationTask(base.Task):
 
     def episode_spec(self, suite_seed: int, index: int) -> EpisodeSpec:
         """The standardized episode ``index`` of suite ``suite_seed`` on this task's scene."""
+        number("suite_seed", suite_seed, low=0, integer=True)
+        number("index", index, low=0, integer=True)
         return episode_spec(self.scene, suite_seed, index, self.spawn)
 
     def set_next_episode(self, spec: EpisodeSpec | None) -> None:
-        """Make the next ``reset()`` play ``spec`` instead of drawing one."""
-        if spec is not None and len(spec.layout) != len(self.scene.movable_bodies):
-            raise ValueError(
+        """Make the next ``reset()`` play ``spec`` instead of drawing one (checked against the scene)."""
+        if spec is None:
+            self._next_spec = None
+            return
+        if not isinstance(spec, EpisodeSpec):
+            raise InputError(f"episode must be an EpisodeSpec (or None), got {type(spec).__name__}")
+        if len(spec.layout) != len(self.scene.movable_bodies):
+            raise InputError(
                 f"episode layout has {len(spec.layout)} obstacles, scene {self.scene.name} "
                 f"has {len(self.scene.movable_bodies)} movable ones"
+            )
+        bounds = self.scene.bounds
+        for name, xy in (("start", spec.start[:2]), ("goal", spec.goal)):
+            if np.any(np.asarray(xy) < bounds.low) or np.any(np.asarray(xy) > bounds.high):
+                raise InputError(
+                    f"episode {name} {tuple(xy)} lies outside scene {self.scene.name}'s arena "
+                    f"(x in [{bounds.low[0]:g}, {bounds.high[0]:g}], y in [{bounds.low[1]:g}, {bounds.high[1]:g}])"
+                )
+        layout = np.asarray(spec.layout, dtype=float).reshape(-1, 2)
+        inside = self.scene.footprints_for(layout).distance(np.asarray([spec.start[:2]], dtype=float))[0]
+        if inside < self.spawn.robot_radius:
+            raise InputError(
+                f"episode start {tuple(spec.start[:2])} puts the robot into an obstacle of scene {self.scene.name} "
+                f"({inside:.3f} m from it, the robot's radius is {self.spawn.robot_radius:g} m)"
             )
         self._next_spec = spec
 
@@ -279,6 +309,9 @@ class NavigationTask(base.Task):
         d.qpos[qa : qa + 7] = (x, y, self.start_height, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         physics.invalidate_obstacles()
         self._noise = np.random.default_rng(spec.noise_seed)
+        low, high = self.scene.bounds.low - ARENA_MARGIN, self.scene.bounds.high + ARENA_MARGIN
+        self._arena = (float(low[0]), float(high[0]), float(low[1]), float(high[1]))
+        self._left_arena = False
         self._clipped_steps = 0
         self._was_clipped = False
         self._prev_distance = None
@@ -293,9 +326,15 @@ class NavigationTask(base.Task):
 
     def before_step(self, action, physics: NavigationPhysics) -> None:
         """Check and clip the action, then turn it into actuator commands."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) = [v, omega], got {a.shape}")
+        try:
+            raw = np.asarray(action)
+        except (TypeError, ValueError):  # ragged nestings
+            raw = np.asarray(None)
+        if raw.dtype.kind not in "iuf" or raw.shape != (2,):  # bools, strings, complex: no silent cast
+            raise InputError(
+                f"action must be 2 real numbers [v, omega], got {action!r} (dtype {raw.dtype}, shape {raw.shape})"
+            )
+        a = raw.astype(np.float64)
         v, omega = a.tolist()
         if not (math.isfinite(v) and math.isfinite(omega)):
             raise ValueError(f"action must be finite, got {[v, omega]}")
@@ -337,6 +376,10 @@ class NavigationTask(base.Task):
         collision = physics.in_collision(clearance)
         self._success = success = distance <= self.goal_radius
         self._collision = collision
+        x0, x1, y0, y1 = self._arena
+        z = float(physics._d.qpos[physics._qadr + 2])
+        # fallen through a missing floor, flung over a wall: the episode ends (it can only fail)
+        self._left_arena = left = not (x0 <= x <= x1 and y0 <= y <= y1 and abs(z - self.start_height) <= ARENA_MARGIN)
         self._distance = distance
         self._observation = OrderedDict(
             ranges=mean, odometry=self.odometry(physics, x, y, yaw), goal=np.array((distance, bearing))
@@ -350,6 +393,7 @@ class NavigationTask(base.Task):
             # every ray's reading (sectors x rays, at LidarConfig.bearings()): what a safety layer
             # places returns from; the policy sees the sector means
             "ranges_rays": each,
+            "left_arena": left,
             "action_clipped": self._was_clipped,
             "clipped_steps": self._clipped_steps,
             **self.robot_info(physics),
@@ -391,10 +435,10 @@ class NavigationTask(base.Task):
         return float(self._reward)
 
     def get_termination(self, physics: NavigationPhysics) -> float | None:
-        """0.0 (terminal) on success, or on collision if ``terminate_on_collision``."""
+        """0.0 (terminal) on success, on leaving the arena, or on collision if ``terminate_on_collision``."""
         if not self._measured:
             self._measure(physics)
-        if self._success or (self.terminate_on_collision and self._collision):
+        if self._success or self._left_arena or (self.terminate_on_collision and self._collision):
             return 0.0
         return None
 
@@ -409,14 +453,22 @@ def task_configs(
 ) -> tuple[LidarConfig, SpawnRules, RewardConfig]:
     """Task constructors' config arguments (objects, dicts of overrides, or None) as objects."""
     if not isinstance(lidar, LidarConfig):
-        lidar = LidarConfig(**{**lidar_default.__dict__, **(lidar or {})})
+        lidar = LidarConfig(**{**lidar_default.__dict__, **overrides("lidar", lidar, LidarConfig)})
     if not isinstance(spawn, SpawnRules):
-        spawn = SpawnRules(**{**spawn_default.__dict__, **(spawn or {})})
+        spawn = SpawnRules(**{**spawn_default.__dict__, **overrides("spawn", spawn, SpawnRules)})
     if randomize_layout is not None:
-        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": randomize_layout})
+        spawn = SpawnRules(**{**spawn.__dict__, "randomize_layout": flag("randomize_layout", randomize_layout)})
     if not isinstance(reward, RewardConfig):
-        reward = RewardConfig(**(reward or {}))
+        reward = RewardConfig(**overrides("reward", reward, RewardConfig))
     return lidar, spawn, reward
+
+
+def check_task_arguments(goal_radius, terminate_on_collision, random) -> None:
+    """The arguments every navigation task takes, checked (InputError naming the one that is wrong)."""
+    number("goal_radius", goal_radius, low=0.0, low_open=True)
+    flag("terminate_on_collision", terminate_on_collision)
+    if random is not None and not isinstance(random, np.random.RandomState):
+        number("random", random, low=0, high=2**32 - 1, integer=True)
 
 
 def policy_vector(observation: dict) -> np.ndarray:
@@ -435,12 +487,7 @@ def make_environment(
     ``time_limit`` must be a positive finite number of seconds: a NaN one never ends an
     episode, and dm_control reads ``inf`` as no limit, which no suite or harness can wait out.
     """
-    try:
-        limit = float(time_limit)
-    except (TypeError, ValueError):
-        limit = math.nan
-    if isinstance(time_limit, bool) or not (math.isfinite(limit) and limit > 0):
-        raise ValueError(f"time_limit must be a finite number of seconds > 0, got {time_limit!r}")
+    number("time_limit (seconds)", time_limit, low=0.0, low_open=True)
     kwargs = dict(control_timestep=CONTROL_TIMESTEP)
     kwargs.update(environment_kwargs or {})
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)

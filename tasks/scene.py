@@ -35,6 +35,9 @@ GOAL_PREFIX = "goal_region"
 BOUNDS_SITE = "bounds"
 JITTER_NUMERIC = "safenav_layout_jitter"
 ROBOTS_TEXT = "safenav_robots"
+# names the robot and the goal marker take when attached to a scene: a scene may not use them
+ROBOT_PREFIX = "robot/"
+GOAL_SITE = "goal"
 
 
 class SceneWarning(UserWarning):
@@ -98,6 +101,7 @@ class Scene:
     footprint_body: np.ndarray  # (k,) index into movable_bodies, or -1 for fixed ones
     layout_jitter: float
     robots: tuple[str, ...] | None = None  # None: any robot
+    has_floor: bool = True  # a collidable plane (a ground robot needs one; a boat floats)
 
     def check_robot(self, robot: str) -> None:
         """Raise SceneError if the scene is not made for ``robot``."""
@@ -177,6 +181,12 @@ def _warn_about_water_geoms(model: mujoco.MjModel, data: mujoco.MjData, in_obsta
             )
 
 
+def _extent(footprints: Footprints, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left and upper-right corners of the footprints ``which`` selects."""
+    reach = footprints.half[which] + footprints.radius[which, None]
+    return np.min(footprints.centres[which] - reach, axis=0), np.max(footprints.centres[which] + reach, axis=0)
+
+
 def load_scene(scene: str | Path) -> Scene:
     """Load, compile and check a scene by shipped name or path; raise SceneError if it is unfit."""
     path = resolve_scene_path(scene)
@@ -227,6 +237,19 @@ def load_scene(scene: str | Path) -> Scene:
             "would not count as a collision; move them into an obstacle body, or make them visual only "
             '(contype="0" conaffinity="0")'
         )
+    taken = sorted(
+        {
+            name
+            for kind in (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_GEOM)
+            for i in range({"body": model.nbody, "site": model.nsite, "geom": model.ngeom}[kind.name[6:].lower()])
+            if (name := mujoco.mj_id2name(model, kind, i) or "") == GOAL_SITE or name.startswith(ROBOT_PREFIX)
+        }
+    )
+    if taken:
+        problems.append(
+            f"name(s) {taken} are the library's: the goal marker is '{GOAL_SITE}' and the robot's parts are "
+            f"'{ROBOT_PREFIX}...'; rename them"
+        )
     if problems:
         raise SceneError(path, "; ".join(problems))
     robots = _robots(model)
@@ -237,11 +260,31 @@ def load_scene(scene: str | Path) -> Scene:
     body_index = {b: i for i, b in enumerate(movable)}
     footprint_body = np.array([body_index.get(int(model.geom_bodyid[g]), -1) for g in obstacle_geoms])
 
+    regions = [("spawn", r) for r in starts] + [("goal", r) for r in goals]
     if BOUNDS_SITE in sites:
         bounds = _box_region(model, data, sites.index(BOUNDS_SITE), path)
+        where = f"the '{BOUNDS_SITE}' site"
     else:
-        low = np.min(footprints.centres - footprints.half - footprints.radius[:, None], axis=0)
-        high = np.max(footprints.centres + footprints.half + footprints.radius[:, None], axis=0)
+        # walls that enclose something (an extent of 1 m or more both ways) are the arena's edge;
+        # a lone wall encloses nothing, and the arena is then what the obstacles and regions span
+        walls = np.array([model.body(int(model.geom_bodyid[g])).name.startswith("wall") for g in obstacle_geoms])
+        low, high = _extent(footprints, walls) if walls.any() else (np.zeros(2), np.zeros(2))
+        if walls.any() and np.all(high - low >= 1.0):
+            bounds, where = Region(centre=(low + high) / 2, half=(high - low) / 2), "the extent of its walls"
+        else:
+            bounds, where = None, ""
+    for kind, region in regions if bounds is not None else ():
+        if np.any(region.low < bounds.low - 1e-9) or np.any(region.high > bounds.high + 1e-9):
+            raise SceneError(
+                path,
+                f"a {kind} region ({region.low.round(3).tolist()} to {region.high.round(3).tolist()}) reaches "
+                f"outside the arena ({bounds.low.round(3).tolist()} to {bounds.high.round(3).tolist()}, {where}); "
+                f"move it inside, or add a box site named '{BOUNDS_SITE}' covering the arena",
+            )
+    if BOUNDS_SITE not in sites:
+        low, high = _extent(footprints, np.ones(len(obstacle_geoms), dtype=bool))
+        low = np.min([low, *(r.low for _, r in regions)], axis=0)
+        high = np.max([high, *(r.high for _, r in regions)], axis=0)
         bounds = Region(centre=(low + high) / 2, half=(high - low) / 2)
 
     jitter = 0.0
@@ -262,4 +305,5 @@ def load_scene(scene: str | Path) -> Scene:
         footprint_body=footprint_body,
         layout_jitter=jitter,
         robots=robots,
+        has_floor=bool(np.any(floor & collidable)),
     )

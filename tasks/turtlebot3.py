@@ -9,12 +9,20 @@ from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
 from safenav import assets
+from safenav.tasks.checks import flag, number
 from safenav.tasks.episodes import SpawnRules
 from safenav.tasks.lidar import LidarConfig
 from safenav.tasks.model_builder import ROBOT_PREFIX, build_model
-from safenav.tasks.navigation import NavigationPhysics, NavigationTask, RewardConfig, make_environment, task_configs
+from safenav.tasks.navigation import (
+    NavigationPhysics,
+    NavigationTask,
+    RewardConfig,
+    check_task_arguments,
+    make_environment,
+    task_configs,
+)
 from safenav.tasks.registry import register
-from safenav.tasks.scene import load_scene
+from safenav.tasks.scene import SceneError, load_scene
 
 # ROBOTIS burger.yaml / turtlebot3_burger.urdf (assets/turtlebot3/README.md)
 WHEEL_RADIUS = 0.033
@@ -105,8 +113,13 @@ def goal(
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
     """TurtleBot3 Burger goal navigation in ``scene`` (a shipped name or an MJCF path)."""
+    check_task_arguments(goal_radius, terminate_on_collision, random)
+    flag("reverse", reverse)
+    number("time_limit (seconds)", time_limit, low=0.0, low_open=True)  # before the scene is compiled
     scene = load_scene(scene)
     scene.check_robot("turtlebot3")
+    if not scene.has_floor:
+        raise SceneError(scene.path, "a TurtleBot3 drives on a floor: add a collidable plane geom to the worldbody")
     lidar, spawn, reward = task_configs(lidar, spawn, reward, randomize_layout)
     physics = build_physics(scene, lidar)
     task = Turtlebot3Goal(

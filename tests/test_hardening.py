@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from safenav.cli import main
@@ -156,3 +157,65 @@ def test_an_out_folder_that_cannot_be_written_is_named(tmp_path, capsys):
 def test_a_results_store_refuses_a_directory(tmp_path):
     with pytest.raises(ValueError, match="is a directory"):
         ResultsStore(tmp_path, {"a": 1})
+
+
+OPEN_FIELD = """<mujoco><worldbody>{floor}
+<body name="obstacle_post" pos="2 -1 0.2"><geom type="cylinder" size="0.1 0.2"/></body>
+{extra}
+<site name="start_region" type="box" pos="0 0 0" size="0.3 0.3 0.01"/>
+<site name="goal_region" type="box" pos="0 2 0" size="0.2 0.2 0.01"/>
+</worldbody></mujoco>"""
+FLOOR = '<geom type="plane" size="0 0 0.1"/>'
+
+
+def test_a_robot_that_leaves_the_arena_ends_its_episode(scene_file):
+    from safenav import tasks
+    from safenav.eval.rollout import run_episode
+
+    env = tasks.load(
+        "turtlebot3", "goal", task_kwargs={"scene": str(scene_file(OPEN_FIELD.format(floor=FLOOR, extra="")))}
+    )
+    bounds = env.task.scene.bounds
+    traj = run_episode(env, lambda obs: np.array([0.22, 0.0]), env.task.episode_spec(0, 0))
+    x, y = traj.positions[-1]
+    assert traj.left_arena and not traj.success and traj.steps < 600
+    assert not (bounds.low[0] - 1 <= x <= bounds.high[0] + 1 and bounds.low[1] - 1 <= y <= bounds.high[1] + 1)
+
+
+@pytest.mark.parametrize(
+    "floor, extra, message",
+    [
+        ("", "", "a TurtleBot3 drives on a floor"),
+        (FLOOR, '<site name="goal" pos="1 1 0"/>', r"name\(s\) \['goal'\] are the library's"),
+        (FLOOR, '<body name="robot/x" pos="1 1 0"/>', r"name\(s\) \['robot/x'\]"),
+        (FLOOR, '<site name="bounds" type="box" pos="5 5 0" size="1 1 0.01"/>', "reaches outside the arena"),
+    ],
+)
+def test_scenes_that_cannot_hold_an_episode_are_refused(scene_file, floor, extra, message):
+    from safenav import tasks
+    from safenav.tasks.scene import SceneError
+
+    path = scene_file(OPEN_FIELD.format(floor=floor, extra=extra))
+    with pytest.raises(SceneError, match=message):
+        tasks.load("turtlebot3", "goal", task_kwargs={"scene": str(path)})
+
+
+def test_an_episode_spec_that_cannot_be_played_is_refused():
+    from safenav import tasks
+    from safenav.tasks.checks import InputError
+    from safenav.tasks.episodes import EpisodeSpec
+
+    env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "cluttered_room"})
+    good = env.task.episode_spec(0, 0)
+    obstacle = env.task.scene.footprints.centres[-1]
+    cases = [
+        (dict(start=(float("nan"), 0.0, 0.0)), "episode start must be a finite number"),
+        (dict(start=(9.0, 0.0, 0.0)), "lies outside scene cluttered_room's arena"),
+        (dict(start=(float(obstacle[0]), float(obstacle[1]), 0.0)), "puts the robot into an obstacle"),
+        (dict(noise_seed=-1), "noise_seed must be a whole number >= 0"),
+    ]
+    for change, message in cases:
+        with pytest.raises(InputError, match=message):
+            env.task.set_next_episode(EpisodeSpec(**{**good.__dict__, **change}))
+    with pytest.raises(InputError, match="missing \\['goal'\\]"):
+        EpisodeSpec.from_dict({k: v for k, v in good.to_dict().items() if k != "goal"})

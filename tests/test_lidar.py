@@ -63,7 +63,11 @@ def test_readings_clip_to_min_range(tb3_env, probe_scene):
     env = tb3_env(probe_scene(0.1), lidar={"noise_std": 0.0})
     place(env, 0.0, (20.0, 0.0))
     origin = env.physics.lidar_origin()[:2]
-    place(env, 0.0, origin + [0.15, 0.0])  # surface 0.05 m from the lidar, inside the hull
+    # surface 0.05 m from the lidar, inside the hull: no episode may start there, so the obstacle is
+    # moved under the robot afterwards
+    env.physics.model.ptr.body_pos[env.task._movable_ids[0], :2] = origin + [0.15, 0.0]
+    env.physics.forward()
+    env.physics.invalidate_obstacles()
     assert env.physics.ranges("min")[0] == pytest.approx(0.12)
 
 

@@ -172,5 +172,6 @@ def test_index_updates_from_builds_side_by_side_lose_no_row(tmp_path):
 def test_safenav_eval_refuses_a_bad_episode_count_instead_of_using_the_default(tmp_path, capsys):
     from safenav.cli import main
 
-    assert main(["eval", "--episodes", "0", "--quiet", "--out", str(tmp_path)]) == 2
-    assert "episodes must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        main(["eval", "--episodes", "0", "--quiet", "--out", str(tmp_path)])
+    assert stop.value.code == 2 and "--episodes: expected a whole number ≥ 1, got 0" in capsys.readouterr().err

@@ -13,5 +13,6 @@
     <body name="obstacle_buoy" pos="0 -120 0"><geom type="cylinder" size="0.3 0.6"/></body>
     <site name="start_region" type="box" size="5 5 0.01"/>
     <site name="goal_region" type="box" pos="60 0 0" size="5 5 0.01"/>
+    <site name="bounds" type="box" pos="25 -10 0" size="126 111 0.01" rgba="0 0 0 0"/>
   </worldbody>
 </mujoco>
