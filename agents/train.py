@@ -46,6 +46,25 @@ class TrainConfig:
     checkpoint_every: int = 20_000
     hidden: tuple[int, ...] = (64, 64)
 
+    def __post_init__(self):
+        from safenav.tasks.checks import InputError, number
+
+        if self.algo not in ALGOS:
+            raise InputError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        number("seed", self.seed, low=0, high=2**31 - 1, integer=True)
+        for name in ("steps", "n_envs", "n_steps", "batch_size", "checkpoint_every"):
+            number(name, getattr(self, name), low=1, integer=True)
+        number("learning_rate", self.learning_rate, low=0.0, low_open=True)
+        number("gamma", self.gamma, low=0.0, low_open=True, high=1.0)
+        number("penalty", self.penalty, low=0.0)
+        number("cost_limit", self.cost_limit, low=0.0)
+        if self.time_limit is not None:
+            number("time_limit", self.time_limit, low=0.0, low_open=True)
+        if not (isinstance(self.hidden, (tuple, list)) and self.hidden):
+            raise InputError(f"hidden must be a non-empty tuple of layer widths, got {self.hidden!r}")
+        for width in self.hidden:
+            number("hidden layer width", width, low=1, high=4096, integer=True)
+
 
 def _gym_ids() -> dict[tuple[str, str], str]:
     from safenav.tasks.gym_env import GYM_IDS
@@ -87,6 +106,10 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         raise ValueError(f"unknown algo {cfg.algo!r}; available: {', '.join(ALGOS)}")
     if (cfg.domain, cfg.task) not in _gym_ids():
         raise ValueError(f"no Gymnasium id for {cfg.domain}/{cfg.task}")
+    if cfg.scene is not None:  # a scene that cannot load is named before the run folder is made
+        from safenav.tasks.scene import load_scene
+
+        load_scene(cfg.scene)
     torch.set_num_threads(1)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

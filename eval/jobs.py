@@ -176,6 +176,11 @@ def _local(fn, jobs, workers, context, initializer, tick, tick_every, timeout, o
                         index, ok, value = w.conn.recv()
                     except (EOFError, OSError):
                         ok = None
+                    except Exception as err:  # an outcome that does not unpickle here
+                        raise RuntimeError(
+                            f"job {w.job}: its outcome could not be read back from the worker "
+                            f"({type(err).__name__}: {err})"
+                        ) from None
                     if ok is not None:
                         w.job = None
                         if not ok:

@@ -33,6 +33,36 @@ def _seed(text: str) -> int:
     return value
 
 
+def _positive(text: str) -> float:
+    """An argparse type: a positive, finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive, finite number, got {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    """An argparse type: a finite number ≥ 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number ≥ 0, got {text!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    """An argparse type: a number in [0, 1]."""
+    value = _non_negative(text)
+    if value > 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return value
+
+
 def _seconds(text: str) -> float:
     """An argparse type: a positive, finite number of seconds."""
     try:
@@ -283,13 +313,18 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_enumerate(args: argparse.Namespace) -> int:
     """Enumerate a policy's unsafe regions around its training's unsafe pairs; write the areas."""
+    from safenav.agents.policy_file import resolve_policy_path
     from safenav.safety.enumeration import EnumerationConfig
     from safenav.safety.properties import Neighbourhood
     from safenav.safety.unsafe_areas import AreaRules
     from safenav.unsafe_area_jobs import enumerate_policy
 
     _out_dir(args.out)
-    pairs = args.pairs or Path(args.policy).with_name("unsafe_pairs.npz")
+    pairs = args.pairs
+    if pairs is None:  # beside the policy: a zoo entry's <seedN>.pairs.npz, a run folder's unsafe_pairs.npz
+        source = resolve_policy_path(args.policy)
+        beside = source.with_suffix(".pairs.npz")
+        pairs = beside if beside.exists() else source.with_name("unsafe_pairs.npz")
     config = EnumerationConfig(samples=args.samples, max_depth=args.max_depth, time_budget=args.time_budget)
     area_map = enumerate_policy(
         args.policy,
@@ -417,15 +452,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--n-envs", type=_positive_int, default=None, help=f"environments per run (default: {defaults.n_envs})"
     )
-    p.add_argument("--learning-rate", type=float, default=None, help=f"(default: {defaults.learning_rate})")
+    p.add_argument("--learning-rate", type=_positive, default=None, help=f"(default: {defaults.learning_rate})")
     p.add_argument(
         "--penalty",
-        type=float,
+        type=_non_negative,
         default=None,
         help=f"ppo_penalty's cost weight, in units of the task's success bonus (default: {defaults.penalty})",
     )
     p.add_argument(
-        "--cost-limit", type=float, default=None, help=f"ppo_lag's episode cost limit (default: {defaults.cost_limit})"
+        "--cost-limit",
+        type=_non_negative,
+        default=None,
+        help=f"ppo_lag's episode cost limit (default: {defaults.cost_limit})",
     )
     p.add_argument(
         "--checkpoint-every",
@@ -482,21 +520,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-properties", type=_positive_int, default=100, help="properties at most (default: %(default)s)"
     )
-    p.add_argument("--cell", type=float, default=0.25, help="one property per cell of this size, m (default: 0.25)")
-    p.add_argument("--position", type=float, default=0.25, help="± position in each property's box, m")
-    p.add_argument("--ranges", type=float, default=0.1, help="± every range sector in the box, m")
+    p.add_argument("--cell", type=_positive, default=0.25, help="one property per cell of this size, m (default: 0.25)")
+    p.add_argument("--position", type=_positive, default=0.25, help="± position in each property's box, m")
+    p.add_argument("--ranges", type=_non_negative, default=0.1, help="± every range sector in the box, m")
     p.add_argument(
         "--samples", type=_positive_int, default=3500, help="samples per box (default: %(default)s, R = 0.995)"
     )
-    p.add_argument("--max-depth", type=int, default=18, help="splits at most (default: %(default)s)")
+    p.add_argument("--max-depth", type=_positive_int, default=18, help="splits at most (default: %(default)s)")
     p.add_argument(
-        "--time-budget", type=float, default=DEFAULT_TIME_BUDGET, help="seconds per property (default: %(default)s)"
+        "--time-budget", type=_positive, default=DEFAULT_TIME_BUDGET, help="seconds per property (default: %(default)s)"
     )
-    p.add_argument("--min-fraction", type=float, default=0.05, help="unsafe share that makes an area")
+    p.add_argument("--min-fraction", type=_fraction, default=0.05, help="unsafe share that makes an area")
     p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
     p.add_argument(
         "--merge-overlap",
-        type=float,
+        type=_non_negative,
         default=AreaRules().merge_overlap,
         help="merge two areas overlapping by more than this share of the smaller radius (2: only nested ones)",
     )
@@ -507,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-onnx", help="write a policy file's actor (with normalisation and clipping) as ONNX")
     p.add_argument("policy", help="a policy file path or zoo name (zoo:robot/algo/seedN)")
     p.add_argument("--out", default=None, help="the .onnx file (default: beside the policy file)")
-    p.add_argument("--opset", type=int, default=18, help="ONNX opset (default: %(default)s)")
+    p.add_argument("--opset", type=_positive_int, default=18, help="ONNX opset (default: %(default)s)")
     p.set_defaults(func=cmd_export_onnx)
     p = sub.add_parser("report", help="rebuild tables from a results file without rerunning")
     p.add_argument("results", help="a results.jsonl written by 'safenav eval'")

@@ -52,6 +52,9 @@ class SceneError(ValueError):
         self.problem = problem
         super().__init__(f"scene {self.path}: {problem}")
 
+    def __reduce__(self):  # raised in a worker process, it must unpickle in the parent
+        return (type(self), (self.path, self.problem))
+
 
 @dataclass(frozen=True)
 class Region:

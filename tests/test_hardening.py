@@ -219,3 +219,33 @@ def test_an_episode_spec_that_cannot_be_played_is_refused():
             env.task.set_next_episode(EpisodeSpec(**{**good.__dict__, **change}))
     with pytest.raises(InputError, match="missing \\['goal'\\]"):
         EpisodeSpec.from_dict({k: v for k, v in good.to_dict().items() if k != "goal"})
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("steps", -5),
+        ("n_envs", 0),
+        ("learning_rate", float("nan")),
+        ("penalty", -1.0),
+        ("cost_limit", float("inf")),
+        ("gamma", 1.5),
+        ("algo", "ppo2"),
+        ("hidden", (20000,)),
+        ("steps", "100"),
+    ],
+)
+def test_a_training_config_that_cannot_train_is_refused(field, value):
+    from safenav.agents.train import TrainConfig
+
+    with pytest.raises(ValueError, match=field if field != "hidden" else "hidden layer width"):
+        TrainConfig(**{field: value})
+
+
+def test_a_scene_error_raised_in_a_worker_reaches_the_caller_whole():
+    import pickle
+
+    from safenav.tasks.scene import SceneError
+
+    err = pickle.loads(pickle.dumps(SceneError("a.xml", "no floor")))
+    assert isinstance(err, SceneError) and str(err) == "scene a.xml: no floor" and err.problem == "no floor"
