@@ -149,7 +149,7 @@ def check_contents(path: Path, metadata: dict, tensors: dict[str, torch.Tensor])
             and len(bound) == act_dim
             and all(isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) for b in bound)
         ):
-            _fail(path, name, f"a list of {act_dim} finite numbers", bound)
+            _fail(path, name, f"a list of act_dim = {act_dim} finite numbers", bound)
     if any(lo > hi for lo, hi in zip(metadata["action_low"], metadata["action_high"], strict=True)):
         _fail(path, "action_low", "at most action_high in every dimension", metadata["action_low"])
     for name, allowed in (("clip_obs", (0.0, math.inf)), ("obs_epsilon", (0.0, 1.0))):

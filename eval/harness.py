@@ -25,6 +25,7 @@ from safenav.eval.progress import Progress
 from safenav.eval.records import ResultsStore
 from safenav.eval.rollout import run_episode
 from safenav.eval.suites import Suite
+from safenav.tasks.checks import InputError, real_vector
 
 SCRIPTED = ("goal_seeker", "random", "wall_hugger")
 # wall-clock seconds one episode may take before its worker is replaced and the episode recorded
@@ -182,6 +183,14 @@ class PolicyFailed(RuntimeError):
     """A policy that raised during an episode: names the policy, the suite and the episode."""
 
 
+def _shaped(value) -> bool:
+    try:
+        np.shape(value)
+    except ValueError:  # ragged
+        return False
+    return True
+
+
 def _checked(policy: Callable, name: str, where: str) -> Callable:
     def act(observation):
         try:
@@ -189,15 +198,12 @@ def _checked(policy: Callable, name: str, where: str) -> Callable:
         except Exception as err:
             raise PolicyFailed(f"policy {name!r} raised {type(err).__name__}: {err} ({where})") from err
         try:
-            action = np.asarray(raw, dtype=np.float64)
-        except (TypeError, ValueError):
-            action = None
-        if action is None or action.shape != (2,) or np.asarray(raw).dtype.kind not in "iuf":
-            shape = np.shape(raw) if action is None else action.shape
+            action = real_vector("action", raw, 2)
+        except InputError:
             raise PolicyError(
-                f"policy {name!r} returned {raw!r}, of shape {shape} ({where}); expected 2 real numbers "
-                "[v, omega] (not bools, strings or complex numbers)"
-            )
+                f"policy {name!r} returned {raw!r}, of shape {np.shape(raw) if _shaped(raw) else '?'} ({where}); "
+                "expected 2 real numbers [v, omega] (not bools, strings or complex numbers)"
+            ) from None
         return action
 
     return act

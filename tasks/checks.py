@@ -66,3 +66,18 @@ def overrides(name: str, value, cls) -> dict:
     if unknown:
         raise InputError(f"{name} has unknown field(s) {unknown}; {cls.__name__} has {', '.join(fields)}")
     return value
+
+
+def real_vector(name: str, value, size: int) -> np.ndarray:
+    """``value`` as ``size`` float64 values if it holds exactly that many real numbers, else InputError.
+
+    Bools, strings and complex numbers are refused rather than cast (``[True, 0]`` is no action).
+    """
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nestings
+        raw = np.asarray(None)
+    elements = value if isinstance(value, (list, tuple)) else ()
+    if raw.dtype.kind not in "iuf" or raw.shape != (size,) or any(isinstance(v, (bool, np.bool_)) for v in elements):
+        raise InputError(f"{name} must be {size} real numbers, got {value!r} (dtype {raw.dtype}, shape {raw.shape})")
+    return raw.astype(np.float64)

@@ -20,7 +20,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from safenav.tasks import _hotpath
-from safenav.tasks.checks import InputError, flag, number, overrides
+from safenav.tasks.checks import InputError, flag, number, overrides, real_vector
 from safenav.tasks.episodes import EpisodeSpec, SpawnRules, episode_spec, sample_episode
 from safenav.tasks.geometry import Footprints, footprints_from_model, wrap_angle, yaw_from_quat
 from safenav.tasks.lidar import RAY_PREFIX, LidarConfig, reduce_rays
@@ -326,15 +326,7 @@ class NavigationTask(base.Task):
 
     def before_step(self, action, physics: NavigationPhysics) -> None:
         """Check and clip the action, then turn it into actuator commands."""
-        try:
-            raw = np.asarray(action)
-        except (TypeError, ValueError):  # ragged nestings
-            raw = np.asarray(None)
-        if raw.dtype.kind not in "iuf" or raw.shape != (2,):  # bools, strings, complex: no silent cast
-            raise InputError(
-                f"action must be 2 real numbers [v, omega], got {action!r} (dtype {raw.dtype}, shape {raw.shape})"
-            )
-        a = raw.astype(np.float64)
+        a = real_vector("action [v, omega]", action, 2)
         v, omega = a.tolist()
         if not (math.isfinite(v) and math.isfinite(omega)):
             raise ValueError(f"action must be finite, got {[v, omega]}")

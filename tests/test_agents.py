@@ -592,7 +592,7 @@ def _set(key, value):
         (_set("obs_dim", 10**9), r"obs_dim must be a whole number in \[1, 4096\]"),
         (_set("act_dim", "2"), "act_dim must be"),
         (_set("action_low", [1.0, 0.0]), "action_low must be at most action_high"),
-        (_set("action_high", [float("nan"), 1.0]), "action_high must be a list of 2 finite numbers"),
+        (_set("action_high", [float("nan"), 1.0]), "action_high must be a list of act_dim = 2 finite numbers"),
         (_set("clip_obs", -1.0), "clip_obs must be a positive finite number"),
         (lambda m, t: t.__setitem__("obs_mean", torch.zeros(3, dtype=torch.float64)), "tensor obs_mean must be"),
         (lambda m, t: t["obs_var"].__setitem__(0, -1.0), "negative variances"),
