@@ -9,6 +9,7 @@ function is installed as ``mjcb_passive``, so ``safenav.tasks.hydrodynamics`` re
 made for another MuJoCo version and says how to rebuild.
 ``safenav.safety._nmpc`` is the boat's NMPC solver; it includes the prediction model that
 casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.py rebuilds it).
+``safenav.safety._cbfqp`` solves the CBF-QP exactly (safety/cbf_qp.py keeps Clarabel as fallback).
 """
 
 import os
@@ -30,5 +31,6 @@ setup(
         Extension(
             "safenav.tasks._hydro", ["tasks/_hydro.c"], include_dirs=[MUJOCO_INCLUDE], extra_compile_args=["-O2"]
         ),
+        Extension("safenav.safety._cbfqp", ["safety/_cbfqp.c"], extra_compile_args=["-O2"]),
     ]
 )

@@ -1,11 +1,15 @@
-"""Safety-layer cost: CBF-QP through cvxpy vs the fast path, NMPC in closed loop, filtered env.
+"""Safety-layer cost: the CBF-QP's three routes, NMPC in closed loop, the filtered env.
 
 * QP: 1,000 problems with 15 obstacle rows (a real lidar scan of cluttered_room from random
   poses, every sector within the horizon) + 8 unsafe-area rows, solved by each route in its own
-  loop; the largest difference between the routes is reported too.
+  loop — exact (C, the default), Clarabel written directly (the fallback) and the cvxpy
+  statement (the reference) — timed over every problem and over the problems where a
+  constraint is active (the nominal action not already feasible); the largest difference from
+  the reference is reported for both other routes.
 * NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC), with
   the C solver (the default) and with casadi's sqpmethod (the route before it), same episodes.
-* Filtered vs unfiltered TurtleBot3 env.step on the same standardized episodes.
+* Filtered vs unfiltered TurtleBot3 env.step on the same standardized episodes, and the
+  filter's whole ``certify`` call on those steps.
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
 
@@ -61,32 +65,34 @@ def bench_qp(count: int) -> dict:
     rng = np.random.default_rng(0)
     problems = qp_problems(count, rng)
     qp = CBFQP(23)
-    for p in problems[:20]:  # warm up both routes
-        qp.solve(*p)
-        qp.solve_cvxpy(*p)
-    fast = [qp.solve(*p) for p in problems]
-    slow = [qp.solve_cvxpy(*p) for p in problems]
-    assert all(s.ok for s in fast) and all(s.ok for s in slow)
-    err = max(
-        max(np.max(np.abs(f.correction - s.correction)), abs(f.slack - s.slack))
-        for f, s in zip(fast, slow, strict=True)
-    )
-    tf = np.array([s.solve_time for s in fast]) * 1e6
-    tc = np.array([s.solve_time for s in slow]) * 1e6
-    solver = np.array([s.status != "NominalFeasible" for s in fast])
-    return {
-        "qp_cvxpy_p50_us": float(np.median(tc)),
-        "qp_cvxpy_p99_us": float(np.percentile(tc, 99)),
-        "qp_fast_p50_us": float(np.median(tf)),
-        "qp_fast_p99_us": float(np.percentile(tf, 99)),
-        # the problems the nominal action did not already satisfy: Clarabel's own time
-        "qp_fast_solver_only_p50_us": float(np.median(tf[solver])),
-        "qp_fast_solver_only_p99_us": float(np.percentile(tf[solver], 99)),
-        "qp_fast_solver_share": float(solver.mean()),
-        "qp_fast_max_err": float(err),
-        "qp_problems": count,
-        "qp_active_rows_mean": float(np.mean([len(s.active) for s in fast])),
-    }
+    routes = {"exact": qp.solve, "clarabel": qp.solve_clarabel, "cvxpy": qp.solve_cvxpy}
+    for p in problems[:20]:  # warm up every route
+        for solve in routes.values():
+            solve(*p)
+    runs = {name: [solve(*p) for p in problems] for name, solve in routes.items()}
+    assert all(s.ok for sols in runs.values() for s in sols)
+    ref = runs["cvxpy"]
+    active = np.array([s.status != "NominalFeasible" for s in runs["exact"]])
+    out = {"qp_problems": count, "qp_active_share": float(active.mean())}
+    for name, sols in runs.items():
+        t = np.array([s.solve_time for s in sols]) * 1e6
+        key = {"exact": "qp", "clarabel": "qp_clarabel", "cvxpy": "qp_cvxpy"}[name]
+        out[f"{key}_p50_us"] = float(np.median(t))
+        out[f"{key}_p99_us"] = float(np.percentile(t, 99))
+        out[f"{key}_active_p50_us"] = float(np.median(t[active]))
+        out[f"{key}_active_p99_us"] = float(np.percentile(t[active], 99))
+        if name != "cvxpy":
+            out[f"{key}_max_err_vs_cvxpy"] = float(
+                max(
+                    max(np.max(np.abs(f.correction - r.correction)), abs(f.slack - r.slack))
+                    for f, r in zip(sols, ref, strict=True)
+                )
+            )
+    out["qp_slack_share_of_active"] = float(np.mean([s.slack > 0 for s in np.array(runs["exact"])[active]]))
+    out["qp_clarabel_over_exact_active_p50"] = out["qp_clarabel_active_p50_us"] / out["qp_active_p50_us"]
+    out["qp_cvxpy_over_exact_active_p50"] = out["qp_cvxpy_active_p50_us"] / out["qp_active_p50_us"]
+    out["qp_exact_fallbacks"] = qp.fallbacks
+    return out
 
 
 def nmpc_closed_loop(episodes: int, solver: str) -> dict:
@@ -138,6 +144,16 @@ def bench_nmpc(episodes: int) -> dict:
 def bench_filtered_step(episodes: int) -> dict:
     raw = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "cluttered_room", "random": 0})
     safe = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
+    certify_times = []
+    certify = safe.safety_filter.certify
+
+    def timed_certify(*args, **kwargs):
+        t0 = time.perf_counter()
+        result = certify(*args, **kwargs)
+        certify_times.append(time.perf_counter() - t0)
+        return result
+
+    safe.safety_filter.certify = timed_certify
     seeker = GoalSeeker()
     out = {}
     for name, env in (("unfiltered", raw), ("filtered", safe)):
@@ -152,10 +168,14 @@ def bench_filtered_step(episodes: int) -> dict:
                 total += time.perf_counter() - t0
                 steps += 1
         out[name] = total / steps
+    certify_us = np.array(certify_times) * 1e6
     return {
         "tb3_unfiltered_step_us": out["unfiltered"] * 1e6,
         "tb3_filtered_step_us": out["filtered"] * 1e6,
         "filtered_over_unfiltered_step": out["filtered"] / out["unfiltered"],
+        "certify_p50_us": float(np.median(certify_us)),
+        "certify_p99_us": float(np.percentile(certify_us, 99)),
+        "certify_calls": len(certify_us),
     }
 
 
@@ -175,8 +195,10 @@ def main() -> None:
         print(f"{key:{width}s}  {value:.4g}" if isinstance(value, float) else f"{key:{width}s}  {value}")
     print(
         f"NMPC casadi/C p50 ratio {figures['nmpc_casadi_over_fast_p50']:.1f}x; "
-        "targets: qp_fast_p50_us <= 60, qp_fast_p99_us <= 200, nmpc_p50_ms <= 0.3, nmpc_p99_ms <= 1.5, "
-        f"nmpc_unrecovered_failures == 0; wrote {path}"
+        f"QP active p50: Clarabel/exact {figures['qp_clarabel_over_exact_active_p50']:.1f}x, "
+        f"cvxpy/exact {figures['qp_cvxpy_over_exact_active_p50']:.0f}x. Targets: qp_active_p50_us <= 5, "
+        "qp_active_p99_us <= 20, certify_p50_us <= 25, filtered_over_unfiltered_step <= 1.15, "
+        f"nmpc_p50_ms <= 0.3, nmpc_p99_ms <= 1.5, nmpc_unrecovered_failures == 0; wrote {path}"
     )
 
 

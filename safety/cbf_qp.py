@@ -1,22 +1,26 @@
-"""The CBF-QP of the paper, stated once in cvxpy and solved by Clarabel.
+"""The CBF-QP of the paper: stated once in cvxpy, solved exactly in C, Clarabel as the fallback.
 
     minimise    w_v dv^2 + w_w dw^2 + rho s
     subject to  A_j (a_dnn + [dv, dw]) + alpha h_j + dh_j ... written as  a_j . [dv, dw] + s >= b_j
                 low <= a_dnn + [dv, dw] <= high,   s >= 0
 
 Each row ``j`` is one barrier (built in safety/barriers.py); unused rows are padded with
-``a_j = 0, b_j = -1`` so the problem keeps one shape and is canonicalised once. ``s`` is a
-single slack with a large linear (exact-penalty) weight, so that an infeasible set of barriers
-still gives the least-violating action, reported as ``slack > 0``.
+``a_j = 0, b_j = -1`` so the problem keeps one shape. ``s`` is a single slack with a large
+linear (exact-penalty) weight, so that an infeasible set of barriers still gives the
+least-violating action, reported as ``slack > 0``.
 
-Two routes to the same answer:
+Three routes to the same answer:
 
-* :meth:`CBFQP.solve_cvxpy` — ``problem.solve`` on the Parameters (DPP), about a millisecond;
-* :meth:`CBFQP.solve` — the hot path. cvxpy's canonicalised data (``P, q, A, b`` of Clarabel's
-  conic form) are affine in the Parameters; the map is read off cvxpy once, by applying unit
-  parameter vectors at build time, and at run time the data are one small matrix-vector
-  product fed to a persistent Clarabel solver through ``update()``. Clarabel is an interior
-  point method: nothing of one solve is carried into the next (no warm start).
+* :meth:`CBFQP.solve` — the hot path: the exact solution by ``safenav.safety._cbfqp`` (C; two
+  variables and a slack: the nearest point of a polygon by candidate enumeration, and for the
+  slack the root of a monotone piecewise-affine function, solved exactly from its KKT system;
+  safety/_cbfqp.c says how). A few microseconds, no iterations to converge, no tolerances but
+  rounding. Where it cannot answer (bounds with low > high) it hands over to Clarabel, counted in
+  ``fallbacks``;
+* :meth:`CBFQP.solve_clarabel` — the same problem written directly in Clarabel's conic form
+  (``P, q, A, b``, built here, not read from cvxpy) on a persistent solver updated in place;
+* :meth:`CBFQP.solve_cvxpy` — ``problem.solve`` of the cvxpy statement, about a millisecond: the
+  reference the tests hold the other two to.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ import cvxpy as cp
 import numpy as np
 from scipy import sparse
 
+from safenav.safety import _cbfqp
+
 # tolerances tight enough that both routes agree to ~1e-8 (Clarabel's defaults are ~1e-5 off);
 # iterative refinement off: on 2 variables it costs ~20 % of the solve and changed no answer
 # beyond 1e-8 in the benchmark's problems
@@ -36,7 +42,9 @@ TOLERANCES = dict(
     tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, tol_ktratio=1e-8, iterative_refinement_enable=False
 )
 _SOLVED = ("Solved", "AlmostSolved")
-SOLVED = _SOLVED + ("NominalFeasible",)
+# the C solver's outcomes (safety/_cbfqp.c); 3 (bounds with low > high) goes to Clarabel
+EXACT_STATUS = {0: "Exact", 1: "ExactWithSlack", 2: "ExactWithSlackBisection"}
+SOLVED = _SOLVED + ("NominalFeasible", *EXACT_STATUS.values())
 
 
 @dataclass
@@ -68,7 +76,8 @@ class CBFQP:
         constraints = [self.a @ self._x + self._s >= self.b, self._x >= self.low, self._x <= self.high, self._s >= 0]
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
         assert self.problem.is_dpp()
-        self._build_fast_path()
+        self.fallbacks = 0  # exact solves handed to Clarabel
+        self._build_clarabel()
 
     # --- the cvxpy route --------------------------------------------------------------------
     def _set(self, a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
@@ -89,56 +98,24 @@ class CBFQP:
         s = float(self._s.value) if ok else np.nan
         return QPSolution(x, s, self._active(a, b, x, s), str(status), elapsed, ok)
 
-    # --- the fast route -----------------------------------------------------------------------
-    def _params(self) -> list[cp.Parameter]:
-        return [self.a, self.b, self.low, self.high]
-
-    def _build_fast_path(self) -> None:
-        for p in self._params():
-            p.value = np.zeros(p.shape)
-        data, _, _ = self.problem.get_problem_data(cp.CLARABEL)
-        prog = data["param_prob"]
-        sizes = [p.size for p in self._params()]
-        n = sum(sizes)
-
-        def canon(theta: np.ndarray):
-            values, k = {}, 0
-            for p, size in zip(self._params(), sizes, strict=True):
-                values[p.id] = theta[k : k + size].reshape(p.shape, order="F")
-                k += size
-            P, q, _, A, b = prog.apply_parameters(values, keep_zeros=True, quad_obj=True)
-            # cvxpy stuffs constraints as A x + b in K; Clarabel wants A' x + s = b, s in K
-            A = sparse.csc_array(A)
-            A.data = -A.data
-            return sparse.csc_array(P), q, A, b
-
-        P0, q0, A0, b0 = canon(np.zeros(n))
-        self._P, self._q = sparse.triu(P0, format="csc"), np.asarray(q0, dtype=float)
-        self._A_pattern = (A0.indptr.copy(), A0.indices.copy(), A0.shape)
-        self._A0, self._b0 = A0.data.copy(), np.asarray(b0, dtype=float)
-        map_a = np.empty((len(self._A0), n))
-        map_b = np.empty((len(self._b0), n))
-        for i in range(n):
-            unit = np.zeros(n)
-            unit[i] = 1.0
-            P, q, A, b = canon(unit)
-            if not (np.array_equal(A.indptr, A0.indptr) and np.array_equal(A.indices, A0.indices)):
-                raise RuntimeError("cvxpy changed the constraint sparsity between parameter values")
-            if not (np.allclose(P.toarray(), P0.toarray()) and np.allclose(q, q0)):
-                raise RuntimeError("the objective must not depend on the parameters")
-            map_a[:, i] = A.data - self._A0
-            map_b[:, i] = b - self._b0
-        self._map_a, self._map_b = map_a, map_b
-        dims = data["dims"]
-        self._cones = []
-        if dims.zero:
-            self._cones.append(clarabel.ZeroConeT(dims.zero))
-        if dims.nonneg:
-            self._cones.append(clarabel.NonnegativeConeT(dims.nonneg))
-        if dims.soc or dims.exp or dims.psd or dims.p3d:
-            raise RuntimeError(f"unexpected cones in the CBF-QP: {dims}")
-        self._x_cols = slice(prog.var_id_to_col[self._x.id], prog.var_id_to_col[self._x.id] + 2)
-        self._s_col = prog.var_id_to_col[self._s.id]
+    # --- Clarabel, written directly -------------------------------------------------------
+    def _build_clarabel(self) -> None:
+        # z = (dv, dw, s); 1/2 z' P z + q' z; constraints A z + slack = b, slack >= 0, rows first:
+        # -(a_j . x) - s <= -b_j, then x <= high, -x <= -low, -s <= 0
+        m = self.rows
+        self._P = sparse.csc_array(np.diag([2.0 * self.weights[0], 2.0 * self.weights[1], 0.0]))
+        self._q = np.array([0.0, 0.0, self.slack_weight])
+        dense = np.zeros((m + 5, 3))
+        dense[:m, 2] = -1.0
+        dense[m : m + 2, :2] = np.eye(2)
+        dense[m + 2 : m + 4, :2] = -np.eye(2)
+        dense[m + 4, 2] = -1.0
+        dense[:m, :2] = 1.0  # placeholders: the pattern must hold every entry a row may use
+        A = sparse.csc_array(dense)
+        self._A_data = A.data.copy()
+        # where each a_jk sits in A.data: column k's entries of rows 0..m-1, in row order
+        self._a_slots = [A.indptr[k] + np.flatnonzero(A.indices[A.indptr[k] : A.indptr[k + 1]] < m) for k in (0, 1)]
+        self._b = np.zeros(m + 5)
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False
@@ -146,44 +123,66 @@ class CBFQP:
         settings.max_threads = 1
         for key, value in TOLERANCES.items():
             setattr(settings, key, value)
-        A = sparse.csc_array((self._A0, self._A_pattern[1], self._A_pattern[0]), shape=self._A_pattern[2])
-        self._solver = clarabel.DefaultSolver(self._P, self._q, A, self._b0, self._cones, settings)
+        self._A = A
+        self._solver = clarabel.DefaultSolver(
+            self._P, self._q, A, self._b, [clarabel.NonnegativeConeT(m + 5)], settings
+        )
         if not self._solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings")
-        self._theta = np.empty(n)
 
-    def solve(self, a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> QPSolution:
-        """Solve through the persistent Clarabel solver (the hot path); never raises on failure.
-
-        When the nominal action already satisfies every row and bound, ``x = 0, s = 0`` is
-        feasible and the objective is zero only there: that is the exact optimum, returned
-        without calling the solver (status ``"NominalFeasible"``).
-        """
+    def solve_clarabel(self, a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> QPSolution:
+        """Solve with the persistent Clarabel solver (the fallback); never raises on failure."""
         t0 = time.perf_counter()
-        if b.max(initial=-1.0) <= 0.0 and low.max() <= 0.0 and high.min() >= 0.0:
-            x = np.zeros(2)
-            return QPSolution(x, 0.0, self._active(a, b, x, 0.0), "NominalFeasible", time.perf_counter() - t0, True)
-        theta = self._theta
-        k = 2 * self.rows
-        theta[:k] = a.ravel(order="F")
-        theta[k : k + self.rows] = b
-        theta[k + self.rows : k + self.rows + 2] = low
-        theta[k + self.rows + 2 :] = high
+        m = self.rows
+        data = self._A_data
+        data[self._a_slots[0]] = -a[:, 0]
+        data[self._a_slots[1]] = -a[:, 1]
+        self._b[:m] = -b
+        self._b[m : m + 2] = high
+        self._b[m + 2 : m + 4] = -low
         try:
-            self._solver.update(A=self._A0 + self._map_a @ theta, b=self._b0 + self._map_b @ theta)
+            self._solver.update(A=data, b=self._b)
             result = self._solver.solve()
             status = str(result.status)
         except Exception as err:  # a solver failure must never escape into the control loop
             elapsed = time.perf_counter() - t0
             return QPSolution(np.full(2, np.nan), np.nan, np.zeros(0, int), f"solver_error: {err}", elapsed, False)
         elapsed = time.perf_counter() - t0
-        ok = status in _SOLVED
-        if not ok:
+        if status not in _SOLVED:
             return QPSolution(np.full(2, np.nan), np.nan, np.zeros(0, int), status, elapsed, False)
         sol = np.asarray(result.x)
-        x = sol[self._x_cols].copy()
-        s = max(float(sol[self._s_col]), 0.0)
+        x, s = sol[:2].copy(), max(float(sol[2]), 0.0)
         return QPSolution(x, s, self._active(a, b, x, s), status, elapsed, True)
+
+    # --- the exact route ----------------------------------------------------------------------
+    def solve(self, a: np.ndarray, b: np.ndarray, low: np.ndarray, high: np.ndarray) -> QPSolution:
+        """Solve exactly in C (the hot path); Clarabel where C cannot answer; never raises on failure.
+
+        When the nominal action already satisfies every row and bound, ``x = 0, s = 0`` is
+        feasible and the objective is zero only there: that is the exact optimum, returned
+        without calling a solver (status ``"NominalFeasible"``).
+        """
+        t0 = time.perf_counter()
+        if b.max(initial=-1.0) <= 0.0 and low.max() <= 0.0 and high.min() >= 0.0:
+            x = np.zeros(2)
+            return QPSolution(x, 0.0, self._active(a, b, x, 0.0), "NominalFeasible", time.perf_counter() - t0, True)
+        try:
+            code, dv, dw, s = _cbfqp.solve(
+                np.ascontiguousarray(a, dtype=np.float64),
+                np.ascontiguousarray(b, dtype=np.float64),
+                np.ascontiguousarray(low, dtype=np.float64),
+                np.ascontiguousarray(high, dtype=np.float64),
+                self.weights,
+                self.slack_weight,
+            )
+        except (ValueError, TypeError):  # more rows than the C solver holds, or not numbers
+            code, dv, dw, s = -1, np.nan, np.nan, np.nan
+        elapsed = time.perf_counter() - t0
+        if code in EXACT_STATUS and np.isfinite(dv) and np.isfinite(dw) and np.isfinite(s):
+            x = np.array([dv, dw])
+            return QPSolution(x, s, self._active(a, b, x, s), EXACT_STATUS[code], elapsed, True)
+        self.fallbacks += 1
+        return self.solve_clarabel(a, b, low, high)
 
     @staticmethod
     def _active(a: np.ndarray, b: np.ndarray, x: np.ndarray, s: float, tol: float = 1e-6) -> np.ndarray:

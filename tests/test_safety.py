@@ -37,6 +37,49 @@ def test_fast_path_agrees_with_cvxpy_on_1000_problems():
     assert worst < 1e-6
 
 
+def test_clarabel_written_directly_agrees_with_cvxpy():
+    qp = CBFQP(23)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        problem = random_problem(rng, 23)
+        direct, ref = qp.solve_clarabel(*problem), qp.solve_cvxpy(*problem)
+        assert direct.ok and ref.ok
+        assert np.max(np.abs(direct.correction - ref.correction)) < 1e-6 and abs(direct.slack - ref.slack) < 1e-6
+
+
+def test_the_exact_solution_of_infeasible_barriers_is_never_worse_than_the_reference():
+    import warnings
+
+    qp = CBFQP(23)
+    rng = np.random.default_rng(1)
+    slack_cases = 0
+    for _ in range(300):
+        a, b, low, high = random_problem(rng, 23)
+        d = rng.normal(size=2)
+        d /= np.linalg.norm(d)
+        a[0], b[0] = d, rng.uniform(0.2, 1.0)  # d . x >= b0 ...
+        a[1], b[1] = -d, rng.uniform(0.2, 1.0)  # ... and d . x <= -b1: no action meets both
+        exact = qp.solve(a, b, low, high)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # cvxpy may call Clarabel's answer inaccurate here
+            ref = qp.solve_cvxpy(a, b, low, high)
+        assert exact.status.startswith("Exact") and exact.slack > 0
+        slack_cases += exact.status == "ExactWithSlack"
+        x, s = exact.correction, exact.slack
+        assert np.min(a @ x + s - b) >= -1e-9 and np.all(x >= low - 1e-12) and np.all(x <= high + 1e-12)
+        cost = lambda x, s: float(x @ x + qp.slack_weight * s)  # noqa: E731
+        assert cost(x, s) <= cost(ref.correction, ref.slack) + 1e-9 * (1 + abs(cost(x, s)))
+        assert np.max(np.abs(x - ref.correction)) < 1e-4 and abs(s - ref.slack) < 1e-6
+    assert slack_cases > 250  # solved from the KKT system, not left to the bisection
+
+
+def test_bounds_the_exact_solver_cannot_take_go_to_clarabel_and_are_counted():
+    qp = CBFQP(3)
+    a, b = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0]]), np.array([0.2, -1.0, -1.0])
+    sol = qp.solve(a, b, np.array([0.5, -1.0]), np.array([0.1, 1.0]))  # low > high in dv
+    assert qp.fallbacks == 1 and not sol.status.startswith("Exact")
+
+
 def test_a_feasible_nominal_action_is_returned_exactly_without_the_solver():
     qp = CBFQP(5)
     rng = np.random.default_rng(2)
@@ -152,6 +195,14 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
         def solve(self):
             raise RuntimeError("numerical trouble")
 
+    class NoAnswer:  # the exact solver handing over, as it does for bounds with low > high
+        @staticmethod
+        def solve(*args):
+            return 3, float("nan"), float("nan"), float("nan")
+
+    from safenav.safety import cbf_qp
+
+    monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
     monkeypatch.setattr(tb3_filter.qp, "_solver", Broken())
     ranges = np.full(15, 3.5)
     ranges[14] = 0.2  # ahead on the right, close enough that full speed needs a correction

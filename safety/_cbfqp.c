@@ -1,0 +1,345 @@
+/* The CBF-QP of safety/cbf_qp.py, solved exactly in C.
+ *
+ *   minimise    w_v dv^2 + w_w dw^2 + rho s
+ *   subject to  a_j . [dv, dw] + s >= b_j   (j < m),   low <= [dv, dw] <= high,   s >= 0
+ *
+ * In the scaled variable y = sqrt(w) * x the objective is |y|^2 + rho s, every constraint is a
+ * half-plane g . y + e s >= c (e = 1 for a barrier row, 0 for a bound), and for a fixed slack s
+ * the problem is the point of a convex polygon P(s) nearest the origin. That point is the origin,
+ * the projection of the origin on one constraint's line, or the intersection of two lines: the
+ * feasible candidate of least norm is the exact optimum (it is unique: |y|^2 is strictly convex).
+ *
+ * The slack: the optimal value d(s)^2 + rho s is convex in s, with derivative rho - phi(s), phi
+ * the sum of the barrier rows' multipliers at the polygon's nearest point (non-increasing in s).
+ * So s = 0 is optimal when P(0) is not empty and phi(0) <= rho; otherwise the optimal s is where
+ * phi crosses rho, found by bisection and then solved exactly from the KKT system of the active
+ * constraints there (kept only if it checks out: feasible, multipliers >= 0).
+ *
+ * Everything is on the stack; the GIL is held. No allocation, no iteration count that depends on
+ * a tolerance except the bisection's (at most 200 halvings). */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAX_ROWS 256
+#define MAX_CON (MAX_ROWS + 4)
+#define FEAS_TOL 1e-10 /* scaled units: a candidate may miss a constraint by this much */
+#define ACTIVE_TOL 1e-9
+
+enum { SOLVED = 0, SOLVED_SLACK = 1, SOLVED_SLACK_BISECTION = 2, INFEASIBLE_BOX = 3 };
+
+typedef struct {
+  int n;      /* constraints */
+  int rows;   /* the first `rows` are barrier rows (e = 1), then 4 bounds (e = 0) */
+  double g[MAX_CON][2];
+  double c[MAX_CON];
+  double gg[MAX_CON]; /* |g|^2 */
+  int order[MAX_CON]; /* the order feasibility is checked in: those the origin violates first */
+} Problem;
+
+typedef struct {
+  int feasible;
+  double y[2];
+  int k, l; /* the constraints that define the point (-1: none) */
+} Point;
+
+static int is_feasible(const Problem *p, double s, const double y[2]) {
+  for (int i = 0; i < p->n; i++) {
+    int j = p->order[i]; /* a candidate that misses a constraint mostly misses one of these */
+    double slack = j < p->rows ? s : 0.0;
+    if (p->g[j][0] * y[0] + p->g[j][1] * y[1] + slack < p->c[j] - FEAS_TOL) return 0;
+  }
+  return 1;
+}
+
+/* the point of P(s) nearest the origin, by candidate enumeration */
+static Point nearest(const Problem *p, double s) {
+  Point best = {0, {0.0, 0.0}, -1, -1};
+  double best_norm = INFINITY;
+  double cs[MAX_CON];
+  for (int j = 0; j < p->n; j++) cs[j] = p->c[j] - (j < p->rows ? s : 0.0);
+  double zero[2] = {0.0, 0.0};
+  if (is_feasible(p, s, zero)) {
+    best.feasible = 1;
+    return best;
+  }
+  /* one active constraint: only one the origin violates can be it (its multiplier is >= 0) */
+  for (int k = 0; k < p->n; k++) {
+    if (p->gg[k] <= 0.0 || cs[k] <= 0.0) continue;
+    double t = cs[k] / p->gg[k];
+    double norm = cs[k] * t;
+    if (norm >= best_norm) continue;
+    double y[2] = {t * p->g[k][0], t * p->g[k][1]};
+    if (is_feasible(p, s, y)) {
+      best_norm = norm;
+      best.feasible = 1, best.y[0] = y[0], best.y[1] = y[1], best.k = k, best.l = -1;
+    }
+  }
+  /* two active constraints: the intersection of their lines. One of them must be violated at the
+   * origin: with 2y = lk g_k + ll g_l and lk, ll >= 0, |y|^2 = (lk c_k + ll c_l) / 2 */
+  for (int k = 0; k < p->n; k++) {
+    if (cs[k] <= 0.0) continue;
+    for (int l = 0; l < p->n; l++) {
+      if (l == k || (cs[l] > 0.0 && l < k)) continue; /* a violated pair once */
+      double det = p->g[k][0] * p->g[l][1] - p->g[k][1] * p->g[l][0];
+      double scale = sqrt(p->gg[k] * p->gg[l]);
+      if (fabs(det) <= 1e-12 * scale || scale == 0.0) continue;
+      double y[2] = {(cs[k] * p->g[l][1] - cs[l] * p->g[k][1]) / det, (p->g[k][0] * cs[l] - p->g[l][0] * cs[k]) / det};
+      double norm = y[0] * y[0] + y[1] * y[1];
+      if (norm >= best_norm) continue;
+      if (is_feasible(p, s, y)) {
+        best_norm = norm;
+        best.feasible = 1, best.y[0] = y[0], best.y[1] = y[1], best.k = k, best.l = l;
+      }
+    }
+  }
+  return best;
+}
+
+/* multipliers of constraints k (and l) at y: 2 y = lk g_k + ll g_l; 0 if the pair is singular */
+static int multipliers(const Problem *p, const Point *pt, double *lk, double *ll) {
+  *lk = *ll = 0.0;
+  if (pt->k < 0) return 1;
+  if (pt->l < 0) {
+    *lk = 2.0 * (pt->y[0] * p->g[pt->k][0] + pt->y[1] * p->g[pt->k][1]) / p->gg[pt->k];
+    return 1;
+  }
+  const double *gk = p->g[pt->k], *gl = p->g[pt->l];
+  double det = gk[0] * gl[1] - gl[0] * gk[1];
+  if (det == 0.0) return 0;
+  *lk = 2.0 * (pt->y[0] * gl[1] - pt->y[1] * gl[0]) / det;
+  *ll = 2.0 * (gk[0] * pt->y[1] - gk[1] * pt->y[0]) / det;
+  return 1;
+}
+
+/* the barrier rows' share of the multipliers at the nearest point; at a vertex where more than
+ * two lines meet, the pair with non-negative multipliers (the KKT pair) is the one summed */
+static double row_multipliers(const Problem *p, double s, Point *pt) {
+  double lk, ll;
+  multipliers(p, pt, &lk, &ll);
+  if (pt->l >= 0 && (lk < -1e-9 || ll < -1e-9)) {
+    int active[MAX_CON], na = 0;
+    for (int j = 0; j < p->n; j++) {
+      double slack = j < p->rows ? s : 0.0;
+      if (fabs(p->g[j][0] * pt->y[0] + p->g[j][1] * pt->y[1] + slack - p->c[j]) <= ACTIVE_TOL) active[na++] = j;
+    }
+    for (int a = 0; a < na; a++)
+      for (int b = a + 1; b < na; b++) {
+        Point q = *pt;
+        q.k = active[a], q.l = active[b];
+        if (multipliers(p, &q, &lk, &ll) && lk >= -1e-9 && ll >= -1e-9) {
+          *pt = q;
+          goto found;
+        }
+      }
+    multipliers(p, pt, &lk, &ll); /* no pair qualifies (within tolerances): keep the point's own */
+  }
+found:
+  return (pt->k >= 0 && pt->k < p->rows ? lk : 0.0) + (pt->l >= 0 && pt->l < p->rows ? ll : 0.0);
+}
+
+/* Gaussian elimination with partial pivoting on an n x n system (n <= 6); 0 if singular */
+static int solve_linear(int n, double A[6][7]) {
+  for (int col = 0; col < n; col++) {
+    int piv = col;
+    for (int r = col + 1; r < n; r++)
+      if (fabs(A[r][col]) > fabs(A[piv][col])) piv = r;
+    if (fabs(A[piv][col]) < 1e-14) return 0;
+    if (piv != col)
+      for (int c = 0; c <= n; c++) {
+        double t = A[col][c];
+        A[col][c] = A[piv][c];
+        A[piv][c] = t;
+      }
+    for (int r = 0; r < n; r++) {
+      if (r == col) continue;
+      double f = A[r][col] / A[col][col];
+      for (int c = col; c <= n; c++) A[r][c] -= f * A[col][c];
+    }
+  }
+  for (int r = 0; r < n; r++) A[r][n] /= A[r][r];
+  return 1;
+}
+
+/* The KKT point with the constraints `act` (na <= 3, at least one barrier row) active and s > 0:
+ * 2y = sum lambda_j g_j, sum over the rows of lambda_j = rho, g_j . y + e_j s = c_j. Returns 1 when
+ * it checks out (s >= 0, feasible, multipliers >= 0): then it is the optimum, the problem being
+ * convex. *s_out is the solution's slack either way (NaN if singular): where phi's root is for this
+ * active set, the next place to look when it does not check out. */
+static int kkt_point(const Problem *p, const int *act, int na, double rho, double y[2], double *s_out) {
+  int n = 3 + na, any_row = 0;
+  double A[6][7];
+  *s_out = NAN;
+  memset(A, 0, sizeof(A));
+  for (int i = 0; i < 2; i++) {
+    A[i][i] = 2.0;
+    for (int a = 0; a < na; a++) A[i][3 + a] = -p->g[act[a]][i];
+  }
+  for (int a = 0; a < na; a++) {
+    int j = act[a];
+    A[2 + a][0] = p->g[j][0], A[2 + a][1] = p->g[j][1], A[2 + a][2] = j < p->rows ? 1.0 : 0.0;
+    A[2 + a][n] = p->c[j];
+    if (j < p->rows) A[2 + na][3 + a] = 1.0, any_row = 1;
+  }
+  if (!any_row) return 0;
+  A[2 + na][n] = rho;
+  if (!solve_linear(n, A)) return 0;
+  double yy[2] = {A[0][n], A[1][n]}, ss = A[2][n];
+  *s_out = ss;
+  if (!(ss >= 0.0) || !isfinite(yy[0]) || !isfinite(yy[1])) return 0;
+  for (int a = 0; a < na; a++)
+    if (A[3 + a][n] < -1e-9 * (1.0 + rho)) return 0;
+  if (!is_feasible(p, ss, yy)) return 0;
+  y[0] = yy[0], y[1] = yy[1];
+  return 1;
+}
+
+/* the optimum from the active set of a nearest point (at slack s_at), or from that set with one more
+ * constraint: where the polygon shrinks to a point as s falls, a third line joins. The extensions
+ * tried are the constraints nearest to active at that point (the ones that join first). */
+#define EXTENSIONS 6
+static int polish(const Problem *p, const Point *pt, double s_at, double rho, double y[2], double *s, double *trial) {
+  int act[3], na = 0;
+  if (pt->k >= 0) act[na++] = pt->k;
+  if (pt->l >= 0) act[na++] = pt->l;
+  *trial = NAN;
+  if (na && kkt_point(p, act, na, rho, y, trial)) {
+    *s = *trial;
+    return 1;
+  }
+  int best[EXTENSIONS];
+  double gap[EXTENSIONS];
+  int nb = 0;
+  for (int j = 0; j < p->n; j++) {
+    if ((na > 0 && j == act[0]) || (na > 1 && j == act[1])) continue;
+    double r = p->g[j][0] * pt->y[0] + p->g[j][1] * pt->y[1] + (j < p->rows ? s_at : 0.0) - p->c[j];
+    r /= sqrt(p->gg[j] + (j < p->rows ? 1.0 : 0.0)); /* distance to the constraint in (y, s) */
+    int at = nb < EXTENSIONS ? nb++ : EXTENSIONS;
+    if (at == EXTENSIONS && r >= gap[EXTENSIONS - 1]) continue;
+    if (at == EXTENSIONS) at = EXTENSIONS - 1;
+    while (at > 0 && gap[at - 1] > r) gap[at] = gap[at - 1], best[at] = best[at - 1], at--;
+    gap[at] = r, best[at] = j;
+  }
+  for (int e = 0; e < nb; e++) {
+    act[na] = best[e];
+    double sj;
+    if (kkt_point(p, act, na + 1, rho, y, &sj)) {
+      *s = sj;
+      return 1;
+    }
+  }
+  return 0;
+}
+
+/* solve; x: the correction, s: the slack; the status */
+static int cbf_qp(int m, const double *a, const double *b, const double low[2], const double high[2],
+                  const double w[2], double rho, double x[2], double *s) {
+  if (!(low[0] <= high[0] && low[1] <= high[1])) return INFEASIBLE_BOX;
+  Problem p;
+  double sw[2] = {sqrt(w[0]), sqrt(w[1])};
+  p.rows = m;
+  p.n = m + 4;
+  for (int j = 0; j < m; j++) {
+    p.g[j][0] = a[2 * j] / sw[0], p.g[j][1] = a[2 * j + 1] / sw[1], p.c[j] = b[j];
+  }
+  for (int i = 0; i < 2; i++) {
+    double *lo = p.g[m + 2 * i], *hi = p.g[m + 2 * i + 1];
+    lo[0] = lo[1] = hi[0] = hi[1] = 0.0;
+    lo[i] = 1.0, hi[i] = -1.0;
+    p.c[m + 2 * i] = low[i] * sw[i], p.c[m + 2 * i + 1] = -high[i] * sw[i];
+  }
+  int first = 0, last = p.n;
+  for (int j = 0; j < p.n; j++) {
+    p.gg[j] = p.g[j][0] * p.g[j][0] + p.g[j][1] * p.g[j][1];
+    if (p.c[j] > 0.0)
+      p.order[first++] = j;
+    else
+      p.order[--last] = j;
+  }
+
+  Point pt = nearest(&p, 0.0);
+  double y[2], trial = NAN;
+  if (pt.feasible && row_multipliers(&p, 0.0, &pt) <= rho) {
+    x[0] = pt.y[0] / sw[0], x[1] = pt.y[1] / sw[1], *s = 0.0;
+    return SOLVED;
+  }
+  /* a slack: most often the constraints active at s = 0 stay active as s grows */
+  if (pt.feasible && polish(&p, &pt, 0.0, rho, y, s, &trial)) {
+    x[0] = y[0] / sw[0], x[1] = y[1] / sw[1];
+    return SOLVED_SLACK;
+  }
+  /* bracket the slack: at `hi` the bound-clamped origin is feasible, then grow until phi <= rho;
+   * the root of the s = 0 point's active set, where there is one, usually brackets it tighter */
+  double yc[2] = {fmin(fmax(0.0, p.c[m]), -p.c[m + 1]), fmin(fmax(0.0, p.c[m + 2]), -p.c[m + 3])};
+  double lo_s = 0.0, hi_s = 0.0;
+  for (int j = 0; j < m; j++) hi_s = fmax(hi_s, p.c[j] - p.g[j][0] * yc[0] - p.g[j][1] * yc[1]);
+  hi_s = fmax(hi_s, 1e-12);
+  Point at_hi;
+  if (pt.feasible && trial > 0.0 && trial < hi_s) {
+    Point q = nearest(&p, trial);
+    if (q.feasible && row_multipliers(&p, trial, &q) <= rho)
+      hi_s = trial, at_hi = q;
+    else
+      lo_s = trial, at_hi = nearest(&p, hi_s);
+  } else {
+    at_hi = nearest(&p, hi_s);
+  }
+  for (int grow = 0; grow < 200 && (!at_hi.feasible || row_multipliers(&p, hi_s, &at_hi) > rho); grow++) {
+    lo_s = hi_s;
+    hi_s *= 2.0;
+    at_hi = nearest(&p, hi_s);
+  }
+  /* phi is affine in s while the active set holds: the KKT point of the active set at `hi` is the
+   * answer when it checks out, and otherwise its slack is the next trial (safeguarded by bisection) */
+  for (int it = 0; it < 200 && hi_s - lo_s > 1e-15 * (1.0 + hi_s); it++) {
+    row_multipliers(&p, hi_s, &at_hi);
+    if (polish(&p, &at_hi, hi_s, rho, y, s, &trial)) {
+      x[0] = y[0] / sw[0], x[1] = y[1] / sw[1];
+      return SOLVED_SLACK;
+    }
+    if (!(trial > lo_s && trial < hi_s)) trial = 0.5 * (lo_s + hi_s);
+    Point q = nearest(&p, trial);
+    if (!q.feasible || row_multipliers(&p, trial, &q) > rho)
+      lo_s = trial;
+    else
+      hi_s = trial, at_hi = q;
+  }
+  x[0] = at_hi.y[0] / sw[0], x[1] = at_hi.y[1] / sw[1], *s = hi_s;
+  return SOLVED_SLACK_BISECTION;
+}
+
+static int check(Py_buffer *buf, Py_ssize_t count, const char *what) {
+  if (buf->len != count * (Py_ssize_t)sizeof(double)) {
+    PyErr_Format(PyExc_ValueError, "%s: expected %zd float64 values, got %zd bytes", what, count, buf->len);
+    return 0;
+  }
+  return 1;
+}
+
+static PyObject *py_solve(PyObject *self, PyObject *args) {
+  Py_buffer a, b, low, high, w;
+  double rho;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*d", &a, &b, &low, &high, &w, &rho)) return NULL;
+  PyObject *result = NULL;
+  Py_ssize_t m = b.len / (Py_ssize_t)sizeof(double);
+  if (m > MAX_ROWS) {
+    PyErr_Format(PyExc_ValueError, "at most %d barrier rows, got %zd", MAX_ROWS, m);
+  } else if (check(&a, 2 * m, "a") && check(&b, m, "b") && check(&low, 2, "low") && check(&high, 2, "high") &&
+             check(&w, 2, "weights")) {
+    double x[2] = {NAN, NAN}, s = NAN;
+    int status = cbf_qp((int)m, a.buf, b.buf, low.buf, high.buf, w.buf, rho, x, &s);
+    result = Py_BuildValue("iddd", status, x[0], x[1], s);
+  }
+  PyBuffer_Release(&a), PyBuffer_Release(&b), PyBuffer_Release(&low), PyBuffer_Release(&high), PyBuffer_Release(&w);
+  return result;
+}
+
+static PyMethodDef methods[] = {
+    {"solve", py_solve, METH_VARARGS, "solve(a, b, low, high, weights, rho) -> (status, dv, dw, slack)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_cbfqp", "The CBF-QP, solved exactly in C.", -1, methods};
+
+PyMODINIT_FUNC PyInit__cbfqp(void) { return PyModule_Create(&module); }
