@@ -9,10 +9,12 @@ jobs may have a time limit, after which the worker is replaced and the job repor
 
 from __future__ import annotations
 
+import atexit
 import itertools
 import math
 import time
 import traceback
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from multiprocessing import connection as mp_connection
@@ -109,13 +111,29 @@ def _serve(conn, fn, initializer) -> None:
             conn.send((index, False, RuntimeError(f"job {index}: its outcome could not be sent back ({err})")))
 
 
+_LIVE: weakref.WeakSet = weakref.WeakSet()  # workers not yet stopped, killed at interpreter exit
+
+
+@atexit.register
+def _kill_live_workers() -> None:
+    # registered after multiprocessing's own exit handler, so it runs first: that one joins
+    # non-daemonic children, which would wait forever on a worker still waiting for a job
+    for worker in list(_LIVE):
+        worker.kill()
+
+
 class _Worker:
-    """One worker process, its end of the pipe, and the job it runs."""
+    """One worker process, its end of the pipe, and the job it runs.
+
+    Not daemonic, so a policy may start processes of its own; a worker left behind by a caller
+    that stopped iterating is killed when the interpreter exits.
+    """
 
     def __init__(self, context, fn, initializer):
         parent, child = context.Pipe()
-        self.process = context.Process(target=_serve, args=(child, fn, initializer), daemon=True)
+        self.process = context.Process(target=_serve, args=(child, fn, initializer))
         self.process.start()
+        _LIVE.add(self)
         child.close()
         self.conn = parent
         self.job: int | None = None
@@ -132,6 +150,7 @@ class _Worker:
             self.process.kill()
         self.process.join(5)
         self.conn.close()
+        _LIVE.discard(self)
 
     def stop(self) -> None:
         try:
