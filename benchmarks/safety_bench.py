@@ -82,12 +82,16 @@ def bench_qp(count: int) -> dict:
         out[f"{key}_active_p50_us"] = float(np.median(t[active]))
         out[f"{key}_active_p99_us"] = float(np.percentile(t[active], 99))
         if name != "cvxpy":
-            out[f"{key}_max_err_vs_cvxpy"] = float(
-                max(
+            errors = np.array(
+                [
                     max(np.max(np.abs(f.correction - r.correction)), abs(f.slack - r.slack))
                     for f, r in zip(sols, ref, strict=True)
-                )
+                ]
             )
+            # over every problem, and where a constraint is active (elsewhere the exact answer is
+            # 0 and the difference is the reference's own error)
+            out[f"{key}_max_err_vs_cvxpy"] = float(errors.max())
+            out[f"{key}_active_max_err_vs_cvxpy"] = float(errors[active].max())
     out["qp_slack_share_of_active"] = float(np.mean([s.slack > 0 for s in np.array(runs["exact"])[active]]))
     out["qp_clarabel_over_exact_active_p50"] = out["qp_clarabel_active_p50_us"] / out["qp_active_p50_us"]
     out["qp_cvxpy_over_exact_active_p50"] = out["qp_cvxpy_active_p50_us"] / out["qp_active_p50_us"]

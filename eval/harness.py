@@ -209,6 +209,20 @@ def _checked(policy: Callable, name: str, where: str) -> Callable:
     return act
 
 
+def _identity(name: str, seed: int, filtered: bool, suite: Suite, index: int) -> dict:
+    """The fields that say which episode a record is."""
+    return {
+        "policy": name,
+        "policy_seed": seed,
+        "filtered": filtered,
+        "method": method_name(name, filtered),
+        "suite": suite.name,
+        "suite_key": suite.key(),
+        "suite_seed": suite.seed,
+        "index": index,
+    }
+
+
 def run_one(
     policy_spec,
     seed: int,
@@ -229,14 +243,7 @@ def run_one(
     wall = time.perf_counter() - t0
     s = traj.summary()
     record = {
-        "policy": name,
-        "policy_seed": seed,
-        "filtered": filtered,
-        "method": method_name(name, filtered),
-        "suite": suite.name,
-        "suite_key": suite.key(),
-        "suite_seed": suite.seed,
-        "index": index,
+        **_identity(name, seed, filtered, suite, index),
         "success": bool(s["success"]),
         "collided": bool(s["collided"]),
         "left_arena": bool(s["left_arena"]),
@@ -291,16 +298,8 @@ def run_one(
 
 def failed_record(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, reason: str) -> dict:
     """The record of an episode that did not finish (a hung policy, a worker that died): failed, with why."""
-    name = policy_name(policy_spec)
     return {
-        "policy": name,
-        "policy_seed": seed,
-        "filtered": filtered,
-        "method": method_name(name, filtered),
-        "suite": suite.name,
-        "suite_key": suite.key(),
-        "suite_seed": suite.seed,
-        "index": index,
+        **_identity(policy_name(policy_spec), seed, filtered, suite, index),
         "success": False,
         "collided": False,
         "collision_steps": 0,

@@ -136,7 +136,7 @@ def test_a_huge_run_is_planned_lazily():
         (["train", "--n-envs", "0"], "--n-envs: expected a whole number ≥ 1"),
         (["rollout", "--episodes", "0"], "--episodes: expected a whole number ≥ 1"),
         (["eval", "--workers", "0"], "--workers: expected a whole number ≥ 1"),
-        (["eval", "--episode-timeout", "nan"], "--episode-timeout: expected a positive, finite number"),
+        (["eval", "--episode-timeout", "nan"], "--episode-timeout: expected a finite number of seconds > 0"),
     ],
 )
 def test_bad_numbers_on_the_command_line_are_refused(argv, message, capsys):

@@ -174,4 +174,4 @@ def test_safenav_eval_refuses_a_bad_episode_count_instead_of_using_the_default(t
 
     with pytest.raises(SystemExit) as stop:
         main(["eval", "--episodes", "0", "--quiet", "--out", str(tmp_path)])
-    assert stop.value.code == 2 and "--episodes: expected a whole number ≥ 1, got 0" in capsys.readouterr().err
+    assert stop.value.code == 2 and "--episodes: expected a whole number ≥ 1, got '0'" in capsys.readouterr().err
