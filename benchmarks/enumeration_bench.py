@@ -1,4 +1,8 @@
-"""Enumeration speed: milliseconds per box, one box at a time (ε-ProVe) vs batched, screened, IBP.
+"""Enumeration speed: milliseconds per box, safenav's own loop one box at a time vs batched, screened, IBP.
+
+The "one box at a time" variant is safenav's enumeration with the screen and the interval bounds
+off and one box per forward pass: the shape of ε-ProVe's loop, not the published reference code,
+which is not timed here (it is not in the project).
 
 The workload is real: a TurtleBot3 PPO policy trained here for ``--train-steps`` (seed 0, the
 TrainConfig defaults on open_room), and approach properties built from the unsafe pairs of
@@ -24,6 +28,7 @@ import numpy as np
 
 VARIANTS = {
     # name: EnumerationConfig overrides
+    # safenav's loop in ε-ProVe's shape (every sample, no bounds, one box per pass): not the reference code
     "one_box_at_a_time": {"screen": 0, "chunk": 3500, "interval_bounds": False},
     "batched": {"screen": 0, "interval_bounds": False},
     "batched_screened": {"interval_bounds": False},

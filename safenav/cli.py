@@ -307,10 +307,16 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
     )
     rows = area_map.provenance["per_property"]
     unsafe = sum(r["unsafe_fraction"] > 0 for r in rows)
+    open_ = [r for r in rows if not r.get("conclusive", True)]
     print(
         f"{len(rows)} properties from {area_map.provenance['pairs_total']} unsafe pairs: {unsafe} with unsafe regions, "
         f"{len(area_map.areas)} unsafe areas, {area_map.provenance['seconds']:.0f} s"
     )
+    if open_:
+        print(
+            f"{len(open_)} of them inconclusive (more than {100 * config.max_undecided:g} % of the box left undecided: "
+            "their unsafe fraction is a lower bound; raise --time-budget or --max-depth)"
+        )
     print("wrote " + ", ".join(str(Path(args.out) / name) for name in ("areas.json", "boxes.npz", "areas.png")))
     return 0
 

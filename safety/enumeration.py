@@ -7,10 +7,11 @@ interval propagation (IBP): ``g > 0`` on all of it marks it unsafe with certaint
 on all of it drops it. The rest get ``n`` uniform samples: all unsafe → accepted, with
 Wilks' order-statistics guarantee that with probability ≥ 1 − Rⁿ at least a fraction R of it
 is unsafe; unsafe fraction below ``p_min`` → dropped as safe; otherwise it is split in two
-(rule "distr": cut where the unsafe samples stop short of the box, else halve the widest
-side at their median) and goes on, up to ``max_depth``. Boxes still open when the depth,
-box or time budget runs out are reported as *undecided* with their sampled unsafe fraction,
-so a conservative user can treat them as unsafe too (docs/design.md, "Probabilistic enumeration").
+(rule "distr": cut where the unsafe samples stop short of the box, else along the side where
+unsafe and safe samples differ most, at the unsafe samples' median) and goes on, up to
+``max_depth``. Boxes still open when the depth, box or time budget runs out are reported as
+*undecided* with their sampled unsafe fraction, so a conservative user can treat them as unsafe
+too (docs/design.md, "Probabilistic enumeration").
 
 Each level is one batched forward pass (in chunks), not one box at a time.
 """
@@ -188,12 +189,15 @@ class EnumerationConfig:
     time_budget: float | None = None  # seconds
     chunk: int = 1 << 13  # samples per forward pass (small passes stay in cache: faster here than big ones)
     seed: int = 0
+    max_undecided: float = 0.05  # a result leaving more of the box undecided is inconclusive
 
     def __post_init__(self):
         if not 0 < self.R < 1 or self.samples < 1 or not 0 <= self.p_min < 1 or self.max_depth < 0:
             raise ValueError("need 0 < R < 1, samples >= 1, 0 <= p_min < 1, max_depth >= 0")
         if self.screen < 0 or self.chunk < 1:
             raise ValueError("need screen >= 0 and chunk >= 1")
+        if not 0 <= self.max_undecided <= 1:
+            raise ValueError(f"max_undecided must be in [0, 1], got {self.max_undecided}")
 
     @property
     def per_box_delta(self) -> float:
@@ -236,8 +240,26 @@ class EnumerationResult:
         return self._volume(self.undecided_low, self.undecided_high)
 
     @property
+    def conclusive(self) -> bool:
+        """Whether at most ``config.max_undecided`` of the box is left undecided.
+
+        An inconclusive result bounds the unsafe fraction only between :attr:`unsafe_fraction`
+        and :attr:`unsafe_fraction_upper`: a "fraction 0" with most of the box undecided says
+        nothing about the box, and :meth:`summary` says so.
+        """
+        return self.undecided_volume <= self.config.max_undecided
+
+    @property
+    def unsafe_fraction_upper(self) -> float:
+        """The unsafe fraction if every undecided box were wholly unsafe."""
+        return self.unsafe_fraction + self.undecided_volume
+
+    @property
     def confidence(self) -> float:
-        """Probability (union bound) that every sampled unsafe box is at least R unsafe."""
+        """Probability (union bound) that every sampled unsafe box is at least R unsafe.
+
+        It speaks of the accepted boxes only; with no box accepted it is 1 trivially, which is
+        why an inconclusive result is flagged (:attr:`conclusive`)."""
         k = int(np.sum(~self.proven))
         return max(0.0, 1.0 - k * self.config.per_box_delta)
 
@@ -248,6 +270,8 @@ class EnumerationResult:
             "unsafe_boxes": len(self.unsafe_low),
             "proven_boxes": int(np.sum(self.proven)),
             "unsafe_fraction": self.unsafe_fraction,
+            "unsafe_fraction_upper": self.unsafe_fraction_upper,
+            "conclusive": self.conclusive,
             "undecided_boxes": len(self.undecided_low),
             "undecided_fraction": self.undecided_volume,
             "confidence": self.confidence,
@@ -259,7 +283,7 @@ class EnumerationResult:
         }
 
 
-def _split(lows, highs, points, unsafe, prop_width):
+def _split(lows, highs, points, unsafe, prop_width=None):
     """Two children per box by the "distr" rule, from each box's samples and their labels."""
     k, n, d = points.shape
     width = highs - lows
@@ -276,9 +300,22 @@ def _split(lows, highs, points, unsafe, prop_width):
     rows = np.arange(k)
     use_gap = gap[rows, dim_gap] > 0.1  # the unsafe samples' max < 0.9 or min > 0.1
     cut_u = np.where(gap_hi[rows, dim_gap] >= gap_lo[rows, dim_gap], umax[rows, dim_gap], umin[rows, dim_gap])
-    # otherwise: the widest side (relative to the property's box) at the unsafe samples' median
-    rel = np.where(free, width / np.where(prop_width > 0, prop_width, 1.0), -1.0)
-    dim_wide = np.argmax(rel, axis=1)
+    # otherwise: the side along which the unsafe and the safe samples differ most (their means,
+    # in the box's own units), cut at the unsafe samples' median. Where no side separates them,
+    # the widest side in absolute units. (A side chosen by width relative to the property's box
+    # cycles through every input in index order: in 23 dimensions the one that matters is split
+    # once every 23 levels, and a depth budget runs out before anything is decided.)
+    safe = ~unsafe
+    n_unsafe = np.maximum(unsafe.sum(axis=1), 1)[:, None]
+    n_safe = np.maximum(safe.sum(axis=1), 1)[:, None]
+    mean_unsafe = np.where(mask, u, 0.0).sum(axis=1) / n_unsafe
+    mean_safe = np.where(safe[:, :, None], u, 0.0).sum(axis=1) / n_safe
+    separation = np.where(free, np.abs(mean_unsafe - mean_safe), -1.0)
+    dim_sep = np.argmax(separation, axis=1)
+    dim_abs = np.argmax(np.where(free, width, -1.0), axis=1)
+    # a separation this small is what sampling noise gives (~3 standard errors of a mean of n/2)
+    noise = 3.0 * np.sqrt(1.0 / 12.0) * np.sqrt(1.0 / n_unsafe[:, 0] + 1.0 / n_safe[:, 0])
+    dim_wide = np.where(separation[rows, dim_sep] > noise, dim_sep, dim_abs)
     along = np.sort(np.where(unsafe, u[rows, :, dim_wide], np.inf), axis=1)
     count = unsafe.sum(axis=1)
     median = (along[rows, (count - 1) // 2] + along[rows, count // 2]) / 2

@@ -78,18 +78,33 @@ def approach_property(
 
 
 def representative_pairs(
-    observations: np.ndarray, config: FilterConfig, cell: float = 0.25, max_properties: int | None = None
+    observations: np.ndarray,
+    config: FilterConfig,
+    cell: float = 0.25,
+    max_properties: int | None = None,
+    seed: int = 0,
 ) -> np.ndarray:
-    """Indices of the pairs to enumerate: the first per (x cell, y cell, closest sector)."""
+    """Indices of the pairs to enumerate: one per (x cell, y cell, closest sector), in index order.
+
+    Each group's pair, and with ``max_properties`` the groups kept, are drawn uniformly (seeded):
+    the pairs come in training-step order, and taking the first would keep the policy's first
+    steps of training, undoing the reservoir sample that collected them.
+    """
     obs = np.asarray(observations, dtype=np.float64)
     s = config.sectors
     finite = np.flatnonzero(np.all(np.isfinite(obs), axis=1))
     keys = np.column_stack(
         [np.floor(obs[finite, s] / cell), np.floor(obs[finite, s + 1] / cell), np.argmin(obs[finite, :s], axis=1)]
     )
-    _, first = np.unique(keys, axis=0, return_index=True)
-    chosen = finite[np.sort(first)]
-    return chosen if max_properties is None else chosen[:max_properties]
+    rng = np.random.default_rng(seed)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.ravel()
+    order = rng.permutation(len(finite))  # a uniform member per group: the first in a random order
+    _, first = np.unique(group[order], return_index=True)
+    chosen = finite[order[first]]
+    if max_properties is not None and max_properties < len(chosen):
+        chosen = rng.choice(chosen, size=max_properties, replace=False)
+    return np.sort(chosen)
 
 
 def properties_from_pairs(

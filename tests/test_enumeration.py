@@ -144,6 +144,9 @@ def test_budgets_leave_the_rest_undecided_and_results_repeat_by_seed():
     prop = Property([-2] * 3, [2] * 3, [[0.0, 1.0]], [0.0])
     small = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_boxes=20))
     assert small.stopped_by == "max_boxes" and small.boxes_examined <= 20 and small.undecided_volume > 0
+    # mostly undecided: it says so, and bounds the fraction instead of claiming it
+    assert not small.conclusive and small.summary()["conclusive"] is False
+    assert small.unsafe_fraction_upper == pytest.approx(small.unsafe_fraction + small.undecided_volume)
     a = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_depth=6, seed=1))
     b = enumerate_unsafe(net, prop, EnumerationConfig(samples=300, max_depth=6, seed=1))
     assert np.array_equal(a.unsafe_low, b.unsafe_low) and np.array_equal(a.undecided_high, b.undecided_high)
@@ -212,9 +215,18 @@ def test_pairs_are_thinned_to_one_per_cell_and_sector():
     other_sector = base.copy()
     other_sector[[0, 7]] = 3.5, 0.3
     pairs = np.vstack([pairs, other_sector, np.full(20, np.nan)])
-    assert list(representative_pairs(pairs, cfg)) == [0, 2, 3]
-    assert list(representative_pairs(pairs, cfg, max_properties=2)) == [0, 2]
-    assert [p.name for p in properties_from_pairs(pairs, cfg, TB3_RANGES)] == ["pair0", "pair2", "pair3"]
+    chosen = representative_pairs(pairs, cfg)
+    assert len(chosen) == 3 and chosen[0] in (0, 1) and list(chosen[1:]) == [2, 3]  # pairs 0 and 1 share a cell
+    assert len(representative_pairs(pairs, cfg, max_properties=2)) == 2
+    names = [p.name for p in properties_from_pairs(pairs, cfg, TB3_RANGES)]
+    assert names == [f"pair{i}" for i in chosen]
+    # drawn uniformly, not the first in training order: over many pairs in one group, both halves
+    many = np.repeat(base[None], 1000, axis=0)
+    picks = [representative_pairs(many, cfg, seed=k)[0] for k in range(40)]
+    assert min(picks) < 500 < max(picks)
+    spread = np.vstack([base + np.r_[np.zeros(15), 0.3 * k, 0, 0, 0, 0] for k in range(100)])  # 100 cells
+    kept = representative_pairs(spread, cfg, max_properties=10)
+    assert len(kept) == 10 and kept.max() > 50  # not the first ten
 
 
 def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):
@@ -236,3 +248,25 @@ def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "something else"}')
     with pytest.raises(ValueError, match="not a safenav-unsafe-areas-1"):
         AreaMap.load(tmp_path / "bad.json")
+
+
+def test_the_split_finds_the_inputs_that_matter_in_many_dimensions():
+    # 23 inputs, the unsafe set a union over two of them (min(x5, x9) < 0.3: no side bounds it, so
+    # no gap cut), the irrelevant inputs twice as wide: a side chosen by relative or absolute
+    # width never reaches the two that matter within the depth budget
+    d = 23
+    mlp = nn.Sequential(nn.Linear(d, 2), nn.ReLU(), nn.Linear(2, 1))
+    with torch.no_grad():
+        mlp[0].weight.zero_()
+        mlp[0].bias.zero_()
+        mlp[0].weight[0, 5], mlp[0].weight[0, 9] = 1.0, -1.0  # relu(x5 - x9)
+        mlp[0].weight[1, 5] = 1.0  # relu(x5) = x5 on the box
+        mlp[2].weight[:] = torch.tensor([[1.0, -1.0]])
+        mlp[2].bias[:] = 0.3  # 0.3 - min(x5, x9) > 0: unsafe
+    net = Network.from_sequential(mlp)
+    high = np.full(d, 2.0)
+    high[[5, 9]] = 1.0
+    prop = Property(np.zeros(d), high, [[1.0]], [0.0], name="front")
+    result = enumerate_unsafe(net, prop, EnumerationConfig(samples=500, max_depth=18, time_budget=60))
+    assert result.unsafe_fraction > 0.35 and result.undecided_volume < 0.2  # truly 1 - 0.7^2 = 0.51
+    assert result.unsafe_fraction <= 0.51 + 0.02
