@@ -380,9 +380,9 @@ def execute(
     ``executor="local"`` uses ``workers`` processes on this machine; with one worker, in this
     process when ``processes=False``, or when ``processes`` is None and either no
     ``episode_timeout`` is set or a policy is given as an object rather than by name (a time
-    limit needs a worker process to replace, so none applies in this process). An episode running longer than
-    ``episode_timeout`` seconds, or whose worker dies, is recorded as failed with an ``error``
-    and the run goes on. ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray
+    limit needs a worker process to replace, so none applies in this process). An episode
+    running longer than ``episode_timeout`` seconds, or whose worker dies, is recorded as failed
+    with an ``error`` and the run goes on. ``executor="ray"`` submits the same episodes as Ray tasks (a local Ray
     instance with ``workers`` CPUs, or the cluster at ``ray_address``; no time limit there).
     """
     if executor not in EXECUTORS:

@@ -305,11 +305,12 @@ def _split(lows, highs, points, unsafe, prop_width=None):
     # the widest side in absolute units. (A side chosen by width relative to the property's box
     # cycles through every input in index order: in 23 dimensions the one that matters is split
     # once every 23 levels, and a depth budget runs out before anything is decided.)
-    safe = ~unsafe
-    n_unsafe = np.maximum(unsafe.sum(axis=1), 1)[:, None]
-    n_safe = np.maximum(safe.sum(axis=1), 1)[:, None]
-    mean_unsafe = np.where(mask, u, 0.0).sum(axis=1) / n_unsafe
-    mean_safe = np.where(safe[:, :, None], u, 0.0).sum(axis=1) / n_safe
+    count_unsafe = unsafe.sum(axis=1)
+    n_unsafe = np.maximum(count_unsafe, 1)[:, None]
+    n_safe = np.maximum(n - count_unsafe, 1)[:, None]
+    sum_unsafe = np.matmul(unsafe.astype(u.dtype)[:, None, :], u)[:, 0, :]  # one pass, no masked copies
+    mean_unsafe = sum_unsafe / n_unsafe
+    mean_safe = (u.sum(axis=1) - sum_unsafe) / n_safe
     separation = np.where(free, np.abs(mean_unsafe - mean_safe), -1.0)
     dim_sep = np.argmax(separation, axis=1)
     dim_abs = np.argmax(np.where(free, width, -1.0), axis=1)
