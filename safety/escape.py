@@ -77,14 +77,11 @@ class EscapeConfig:
     stuck_distance: float = 0.05  # m
 
     def __post_init__(self):
+        follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
         if self.engage_distance is None:
-            object.__setattr__(
-                self, "engage_distance", 1.25 * number("EscapeConfig.follow_distance", self.follow_distance)
-            )
+            object.__setattr__(self, "engage_distance", 1.25 * follow)
         if self.lost_distance is None:
-            object.__setattr__(
-                self, "lost_distance", 2.0 * number("EscapeConfig.follow_distance", self.follow_distance)
-            )
+            object.__setattr__(self, "lost_distance", 2.0 * follow)
         positive = ("follow_distance", "follow_speed", "corridor", "leave_check_range", "engage_distance")
         for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
