@@ -123,7 +123,6 @@ class CBFQP:
         settings.max_threads = 1
         for key, value in TOLERANCES.items():
             setattr(settings, key, value)
-        self._A = A
         self._solver = clarabel.DefaultSolver(
             self._P, self._q, A, self._b, [clarabel.NonnegativeConeT(m + 5)], settings
         )
