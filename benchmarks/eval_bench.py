@@ -1,4 +1,5 @@
-"""Evaluation throughput: a 100-episode filtered TurtleBot3 suite on 1 and 2 local workers, and Ray.
+"""Evaluation throughput: a 100-episode filtered TurtleBot3 suite on 1 and 2 local workers, and Ray;
+a 100-episode filtered boat suite (lake_buoys, the NMPC) on 2 local workers.
 
     python -m benchmarks.eval_bench [--episodes 100]
 
@@ -27,7 +28,7 @@ def timed(config: RunConfig, workers: int, executor: str = "local") -> float:
             config, Path(tmp) / "r.jsonl", workers=workers, progress=False, executor=executor, processes=True
         )
         elapsed = time.perf_counter() - t0
-        assert len(store.records) == len(config.episodes())
+        assert len(store.records) == config.count()
     return elapsed
 
 
@@ -40,7 +41,11 @@ def main() -> None:
     one = timed(config, 1)
     two = timed(config, 2)
     ray = timed(config, 2, "ray")
-    n = len(config.episodes())
+    boat = RunConfig(
+        ("goal_seeker",), (0,), (True,), (Suite("aquatic_drone", "monitoring", "lake_buoys", args.episodes),)
+    )
+    boat_two = timed(boat, 2)
+    n = config.count()
     figures = {
         "suite100_filtered_wall_s_1worker": one,
         "suite100_filtered_wall_s_2workers": two,
@@ -49,12 +54,13 @@ def main() -> None:
         "local_episodes_per_s_2workers": n / two,
         "ray_episodes_per_s_2cpus": n / ray,
         "ray_over_local_episodes_per_s": (n / ray) / (n / two),
+        "boat_filtered_suite_2workers_s": boat_two,
         "episodes": n,
     }
     path = write_results("eval", figures)
     for key, value in figures.items():
         print(f"{key:36s} {value:.4g}" if isinstance(value, float) else f"{key:36s} {value}")
-    print(f"targets: scaling_1_to_2_workers >= 1.8; wrote {path}")
+    print(f"targets: scaling_1_to_2_workers >= 1.8, boat_filtered_suite_2workers_s <= 60; wrote {path}")
 
 
 if __name__ == "__main__":

@@ -171,7 +171,9 @@ def _local(fn, jobs, workers, context, initializer, tick, tick_every, timeout, o
     if not queue:
         return
     pool = [_Worker(context, fn, initializer) for _ in range(len(queue))]
-    next_tick = time.monotonic() + tick_every
+    # without a tick nothing wakes the loop but the workers and the deadlines (a past wake-up
+    # time would make every wait return at once: a busy loop stealing a worker's core)
+    next_tick = time.monotonic() + tick_every if tick is not None else float("inf")
     try:
         while True:
             for w in pool:
@@ -204,6 +206,11 @@ def _local(fn, jobs, workers, context, initializer, tick, tick_every, timeout, o
                         w.job = None
                         if not ok:
                             raise value
+                        # the next job goes out before the caller handles this result (writes it,
+                        # fsyncs it), so the worker never waits on the caller
+                        queue.extend(itertools.islice(pending, 1))
+                        if queue:
+                            w.give(*queue.popleft(), timeout)
                         yield index, value
                         continue
                 if ready & {w.conn, w.process.sentinel} or not w.process.is_alive():

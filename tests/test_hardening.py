@@ -249,3 +249,18 @@ def test_a_scene_error_raised_in_a_worker_reaches_the_caller_whole():
 
     err = pickle.loads(pickle.dumps(SceneError("a.xml", "no floor")))
     assert isinstance(err, SceneError) and str(err) == "scene a.xml: no floor" and err.problem == "no floor"
+
+
+def _sleep(seconds):
+    time.sleep(seconds)
+    return seconds
+
+
+def test_the_pool_waits_for_its_workers_without_spinning():
+    # a wait that returned at once would keep the parent busy on a core the workers need
+    from safenav.eval.jobs import completed
+
+    cpu = time.process_time()
+    results = list(completed(_sleep, [(1.5,), (1.5,)], workers=2, timeout=60))
+    assert sorted(r for _, r in results) == [1.5, 1.5]
+    assert time.process_time() - cpu < 0.5
