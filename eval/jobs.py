@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import atexit
 import itertools
-import math
 import time
 import traceback
 import weakref
@@ -19,6 +18,8 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from multiprocessing import connection as mp_connection
 from typing import Any
+
+from safenav.tasks.checks import number
 
 EXECUTORS = ("local", "ray")
 
@@ -29,10 +30,8 @@ class WorkerLost(RuntimeError):
 
 def check_timeout(value, name: str) -> None:
     """Refuse a time limit that is not None or a positive, finite number of seconds."""
-    if value is not None and not (
-        isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value and math.isfinite(value)
-    ):
-        raise ValueError(f"{name} must be a positive number of seconds or None, got {value!r}")
+    if value is not None:
+        number(f"{name} (seconds, or None)", value, low=0.0, low_open=True)
 
 
 def completed(
