@@ -45,9 +45,12 @@ class TrainConfig:
     time_limit: float | None = 40.0
     checkpoint_every: int = 20_000
     hidden: tuple[int, ...] = (64, 64)
+    # the policy acts in [-1, 1] per dimension, rescaled to the task's bounds: SB3's Gaussian
+    # starts at std 1 whatever the units, which on v in [0, 0.22] m/s is noise of 4x the range
+    unit_actions: bool = True
 
     def __post_init__(self):
-        from safenav.tasks.checks import InputError, number
+        from safenav.tasks.checks import InputError, flag, number
 
         if self.algo not in ALGOS:
             raise InputError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
@@ -64,6 +67,12 @@ class TrainConfig:
             raise InputError(f"hidden must be a non-empty tuple of layer widths, got {self.hidden!r}")
         for width in self.hidden:
             number("hidden layer width", width, low=1, high=4096, integer=True)
+        flag("unit_actions", self.unit_actions)
+
+
+#: fields added after runs were made, with the value those runs used: a run folder whose
+#: config predates a field is read as having had the old behaviour
+LEGACY_VALUES = {"unit_actions": False}
 
 
 def _gym_ids() -> dict[tuple[str, str], str]:
@@ -80,6 +89,8 @@ def _make_env(cfg: TrainConfig, rank: int):
         if cfg.time_limit is not None:
             kwargs["time_limit"] = cfg.time_limit
         env = gymnasium.make(_gym_ids()[(cfg.domain, cfg.task)], **kwargs)
+        if cfg.unit_actions:
+            env = gymnasium.wrappers.RescaleAction(env, -1.0, 1.0)
         if cfg.algo == "ppo_penalty":
             env = CostPenaltyWrapper(env, cfg.penalty)
         env.reset(seed=cfg.seed * 1000 + rank)
@@ -117,7 +128,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     record = {"config": json.loads(json.dumps(asdict(cfg))), "safenav": version(), "commit": git_commit()}
     if config_path.exists():
         previous = json.loads(config_path.read_text())
-        if previous["config"] != record["config"]:
+        if {**LEGACY_VALUES, **previous["config"]} != record["config"]:
             raise ValueError(f"{run_dir} holds a run of another config: {previous['config']}")
     else:
         config_path.write_text(json.dumps(record, indent=2))
@@ -157,7 +168,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     callbacks = CallbackList(
         [
             CheckpointCallback(max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record),
-            UnsafePairLogger(run_dir / "unsafe_pairs.npz"),
+            UnsafePairLogger(run_dir / "unsafe_pairs.npz", action_bounds=native_action_bounds(venv)),
             EpisodeStatsCallback(),
             RunStatusCallback(run_dir, cfg.steps),
         ]
@@ -192,6 +203,12 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()}, 1 torch thread"
 
 
+def native_action_bounds(venv) -> tuple[np.ndarray, np.ndarray]:
+    """The task's own action bounds under any rescaling wrapper of the training envs."""
+    space = venv.unwrapped.envs[0].unwrapped.action_space
+    return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+
+
 def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     """Write the trained actor and its observation normalisation as a policy file."""
     from safenav.agents.callbacks import read_status
@@ -206,14 +223,27 @@ def export_policy(model, venv, cfg: TrainConfig, path: Path) -> Path:
     ours = [m for m in actor if hasattr(m, "weight")]
     for src, dst in zip(linears, ours, strict=True):
         dst.load_state_dict(src.state_dict())
+    low, high = native_action_bounds(venv)
+    if cfg.unit_actions:
+        # the rescaling u -> low + (u + 1)(high - low)/2 is affine and increasing, so it folds into
+        # the last layer and clipping u to [-1, 1] becomes clipping the action to [low, high]:
+        # the policy file holds an actor in the task's units, like any other
+        import torch
+
+        half, mid = torch.as_tensor((high - low) / 2), torch.as_tensor((high + low) / 2)
+        last = ours[-1]
+        with torch.no_grad():
+            weight, bias = last.weight.double(), last.bias.double()
+            last.weight.copy_(weight * half[:, None])
+            last.bias.copy_(bias * half + mid)
     metadata = {
         "obs_dim": obs_dim,
         "act_dim": act_dim,
         "hidden": list(cfg.hidden),
         "activation": "tanh",
         "observation_layout": ["ranges", "odometry", "goal"],
-        "action_low": venv.action_space.low.tolist(),
-        "action_high": venv.action_space.high.tolist(),
+        "action_low": low.tolist(),
+        "action_high": high.tolist(),
         "clip_obs": float(venv.clip_obs),
         "obs_epsilon": float(venv.epsilon),
         "task": f"{cfg.domain}/{cfg.task}",

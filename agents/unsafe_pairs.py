@@ -20,8 +20,18 @@ from stable_baselines3.common.callbacks import BaseCallback
 class UnsafePairLogger(BaseCallback):
     """SB3 callback: collect (raw observation, action) wherever ``info["cost"] > 0``."""
 
-    def __init__(self, path: Path | str, capacity: int = 50_000, decimals: int = 3, seed: int = 0):
+    def __init__(
+        self,
+        path: Path | str,
+        capacity: int = 50_000,
+        decimals: int = 3,
+        seed: int = 0,
+        action_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         super().__init__()
+        # the task's action bounds when the policy acts in [-1, 1] (TrainConfig.unit_actions):
+        # pairs are kept in the task's units, as the enumeration and the filter read them
+        self.action_bounds = None if action_bounds is None else tuple(np.asarray(b, float) for b in action_bounds)
         self.path = Path(path)
         self.capacity = capacity
         self.decimals = decimals
@@ -81,7 +91,10 @@ class UnsafePairLogger(BaseCallback):
         infos, dones = self.locals["infos"], self.locals["dones"]
         env = self.training_env
         raw = env.get_original_obs() if hasattr(env, "get_original_obs") else self.locals["new_obs"]
-        actions = self.locals.get("clipped_actions", self.locals["actions"])
+        actions = np.asarray(self.locals.get("clipped_actions", self.locals["actions"]), dtype=np.float64)
+        if self.action_bounds is not None:
+            low, high = self.action_bounds
+            actions = low + (np.clip(actions, -1.0, 1.0) + 1.0) * (high - low) / 2
         for i, info in enumerate(infos):
             if info.get("cost", 0.0) > 0:
                 # the pair is the observation the action was taken on, and that action
