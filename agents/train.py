@@ -90,7 +90,8 @@ def _make_env(cfg: TrainConfig, rank: int):
             kwargs["time_limit"] = cfg.time_limit
         env = gymnasium.make(_gym_ids()[(cfg.domain, cfg.task)], **kwargs)
         if cfg.unit_actions:
-            env = gymnasium.wrappers.RescaleAction(env, -1.0, 1.0)
+            shape = env.action_space.shape
+            env = gymnasium.wrappers.RescaleAction(env, np.full(shape, -1, np.float32), np.full(shape, 1, np.float32))
         if cfg.algo == "ppo_penalty":
             env = CostPenaltyWrapper(env, cfg.penalty)
         env.reset(seed=cfg.seed * 1000 + rank)

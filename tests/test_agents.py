@@ -613,3 +613,46 @@ def test_export_onnx_of_a_refused_file_leaves_no_onnx(tmp_path):
     path = _crafted(tmp_path / "forged.pt", _set("activation", "gelu"))
     assert main(["export-onnx", str(path)]) == 2
     assert not list(tmp_path.glob("*.onnx*"))
+
+
+def test_unit_actions_fold_into_the_exported_actor_and_pairs_keep_the_task_units(tmp_path, monkeypatch):
+    from safenav.agents import train as train_module
+
+    seen = {}
+    original = train_module.export_policy
+
+    def keep(model, venv, cfg, path):
+        seen.update(model=model, venv=venv)
+        return original(model, venv, cfg, path)
+
+    monkeypatch.setattr(train_module, "export_policy", keep)
+    cfg = TrainConfig(steps=1024, checkpoint_every=512, **SMALL)
+    assert cfg.unit_actions
+    policy = load_policy(train(cfg, tmp_path / "run"))
+    model, venv = seen["model"], seen["venv"]
+    assert np.allclose(venv.action_space.low, -1) and np.allclose(venv.action_space.high, 1)
+    low, high = np.array([0.0, -2.84]), np.array([0.22, 2.84])
+    np.testing.assert_allclose(policy.low, low, atol=1e-6)
+    np.testing.assert_allclose(policy.high, high, atol=1e-6)
+    rng = np.random.default_rng(0)
+    raw = venv.get_original_obs()
+    observations = raw[0] + rng.normal(0, 1, (200, raw.shape[1])) * np.sqrt(venv.obs_rms.var)
+    unit, _ = model.predict(venv.normalize_obs(observations), deterministic=True)
+    expected = low + (np.clip(unit, -1, 1) + 1) * (high - low) / 2
+    got = np.array([policy(o) for o in observations])
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    assert (got[:, 0] < high[0] - 1e-3).any()  # not every action at a bound: the fold is exercised
+    pairs = np.load(tmp_path / "run" / "unsafe_pairs.npz")["actions"]
+    assert pairs[:, 0].min() >= 0 and pairs[:, 0].max() <= 0.22 + 1e-6
+    assert np.abs(pairs[:, 1]).max() > 1.5  # yaw rates in rad/s, not the policy's [-1, 1]
+
+
+def test_a_run_folder_from_before_unit_actions_reads_as_the_old_behaviour(tmp_path):
+    old = TrainConfig(steps=512, checkpoint_every=256, unit_actions=False, **SMALL)
+    train(old, tmp_path / "run")
+    record = json.loads((tmp_path / "run" / "config.json").read_text())
+    del record["config"]["unit_actions"]  # as written before the field existed
+    (tmp_path / "run" / "config.json").write_text(json.dumps(record))
+    assert load_policy(train(old, tmp_path / "run")).metadata["steps"] == 512
+    with pytest.raises(ValueError, match="another config"):
+        train(TrainConfig(steps=512, checkpoint_every=256, **SMALL), tmp_path / "run")
