@@ -22,12 +22,16 @@ straight way to the goal is free, then hand control back.
   (turning on the spot when the tangent is far off the heading); the filter still certifies
   every action, so following is as safe as anything else the robot does; when no return is
   within ``lost_distance`` the boundary is lost and the policy drives again;
-* **leave** when the goal is ``leave_margin`` closer than at the hit and the corridor to it
-  (``corridor``: the robot's keep-out half-width) is free of returns up to
-  ``leave_check_range``, or when the corridor is free all the way to the goal or for
-  ``open_range`` (an opening, such as a door in the wall being followed); then the policy drives
-  again. Each new hit of a goal-directed policy is then closer to the goal than the last, or
-  comes after a long free run toward it, so it does not cycle (the argument of Bug2);
+* **leave** when the goal is ``leave_margin`` closer than at the hit and either the corridor to
+  it (``corridor``: the robot's keep-out half-width) is free of returns up to
+  ``leave_check_range``, or the policy's own action is passable: held for ``pass_horizon``
+  seconds on the unicycle, it keeps the robot's centre ``corridor`` from every return (a door
+  reached while following the wall it is in, whose jambs block any straight corridor toward a
+  goal off its axis; only after an entry on a stall, not on idling); or when the corridor is
+  free all the way to the goal or for ``open_range`` (an opening); then the policy drives again.
+  Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
+  that stalls again does so closer to the goal, or after a long free run toward it (a policy
+  that drives away after being handed back can still bring the robot back to an old hit);
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
@@ -75,6 +79,8 @@ class EscapeConfig:
     min_follow_steps: int = 10
     max_follow_steps: int = 300
     stuck_distance: float = 0.05  # m
+    pass_horizon: float = 0.3  # s the policy's action is held in the passability check (0: off)
+    pass_step: float = 0.1  # s between the poses checked along it
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -87,7 +93,8 @@ class EscapeConfig:
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
         for name in ("min_nominal_speed", "min_progress", "idle_progress", "idle_reach", "leave_margin"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
-        for name in ("open_range", "flip_distance", "stuck_distance"):
+        number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
+        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
@@ -112,6 +119,7 @@ class BoundaryFollower:
         self._steps = 0
         self._flips = 0
         self._approach = False
+        self._trust_policy = False
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
@@ -124,11 +132,19 @@ class BoundaryFollower:
         self._blocked.append(nominal_v > cfg.min_nominal_speed and safe_v < cfg.stall_fraction * nominal_v)
 
     def update(
-        self, x: float, y: float, yaw: float, goal_distance: float, goal_bearing: float, points: np.ndarray
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        goal_distance: float,
+        goal_bearing: float,
+        points: np.ndarray,
+        nominal: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """The action to certify instead of the policy's (``None``: the policy's own).
 
-        ``points``: world positions (k, 2) of the lidar returns this step.
+        ``points``: world positions (k, 2) of the lidar returns this step; ``nominal``: the
+        policy's action ``[v, omega]`` this step (``None``: the passability check is skipped).
         """
         cfg = self.config
         self._positions.append((x, y))
@@ -140,8 +156,12 @@ class BoundaryFollower:
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
             blocked = sum(self._blocked) >= cfg.stall_steps and moved < cfg.min_progress
             idle = len(self._goal) == self._goal.maxlen and self._goal[0] - min(self._goal) < cfg.idle_progress
-            if (blocked and nearest < cfg.engage_distance) or (idle and nearest < cfg.idle_reach):
+            stalled = blocked and nearest < cfg.engage_distance
+            if stalled or (idle and nearest < cfg.idle_reach):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+                # a policy the barriers stalled may be handed back where its own action passes;
+                # one caught in a minimum of its own is not (its action is what keeps it there)
+                self._trust_policy = stalled
                 self._approach = nearest > cfg.engage_distance  # idle in the open: go to the boundary
             else:
                 return None
@@ -151,7 +171,9 @@ class BoundaryFollower:
             self._exit()
             return None
         self._steps += 1
-        if self._steps >= cfg.min_follow_steps and self._may_leave(x, y, yaw, goal_distance, goal_bearing, points):
+        if self._steps >= cfg.min_follow_steps and self._may_leave(
+            x, y, yaw, goal_distance, goal_bearing, points, nominal
+        ):
             self._exit()
             return None
         # going astray only flips the first side: the second is followed as far as it takes (Bug2)
@@ -206,14 +228,37 @@ class BoundaryFollower:
         v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
         return np.array([v, omega])
 
-    def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points) -> bool:
+    def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points, nominal=None) -> bool:
         cfg = self.config
         closer = goal_distance <= self.hit_distance - cfg.leave_margin
-        # closer than at the hit with a short free way (Bug), or a long free way whatever the
-        # distance (an opening: a door passed while following the wall it is in)
-        return (closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.leave_check_range)) or (
-            self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
-        )
+        # closer than at the hit with a short free way or a way the policy itself would take
+        # (Bug's leave rule), or a long free way whatever the distance (an opening)
+        if closer and (
+            self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.leave_check_range)
+            or (self._trust_policy and self._passable(x, y, yaw, nominal, points))
+        ):
+            return True
+        return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+
+    def _passable(self, x, y, yaw, nominal, points) -> bool:
+        """The policy's action, held for ``pass_horizon`` on the unicycle, moves the robot and
+        keeps its centre ``corridor`` from every return."""
+        cfg = self.config
+        if nominal is None or cfg.pass_horizon <= 0 or not len(points):
+            return False
+        v, omega = float(nominal[0]), float(nominal[1])
+        if not (math.isfinite(v) and math.isfinite(omega)) or v <= cfg.min_nominal_speed:
+            return False  # turning on the spot or stopping: not a way out by itself
+        t = np.arange(1, int(math.ceil(cfg.pass_horizon / cfg.pass_step)) + 1) * cfg.pass_step
+        heading = yaw + omega * t
+        if abs(omega) > 1e-9:
+            px = x + v / omega * (np.sin(heading) - math.sin(yaw))
+            py = y - v / omega * (np.cos(heading) - math.cos(yaw))
+        else:
+            px, py = x + v * t * math.cos(yaw), y + v * t * math.sin(yaw)
+        poses = np.column_stack([px, py])
+        gaps = np.sum((poses[:, None, :] - points[None, :, :]) ** 2, axis=2)
+        return bool(np.min(gaps) >= cfg.corridor**2)
 
     def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach) -> bool:
         """No return in the corridor toward the goal, up to ``reach`` (or the goal)."""

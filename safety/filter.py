@@ -360,7 +360,7 @@ class CBFSafetyFilter:
             seen = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
             if len(areas):  # the follower goes round areas as it goes round obstacles
                 seen = np.vstack([seen, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
-            proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen)
+            proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen, nominal)
             if proposal is not None:
                 target = np.minimum(np.maximum(proposal, self._low), self._high)
                 info["following"] = True

@@ -73,3 +73,48 @@ def test_an_area_holding_the_goal_is_left_out_and_counted():
     env.safety_filter.set_areas([(1.0, -1.2, 0.3)])
     traj = run_episode(env, GoalSeeker(), spec)
     assert traj.success and not any(traj.collisions) and env.safety_filter.stats.goal_areas_dropped > 0
+
+
+def _door_wall() -> np.ndarray:
+    """Returns along y = 0 with a 0.35 m door around x = 0."""
+    xs = np.arange(-2.0, 2.0001, 0.02)
+    xs = xs[np.abs(xs) >= 0.175]
+    return np.column_stack([xs, np.zeros_like(xs)])
+
+
+def _follow_then_reach_the_door(escape: EscapeConfig, idle: bool) -> list[bool]:
+    from safenav.safety.escape import BoundaryFollower
+
+    follower = BoundaryFollower(escape)
+    wall, goal = _door_wall(), np.array([0.5, 1.0])
+
+    def polar(x, y, yaw):
+        dx, dy = goal - (x, y)
+        return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
+
+    stall = (-0.3, -0.18, np.pi / 2)  # pressing into the wall west of the door
+    for _ in range(escape.idle_window + 1 if idle else escape.stall_window):
+        if not idle:
+            follower.note(0.2, 0.0)  # the filter cut the policy's speed: a stall
+        follower.update(*stall, *polar(*stall), wall, np.array([0.0, 0.0] if idle else [0.2, 0.0]))
+        if follower.following:
+            break
+    assert follower.following
+    door = (0.0, -0.2, np.pi / 2)  # in front of the door, closer to the goal than at the hit
+    assert not follower._free(*door, *polar(*door), wall, escape.leave_check_range)  # no free corridor
+    return [follower.update(*door, *polar(*door), wall, np.array([0.2, 0.0])) is None for _ in range(15)]
+
+
+def test_the_follower_hands_back_where_the_policy_s_own_action_passes_the_door():
+    """A door reached while following its wall, the goal off the door's axis: no straight
+    corridor toward the goal is free, but the policy's own action (straight through) passes."""
+    from safenav.safety.presets import turtlebot3_config
+
+    escape = turtlebot3_config().escape
+    handed_back = _follow_then_reach_the_door(escape, idle=False)
+    assert any(handed_back) and not handed_back[0]  # after the follower's minimum steps
+    from dataclasses import replace
+
+    assert not any(_follow_then_reach_the_door(replace(escape, pass_horizon=0.0), idle=False))
+    # taken over because the policy idled: its own action is what kept it there, so not trusted
+    assert not any(_follow_then_reach_the_door(escape, idle=True))
