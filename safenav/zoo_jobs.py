@@ -331,8 +331,10 @@ def write_readme(zoo: Path = ZOO) -> Path:
         "from `index.json`.",
         "",
         "Recipes: `TrainConfig`'s defaults (SB3 PPO, 4 envs × 512-step rollouts, 64-64 tanh MLPs,",
-        "`VecNormalize`, 40 s training episodes; PPO_penalty weight 0.01 in units of the success bonus,",
-        "PPOLag cost limit 0; `agents/README.md`) on each robot's training scene:",
+        "`VecNormalize`, 40 s training episodes, actions in [-1, 1] rescaled to the robot's bounds;",
+        "PPO_penalty weight 0.01 in units of the success bonus, PPOLag cost limit 0; `agents/README.md`)",
+        "on each robot's training scene. The *actions* column says which entries trained before the",
+        "rescaling existed (`native`: in the robot's own units).",
         "",
         "| robot | task | training scene | steps per run |",
         "|---|---|---|---|",
@@ -345,21 +347,24 @@ def write_readme(zoo: Path = ZOO) -> Path:
         "seed 0, 60 s TurtleBot3 / 90 s boat episodes; the boat on the PI thrust tracker it trained",
         "with, where `safenav reproduce` runs the NMPC). Every seed trained is listed, good or bad.",
         "",
-        "| entry | algorithm | seed | steps | wall time | success % | collision % (episodes) | collision % (steps) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| entry | algorithm | seed | steps | actions | wall time | success % | collision % (episodes) "
+        "| collision % (steps) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     from safenav.agents.policy_file import load_policy
 
     for name in shipped(zoo):
+        meta = load_policy(entry_stem(name, zoo).with_suffix(".pt")).metadata
         r = rows.get(name)
         if r is None:  # trained and exported, not evaluated yet
-            meta = load_policy(entry_stem(name, zoo).with_suffix(".pt")).metadata
             r = {"algo": meta["algo"], "seed": meta["seed"], "steps": meta["steps"]}
             r |= {"train_wall_s": meta.get("train_wall_s"), "machine": meta.get("machine")}
+        actions = "unit" if meta.get("train_config", {}).get("unit_actions", False) else "native"
         wall = "–" if r.get("train_wall_s") is None else f"{r['train_wall_s'] / 60:.1f} min"
         step = "not evaluated yet" if "step_collision" not in r else f"{100 * r['step_collision']:.2f}"
         lines.append(
-            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {wall} | {_pct(r.get('success'))} | "
+            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {actions} | {wall} | "
+            f"{_pct(r.get('success'))} | "
             f"{_pct(r.get('episode_collision'))} | {step} |"
         )
     lines += ["", "Mean ± std over seeds:", "", "| robot | algorithm | seeds | success % | collision % (episodes) |"]

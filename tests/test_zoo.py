@@ -119,6 +119,7 @@ def test_build_trains_exports_evaluates_and_writes_the_readme(tmp_path):
     zoo_jobs.plot_curves(zoo)
     readme = zoo_jobs.write_readme(zoo).read_text()
     assert f"`zoo:{name}`" in readme and "4,096" in readme and (zoo / "curves.png").stat().st_size > 0
+    assert "| 4,096 | unit |" in readme  # trained with actions in [-1, 1]
     # the enumeration stage names the zoo entry, not this machine's paths
     areas = zoo_jobs.enumerate_entry(name, tmp_path / "enum", zoo, progress=False, max_properties=2)
     provenance = AreaMap.load(areas).provenance
