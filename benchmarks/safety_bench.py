@@ -146,21 +146,30 @@ def bench_nmpc(episodes: int) -> dict:
 
 
 def bench_filtered_step(episodes: int) -> dict:
+    """TurtleBot3 steps without and with the filter (rows and QP in C, and the numpy route
+    beside it), goal_seeker on the same episodes; the certify calls timed on their own."""
     raw = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "cluttered_room", "random": 0})
     safe = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
-    certify_times = []
-    certify = safe.safety_filter.certify
+    numpy_route = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
+    numpy_route.safety_filter.compiled = False
+    certify_times = {"filtered": [], "filtered_numpy": []}
 
-    def timed_certify(*args, **kwargs):
-        t0 = time.perf_counter()
-        result = certify(*args, **kwargs)
-        certify_times.append(time.perf_counter() - t0)
-        return result
+    def timed(env, name):
+        certify = env.safety_filter.certify
 
-    safe.safety_filter.certify = timed_certify
+        def timed_certify(*args, **kwargs):
+            t0 = time.perf_counter()
+            result = certify(*args, **kwargs)
+            certify_times[name].append(time.perf_counter() - t0)
+            return result
+
+        env.safety_filter.certify = timed_certify
+
+    timed(safe, "filtered")
+    timed(numpy_route, "filtered_numpy")
     seeker = GoalSeeker()
     out = {}
-    for name, env in (("unfiltered", raw), ("filtered", safe)):
+    for name, env in (("unfiltered", raw), ("filtered", safe), ("filtered_numpy", numpy_route)):
         total, steps = 0.0, 0
         for index in range(episodes):
             env.task.set_next_episode(env.task.episode_spec(0, index))
@@ -172,14 +181,18 @@ def bench_filtered_step(episodes: int) -> dict:
                 total += time.perf_counter() - t0
                 steps += 1
         out[name] = total / steps
-    certify_us = np.array(certify_times) * 1e6
+    certify_us = np.array(certify_times["filtered"]) * 1e6
+    numpy_us = np.array(certify_times["filtered_numpy"]) * 1e6
     return {
         "tb3_unfiltered_step_us": out["unfiltered"] * 1e6,
         "tb3_filtered_step_us": out["filtered"] * 1e6,
         "filtered_over_unfiltered_step": out["filtered"] / out["unfiltered"],
+        "filtered_numpy_over_unfiltered_step": out["filtered_numpy"] / out["unfiltered"],
         "certify_p50_us": float(np.median(certify_us)),
         "certify_p99_us": float(np.percentile(certify_us, 99)),
         "certify_calls": len(certify_us),
+        "certify_numpy_p50_us": float(np.median(numpy_us)),
+        "certify_numpy_over_compiled_p50": float(np.median(numpy_us) / np.median(certify_us)),
     }
 
 

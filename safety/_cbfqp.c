@@ -335,8 +335,181 @@ static PyObject *py_solve(PyObject *self, PyObject *args) {
   return result;
 }
 
+
+/* ---- the filter's step around the QP: safety/filter.py's returns() and _solve(), in one pass ----
+ *
+ * The same arithmetic as safety/barriers.py (sector_points, footprint_distance, body_rows of
+ * first order) and safety/filter.py (lookahead_radii, the row cap, set_aside_unmeetable_rows, the
+ * slack as reported), so that the Python route stays the reference the tests hold this one to. */
+
+/* the offset (ex, ey) of world point (px, py) from a body rectangle (half-extents hx, hy,
+ * centred `ahead` in front of the robot's origin), and the point in the robot frame */
+static void body_offset(double x, double y, double c, double s, double px, double py, double ahead, double hx,
+                        double hy, double *qx, double *qy, double *ex, double *ey) {
+  double rx = px - x, ry = py - y;
+  *qx = c * rx + s * ry, *qy = -s * rx + c * ry;
+  double dx = *qx - ahead;
+  *ex = dx - fmin(fmax(dx, -hx), hx), *ey = *qy - fmin(fmax(*qy, -hy), hy);
+}
+
+/* returns(pose[3], ranges[n], bearings[n], geometry[4] = (lidar offset x, y, hx, hy), per,
+ *         every[2n], every_dist[n], points[2n/per], dist[n/per]) */
+static PyObject *py_returns(PyObject *self, PyObject *args) {
+  Py_buffer pose, ranges, bearings, geom, every, every_dist, points, dist;
+  int per;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*iw*w*w*w*", &pose, &ranges, &bearings, &geom, &per, &every, &every_dist,
+                        &points, &dist))
+    return NULL;
+  PyObject *result = NULL;
+  Py_ssize_t n = ranges.len / (Py_ssize_t)sizeof(double);
+  if (per < 1 || n % per) {
+    PyErr_Format(PyExc_ValueError, "%zd ranges do not split into sectors of %d rays", n, per);
+  } else if (check(&pose, 3, "pose") && check(&bearings, n, "bearings") && check(&geom, 4, "geometry") &&
+             check(&every, 2 * n, "every") && check(&every_dist, n, "every_dist") &&
+             check(&points, 2 * (n / per), "points") && check(&dist, n / per, "dist")) {
+    const double *ps = pose.buf, *r = ranges.buf, *bear = bearings.buf, *g = geom.buf;
+    double *ev = every.buf, *ed = every_dist.buf, *pt = points.buf, *pd = dist.buf;
+    double x = ps[0], y = ps[1], yaw = ps[2], c = cos(yaw), s = sin(yaw);
+    double ox = x + c * g[0] - s * g[1], oy = y + s * g[0] + c * g[1];
+    for (Py_ssize_t i = 0; i < n; i++) {
+      double angle = yaw + bear[i];
+      double px = ox + r[i] * cos(angle), py = oy + r[i] * sin(angle), qx, qy, ex, ey;
+      body_offset(x, y, c, s, px, py, 0.0, g[2], g[3], &qx, &qy, &ex, &ey);
+      ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = hypot(ex, ey);
+    }
+    for (Py_ssize_t k = 0; k < n / per; k++) { /* each sector's return nearest the footprint */
+      Py_ssize_t best = k * per;
+      for (Py_ssize_t i = k * per + 1; i < (k + 1) * per; i++)
+        if (ed[i] < ed[best]) best = i;
+      pt[2 * k] = ev[2 * best], pt[2 * k + 1] = ev[2 * best + 1], pd[k] = ed[best];
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+  }
+  PyBuffer_Release(&pose), PyBuffer_Release(&ranges), PyBuffer_Release(&bearings), PyBuffer_Release(&geom);
+  PyBuffer_Release(&every), PyBuffer_Release(&every_dist), PyBuffer_Release(&points), PyBuffer_Release(&dist);
+  return result;
+}
+
+enum {
+  P_X, P_Y, P_YAW, P_HORIZON, P_SAFE, P_LOOK, P_HX, P_HY, P_GAMMA, P_SWAY, P_DRIFT, P_KEEP, P_LEAST, P_RELIEF,
+  P_GOAL_OK, P_GOAL_X, P_GOAL_Y, P_GOAL_RADIUS, P_NOM_V, P_NOM_W, P_LOW_V, P_LOW_W, P_HIGH_V, P_HIGH_W, P_W_V,
+  P_W_W, P_RHO, P_CAP, P_COUNT
+};
+enum { NOMINAL_FEASIBLE = 4, NO_ANSWER = 5 };
+
+/* one row a.x >= b of a body part (first order) */
+static void body_row(const double *p, double c, double s, double px, double py, double ahead, double hx, double hy,
+                     double margin, double *a, double *b, double *h) {
+  double qx, qy, ex, ey;
+  body_offset(p[P_X], p[P_Y], c, s, px, py, ahead, hx, hy, &qx, &qy, &ex, &ey);
+  double dist = hypot(ex, ey);
+  *h = ex * ex + ey * ey - margin * margin;
+  a[0] = -2.0 * ex, a[1] = 2.0 * (ex * qy - ey * qx);
+  *b = -p[P_GAMMA] * *h - (a[0] * p[P_NOM_V] + a[1] * p[P_NOM_W]) + 2.0 * ey * p[P_SWAY] + 2.0 * p[P_DRIFT] * dist;
+}
+
+/* step(params[P_COUNT], points[2k], dist[k], areas[3m], rows_a[2 cap], rows_b[cap], rows_h[cap], active[cap])
+ *   -> (code, dv, dw, slack, rows, unmeetable, active count)
+ * The rows the QP saw are left in rows_a/rows_b (for Clarabel where this cannot answer). */
+static PyObject *py_step(PyObject *self, PyObject *args) {
+  Py_buffer par, points, dist, areas, ra, rb, rh, act;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*w*w*w*w*", &par, &points, &dist, &areas, &ra, &rb, &rh, &act)) return NULL;
+  PyObject *result = NULL;
+  const double *p = par.buf;
+  Py_ssize_t k = dist.len / (Py_ssize_t)sizeof(double), m = areas.len / (Py_ssize_t)(3 * sizeof(double));
+  Py_ssize_t cap = par.len == P_COUNT * (Py_ssize_t)sizeof(double) ? (Py_ssize_t)p[P_CAP] : -1;
+  if (!check(&par, P_COUNT, "params")) {
+  } else if (cap < 0 || cap > MAX_ROWS) {
+    PyErr_Format(PyExc_ValueError, "the row cap must be in [0, %d], got %zd", MAX_ROWS, cap);
+  } else if (2 * k + m > 2 * MAX_ROWS) {
+    PyErr_Format(PyExc_ValueError, "at most %d rows before the cap, got %zd", 2 * MAX_ROWS, 2 * k + m);
+  } else if (check(&points, 2 * k, "points") && check(&areas, 3 * m, "areas") && check(&ra, 2 * cap, "rows_a") &&
+             check(&rb, cap, "rows_b") && check(&rh, cap, "rows_h") && act.len == cap * (Py_ssize_t)sizeof(long long)) {
+    const double *pt = points.buf, *d = dist.buf, *ar = areas.buf;
+    double c = cos(p[P_YAW]), s = sin(p[P_YAW]);
+    static double a[4 * MAX_ROWS], b[2 * MAX_ROWS], h[2 * MAX_ROWS];
+    static int hard[2 * MAX_ROWS], near[MAX_ROWS * 2];
+    int nn = 0, n = 0;
+    for (Py_ssize_t i = 0; i < k; i++)
+      if (d[i] < p[P_HORIZON]) near[nn++] = (int)i;
+    double robot_goal = hypot(p[P_X] - p[P_GOAL_X], p[P_Y] - p[P_GOAL_Y]);
+    for (int j = 0; j < nn; j++, n++) { /* the look-ahead point's rows */
+      double px = pt[2 * near[j]], py = pt[2 * near[j] + 1], radius = p[P_KEEP];
+      if (p[P_RELIEF] != 0.0 && p[P_GOAL_OK] != 0.0) {
+        double room = fmax(hypot(px - p[P_GOAL_X], py - p[P_GOAL_Y]), robot_goal) - p[P_GOAL_RADIUS];
+        radius = fmin(fmax(room, p[P_LEAST]), p[P_KEEP]);
+      }
+      body_row(p, c, s, px, py, p[P_LOOK], 0.0, 0.0, radius, a + 2 * n, b + n, h + n);
+      hard[n] = 1;
+    }
+    for (Py_ssize_t j = 0; j < m; j++, n++) { /* the unsafe areas' rows, on the look-ahead point */
+      body_row(p, c, s, ar[3 * j], ar[3 * j + 1], p[P_LOOK], 0.0, 0.0, fmax(ar[3 * j + 2], p[P_SAFE]), a + 2 * n,
+               b + n, h + n);
+      hard[n] = 0;
+    }
+    for (int j = 0; j < nn; j++, n++) { /* the footprint's rows: the guarantee */
+      body_row(p, c, s, pt[2 * near[j]], pt[2 * near[j] + 1], 0.0, p[P_HX], p[P_HY], p[P_SAFE], a + 2 * n, b + n,
+               h + n);
+      hard[n] = 1;
+    }
+    int order[2 * MAX_ROWS];
+    for (int j = 0; j < n; j++) order[j] = j;
+    if (n > cap) { /* more rows than the QP holds: the most constraining (smallest h), stably */
+      for (int j = 1; j < n; j++) {
+        int o = order[j], i = j;
+        while (i > 0 && h[order[i - 1]] > h[o]) order[i] = order[i - 1], i--;
+        order[i] = o;
+      }
+      n = (int)cap;
+    }
+    double low[2] = {p[P_LOW_V] - p[P_NOM_V], p[P_LOW_W] - p[P_NOM_W]};
+    double high[2] = {p[P_HIGH_V] - p[P_NOM_V], p[P_HIGH_W] - p[P_NOM_W]};
+    double *oa = ra.buf, *ob = rb.buf, *oh = rh.buf, asked[MAX_ROWS], bmax = -1.0;
+    int unmeetable = 0;
+    for (int j = 0; j < n; j++) {
+      int o = order[j];
+      oa[2 * j] = a[2 * o], oa[2 * j + 1] = a[2 * o + 1], oh[j] = h[o], asked[j] = b[o];
+      double reach = 0.0, floor = 0.0;
+      for (int i = 0; i < 2; i++) {
+        double u = a[2 * o + i] * low[i], v = a[2 * o + i] * high[i];
+        reach += fmax(u, v), floor += fmin(u, v);
+      }
+      ob[j] = b[o];
+      if (b[o] > reach) ob[j] = hard[o] ? reach : floor - 1.0, unmeetable++;
+      bmax = fmax(bmax, ob[j]);
+    }
+    double x[2] = {0.0, 0.0}, slack = 0.0, w[2] = {p[P_W_V], p[P_W_W]};
+    int code;
+    if (bmax <= 0.0 && low[0] <= 0.0 && low[1] <= 0.0 && high[0] >= 0.0 && high[1] >= 0.0) {
+      code = NOMINAL_FEASIBLE;
+    } else {
+      code = cbf_qp(n, oa, ob, low, high, w, p[P_RHO], x, &slack);
+      if (code == INFEASIBLE_BOX || !(isfinite(x[0]) && isfinite(x[1]) && isfinite(slack))) code = NO_ANSWER;
+    }
+    long long *ac = act.buf;
+    int na = 0;
+    if (code != NO_ANSWER) {
+      double reported = fmax(slack, 0.0);
+      for (int j = 0; j < n; j++) {
+        double ax = oa[2 * j] * x[0] + oa[2 * j + 1] * x[1];
+        if (ax + slack - ob[j] <= 1e-6) ac[na++] = j;
+        reported = fmax(reported, asked[j] - ax); /* what the rows asked and did not get */
+      }
+      if (n) slack = reported;
+    }
+    result = Py_BuildValue("idddiii", code, x[0], x[1], slack, n, unmeetable, na);
+  }
+  PyBuffer_Release(&par), PyBuffer_Release(&points), PyBuffer_Release(&dist), PyBuffer_Release(&areas);
+  PyBuffer_Release(&ra), PyBuffer_Release(&rb), PyBuffer_Release(&rh), PyBuffer_Release(&act);
+  return result;
+}
+
 static PyMethodDef methods[] = {
     {"solve", py_solve, METH_VARARGS, "solve(a, b, low, high, weights, rho) -> (status, dv, dw, slack)"},
+    {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, bearings, geometry, per, every, every_dist, points, dist)"},
+    {"step", py_step, METH_VARARGS,
+     "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, active)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,24 +139,29 @@ class BoundaryFollower:
         yaw: float,
         goal_distance: float,
         goal_bearing: float,
-        points: np.ndarray,
+        points: np.ndarray | Callable[[], np.ndarray],
         nominal: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """The action to certify instead of the policy's (``None``: the policy's own).
 
-        ``points``: world positions (k, 2) of the lidar returns this step; ``nominal``: the
-        policy's action ``[v, omega]`` this step (``None``: the passability check is skipped).
+        ``points``: world positions (k, 2) of the lidar returns this step, or a function giving
+        them (called only on the steps that need them); ``nominal``: the policy's action
+        ``[v, omega]`` this step (``None``: the passability check is skipped).
         """
         cfg = self.config
         self._positions.append((x, y))
         self._recent.append((x, y))
         self._goal.append(goal_distance)
-        nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
         if not self.following:
             (x0, y0) = self._recent[0]
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
-            blocked = sum(self._blocked) >= cfg.stall_steps and moved < cfg.min_progress
+            blocked = moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps
             idle = len(self._goal) == self._goal.maxlen and self._goal[0] - min(self._goal) < cfg.idle_progress
+            if not (blocked or idle):  # the common case: no need to look at the returns
+                return None
+        points = points() if callable(points) else points
+        nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
+        if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
             if stalled or (idle and nearest < cfg.idle_reach):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)

@@ -41,13 +41,15 @@ step it does is counted (``stats.follow_steps``) and reported (``info["following
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from numbers import Real
 
 import numpy as np
 
+from safenav.safety import _cbfqp
 from safenav.safety.barriers import body_rows, footprint_distance, lookahead_point, sector_points
-from safenav.safety.cbf_qp import CBFQP
+from safenav.safety.cbf_qp import CBFQP, EXACT_STATUS, QPSolution
 from safenav.safety.escape import BoundaryFollower, EscapeConfig
 from safenav.tasks.lidar import LidarConfig
 
@@ -208,10 +210,29 @@ def set_aside_unmeetable_rows(a: np.ndarray, b: np.ndarray, low: np.ndarray, hig
 class CBFSafetyFilter:
     """Corrects ``[v, omega]`` as little as possible to keep the barriers non-negative."""
 
-    def __init__(self, config: FilterConfig, areas=()):
+    def __init__(self, config: FilterConfig, areas=(), compiled: bool = True):
+        """``compiled``: build the rows and solve in one C call (safety/_cbfqp.c) where the rows
+        are first order; ``False`` keeps everything in numpy, the reference the tests hold it to."""
         self.config = config
         self.rows = 2 * config.sectors + config.max_areas
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
+        self.compiled = bool(compiled)
+        implied = config.lookahead_radius
+        keep = max(implied, config.lookahead_keepout if config.lookahead_keepout is not None else implied)
+        relief = config.goal_relief is not None and keep > implied
+        least = min(max(implied, config.goal_relief), keep) if relief else keep
+        # the C step's parameters; the per-step ones are filled in by _solve_compiled
+        self._params = np.zeros(28)
+        self._params[3:9] = (config.horizon, config.safe_distance, config.lookahead, *config.footprint, config.gamma)
+        self._params[10:14] = (config.drift_margin, keep, least, float(relief))
+        self._params[17] = config.goal_radius
+        self._params[20:] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+        self._rows_a = np.zeros((self.rows, 2))
+        self._rows_b = np.zeros(self.rows)
+        self._rows_h = np.zeros(self.rows)
+        self._active = np.zeros(self.rows, dtype=np.int64)
+        self._geometry = np.array([*config.lidar_offset, *config.footprint], dtype=float)
+        self._no_areas = np.zeros((0, 3))
         self._low = np.asarray(config.action_low, dtype=float)
         self._high = np.asarray(config.action_high, dtype=float)
         self._offset = np.asarray(config.lidar_offset, dtype=float)
@@ -269,15 +290,25 @@ class CBFSafetyFilter:
         """World points of the returns and their footprint distances: (each sector's nearest to
         the footprint, its distance, every ray's range, every ray's point); rays optional."""
         cfg = self.config
+        if rays is not None:
+            rays = np.asarray(rays, dtype=float).ravel()
+            per = rays.size // cfg.sectors
+            if per < 1 or rays.size != per * cfg.sectors or not np.all(np.isfinite(rays)):
+                raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
+            if per not in self._ray_bearings:
+                self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
+        if self.compiled:
+            values = np.ascontiguousarray(ranges if rays is None else rays, dtype=np.float64)
+            bearings = cfg.bearings if rays is None else self._ray_bearings[per]
+            every, every_dist = np.empty((values.size, 2)), np.empty(values.size)
+            points, distance = np.empty((cfg.sectors, 2)), np.empty(cfg.sectors)
+            pose = np.array([x, y, yaw])
+            _cbfqp.returns(pose, values, bearings, self._geometry, 1 if rays is None else per, every, every_dist,
+                           points, distance)  # fmt: skip
+            return points, distance, values, every
         if rays is None:
             points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
             return points, footprint_distance(x, y, yaw, cfg.footprint, points), ranges, points
-        rays = np.asarray(rays, dtype=float).ravel()
-        per = rays.size // cfg.sectors
-        if per < 1 or rays.size != per * cfg.sectors or not np.all(np.isfinite(rays)):
-            raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
-        if per not in self._ray_bearings:
-            self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
         every = sector_points(x, y, yaw, rays, self._ray_bearings[per], self._offset)
         distance = footprint_distance(x, y, yaw, cfg.footprint, every)
         pick = np.arange(cfg.sectors) * per + np.argmin(distance.reshape(cfg.sectors, per), axis=1)
@@ -310,7 +341,7 @@ class CBFSafetyFilter:
         except (TypeError, ValueError):  # not numbers at all: replaced and counted below, never raised
             nominal = np.full(1, np.nan)
         info = {"nominal": nominal.copy(), "fallback": False, "following": False, "slack": 0.0}
-        rays_ok = ranges_rays is None or np.all(np.isfinite(ranges_rays))
+        rays_ok = ranges_rays is None or np.isfinite(ranges_rays).all()
         velocity = None
         if body_velocity is not None:
             velocity = np.asarray(body_velocity, dtype=float).ravel()
@@ -318,17 +349,17 @@ class CBFSafetyFilter:
                 raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
         elif cfg.velocity_lag is not None:
             raise ValueError("FilterConfig.velocity_lag needs body_velocity (surge, sway, yaw rate) on every call")
-        velocity_ok = velocity is None or np.all(np.isfinite(velocity))
-        if not (np.all(np.isfinite(ranges)) and np.all(np.isfinite(odometry)) and rays_ok and velocity_ok):
+        velocity_ok = velocity is None or np.isfinite(velocity).all()
+        if not (np.isfinite(ranges).all() and np.isfinite(odometry).all() and rays_ok and velocity_ok):
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
             return safe, self._fallback_report(info, safe, "invalid_observation", float("nan"))
-        if np.any(ranges <= 0.0):
+        if (ranges <= 0.0).any():
             # a zero range is a return at the lidar itself: contact, not free space
             self.stats.contacts += 1
             safe = self.fallback_action(ranges)
             return safe, self._fallback_report(info, safe, "contact", float("-inf"))
-        nominal_ok = nominal.shape == (2,) and bool(np.all(np.isfinite(nominal)))
+        nominal_ok = nominal.shape == (2,) and bool(np.isfinite(nominal).all())
         if not nominal_ok:
             info["nominal_invalid"] = True
             self.stats.invalid_actions += 1
@@ -337,12 +368,10 @@ class CBFSafetyFilter:
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
         points, distance, every_range, every = self.returns(x, y, yaw, ranges, ranges_rays)
-        near = distance < cfg.horizon
-        centres = points[near]
-        point = lookahead_point(x, y, yaw, cfg.lookahead)
-        areas = self.nearby_areas(point)
+        areas = self.nearby_areas(lookahead_point(x, y, yaw, cfg.lookahead)) if len(self.areas) else self.areas
+        goal_ok = bool(np.isfinite(goal).all())
         goal_xy = None
-        if np.all(np.isfinite(goal)):
+        if goal_ok:
             heading = yaw + float(goal[1])
             goal_xy = np.array([x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)])
         if len(areas) and goal_xy is not None:
@@ -355,19 +384,29 @@ class CBFSafetyFilter:
                 self.stats.goal_areas_dropped += 1
                 areas = areas[~holds]
         target = nominal
-        if self.escape is not None and np.all(np.isfinite(goal)):
+        if self.escape is not None and goal_ok:
             esc = self.escape.config
-            seen = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
-            if len(areas):  # the follower goes round areas as it goes round obstacles
-                seen = np.vstack([seen, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
+
+            def seen() -> np.ndarray:  # built only on the steps the follower looks at the returns
+                near = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
+                if len(areas):  # the follower goes round areas as it goes round obstacles
+                    near = np.vstack([near, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
+                return near
+
             proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen, nominal)
             if proposal is not None:
                 target = np.minimum(np.maximum(proposal, self._low), self._high)
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
-        radii = cfg.lookahead_radii(centres, goal_xy, (x, y))
-        safe, sol, h = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
+        solved = None
+        if self.compiled and cfg.velocity_lag is None:
+            solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
+        if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
+            centres = points[distance < cfg.horizon]
+            radii = cfg.lookahead_radii(centres, goal_xy, (x, y))
+            solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
+        safe, sol, h = solved
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))
 
@@ -376,11 +415,13 @@ class CBFSafetyFilter:
             self.stats.failures += 1
             safe = self.fallback_action(ranges)
             info["fallback"] = True
-        intervened = bool(np.any(np.abs(safe - info["nominal"]) > 1e-6)) if nominal_ok else True
+        asked = info["nominal"]  # as the policy gave it, before clipping to the bounds
+        dv, dw = (abs(float(safe[0] - asked[0])), abs(float(safe[1] - asked[1]))) if nominal_ok else (0, 0)
+        intervened = dv > 1e-6 or dw > 1e-6 or not nominal_ok
         self.stats.interventions += intervened
         if intervened and nominal_ok:
-            self.stats.correction_v += abs(float(safe[0] - info["nominal"][0]))
-            self.stats.correction_omega += abs(float(safe[1] - info["nominal"][1]))
+            self.stats.correction_v += dv
+            self.stats.correction_omega += dw
         if sol.ok and sol.slack > 1e-7:
             self.stats.infeasible += 1
         info.update(
@@ -408,6 +449,31 @@ class CBFSafetyFilter:
             action=safe.copy(),
         )
         return info
+
+    def _solve_compiled(self, x, y, yaw, points, distance, areas, nominal, velocity, goal_xy):
+        """:meth:`_solve` (with the horizon and the look-ahead radii) in one C call; ``None``
+        where C cannot answer (the numpy route then solves, Clarabel behind it)."""
+        p = self._params
+        p[0:3] = x, y, yaw
+        p[9] = 0.0 if velocity is None else float(velocity[1])
+        p[14] = goal_xy is not None
+        if goal_xy is not None:
+            p[15:17] = goal_xy
+        p[18:20] = nominal
+        areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
+        t0 = time.perf_counter()
+        code, dv, dw, slack, rows, unmeetable, active = _cbfqp.step(
+            p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
+        )
+        elapsed = time.perf_counter() - t0
+        if code not in EXACT_STATUS and code != 4:
+            return None
+        self.stats.unmeetable_rows += unmeetable
+        status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
+        correction = np.array([dv, dw])
+        sol = QPSolution(correction, slack, self._active[:active].copy(), status, elapsed, True)
+        safe = np.minimum(np.maximum(nominal + correction, self._low), self._high)
+        return safe, sol, self._rows_h[:rows].copy()
 
     def _solve(self, x, y, yaw, centres, radii, areas, nominal, velocity):
         cfg = self.config

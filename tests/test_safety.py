@@ -200,9 +200,17 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
         def solve(*args):
             return 3, float("nan"), float("nan"), float("nan")
 
-    from safenav.safety import cbf_qp
+    from safenav.safety import _cbfqp, cbf_qp, filter
+
+    class NoStep:  # the filter's compiled step handing over likewise
+        returns = staticmethod(_cbfqp.returns)
+
+        @staticmethod
+        def step(*args):
+            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0
 
     monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
+    monkeypatch.setattr(filter, "_cbfqp", NoStep)
     monkeypatch.setattr(tb3_filter.qp, "_solver", Broken())
     ranges = np.full(15, 3.5)
     ranges[14] = 0.2  # ahead on the right, close enough that full speed needs a correction
@@ -390,3 +398,44 @@ def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
     env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"disturbances": "calm"})
     with pytest.raises(ValueError, match=next(iter(options))):
         NMPCController(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), **options)
+
+
+@pytest.mark.parametrize("robot", ["turtlebot3", "aquatic_drone"])
+def test_the_compiled_step_agrees_with_the_numpy_route(robot):
+    """Rows built and solved in one C call (safety/_cbfqp.c) against the numpy rows and the same
+    exact QP: random poses, returns near and far (sector minima and every ray), unsafe areas,
+    the boat's footprint, berth, goal relief, drift margin and measured sway."""
+    from safenav.safety import aquatic_config
+
+    config = replace(turtlebot3_config() if robot == "turtlebot3" else aquatic_config(), escape=None)
+    rng = np.random.default_rng(7)
+    statuses = set()
+    for trial in range(400):
+        fast, slow = CBFSafetyFilter(config), CBFSafetyFilter(config, compiled=False)
+        reach = 3.5 if robot == "turtlebot3" else 8.0
+        ranges = rng.uniform(0.05 if robot == "turtlebot3" else 0.6, reach, 15)
+        ranges[rng.random(15) < 0.5] = reach
+        pose = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi)])
+        goal = np.array([rng.uniform(0.1, 4.0), rng.uniform(-np.pi, np.pi)])
+        odometry = np.zeros(config.odometry_size)
+        odometry[[0, 1, -1]] = pose  # x, y first, the yaw last
+        observation = {"ranges": ranges, "odometry": odometry, "goal": goal}
+        low, high = np.array(config.action_low), np.array(config.action_high)
+        action = rng.uniform(low, high)
+        kwargs = {}
+        if trial % 3 == 0:
+            kwargs["ranges_rays"] = np.repeat(ranges, 4) + rng.uniform(0, 0.2, 60)
+        if trial % 4 == 0:
+            kwargs["areas"] = [(pose[0] + rng.uniform(-1, 1), pose[1] + rng.uniform(-1, 1), rng.uniform(0, 0.6))]
+        if robot == "aquatic_drone":
+            kwargs["body_velocity"] = rng.normal(0, 0.3, 3)
+        a, info_a = fast.certify(observation, action, **kwargs)
+        b, info_b = slow.certify(observation, action, **kwargs)
+        np.testing.assert_allclose(a, b, atol=1e-9, rtol=0)
+        assert info_a["status"] == info_b["status"] and info_a["constraints"] == info_b["constraints"]
+        assert abs(info_a["slack"] - info_b["slack"]) <= 1e-9 * (1 + abs(info_b["slack"]))
+        assert info_a["min_h"] == pytest.approx(info_b["min_h"], abs=1e-12)
+        np.testing.assert_array_equal(info_a["active"], info_b["active"])
+        assert fast.stats.unmeetable_rows == slow.stats.unmeetable_rows
+        statuses.add(info_a["status"])
+    assert {"NominalFeasible", "Exact"} <= statuses  # both the untouched and the corrected case ran
