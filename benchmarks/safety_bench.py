@@ -5,11 +5,15 @@
   loop — exact (C, the default), Clarabel written directly (the fallback) and the cvxpy
   statement (the reference) — timed over every problem and over the problems where a
   constraint is active (the nominal action not already feasible); the largest difference from
-  the reference is reported for both other routes.
+  the reference is reported for both other routes. ``qp_active_*`` time the exact solve as the
+  filter's step runs it (the C call on ready arrays: since the rows are built in C too, no Python
+  surrounds it there); ``qp_wrapper_active_*`` time ``CBFQP.solve``, the Python entry point, and
+  the Clarabel and cvxpy ratios compare entry points.
 * NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC), with
   the C solver (the default) and with casadi's sqpmethod (the route before it), same episodes.
 * Filtered vs unfiltered TurtleBot3 env.step on the same standardized episodes, and the
-  filter's whole ``certify`` call on those steps.
+  filter's whole ``certify`` call on those steps, with the rows built and solved in C (the
+  default) and with the numpy route beside it (``compiled=False``, the reference).
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
 
@@ -29,7 +33,7 @@ import numpy as np  # noqa: E402
 from benchmarks.common import write_results  # noqa: E402
 from safenav import tasks  # noqa: E402
 from safenav.agents import GoalSeeker  # noqa: E402
-from safenav.safety import CBFQP, make_safe_env, turtlebot3_config  # noqa: E402
+from safenav.safety import CBFQP, _cbfqp, make_safe_env, turtlebot3_config  # noqa: E402
 from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point, sector_points  # noqa: E402
 
 
@@ -92,9 +96,27 @@ def bench_qp(count: int) -> dict:
             # 0 and the difference is the reference's own error)
             out[f"{key}_max_err_vs_cvxpy"] = float(errors.max())
             out[f"{key}_active_max_err_vs_cvxpy"] = float(errors[active].max())
+    # the exact solve as the filter's step calls it (inside safety/_cbfqp.c, no Python around it):
+    # the binding called on ready arrays, each problem 5 times (its median), timed alone
+    weights = np.ascontiguousarray(qp.weights)
+    compiled = []
+    for a, b, low, high in np.array(problems, dtype=object)[active]:
+        args = [np.ascontiguousarray(v, dtype=np.float64) for v in (a, b, low, high)]
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            _cbfqp.solve(*args, weights, qp.slack_weight)
+            times.append(time.perf_counter() - t0)
+        compiled.append(np.median(times) * 1e6)
+    # the Python entry point's figures keep their names with "wrapper"; the QP's are the C call's
+    for stat in ("active_p50_us", "active_p99_us"):
+        out[f"qp_wrapper_{stat}"] = out[f"qp_{stat}"]
+    out["qp_active_p50_us"] = float(np.median(compiled))
+    out["qp_active_p99_us"] = float(np.percentile(compiled, 99))
     out["qp_slack_share_of_active"] = float(np.mean([s.slack > 0 for s in np.array(runs["exact"])[active]]))
-    out["qp_clarabel_over_exact_active_p50"] = out["qp_clarabel_active_p50_us"] / out["qp_active_p50_us"]
-    out["qp_cvxpy_over_exact_active_p50"] = out["qp_cvxpy_active_p50_us"] / out["qp_active_p50_us"]
+    # like for like: each route's Python entry point
+    out["qp_clarabel_over_exact_active_p50"] = out["qp_clarabel_active_p50_us"] / out["qp_wrapper_active_p50_us"]
+    out["qp_cvxpy_over_exact_active_p50"] = out["qp_cvxpy_active_p50_us"] / out["qp_wrapper_active_p50_us"]
     out["qp_exact_fallbacks"] = qp.fallbacks
     return out
 
