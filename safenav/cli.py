@@ -289,7 +289,12 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         source = resolve_policy_path(args.policy)
         beside = source.with_suffix(".pairs.npz")
         pairs = beside if beside.exists() else source.with_name("unsafe_pairs.npz")
-    config = EnumerationConfig(samples=args.samples, max_depth=args.max_depth, time_budget=args.time_budget)
+    config = EnumerationConfig(
+        samples=args.samples,
+        max_depth=args.max_depth,
+        time_budget=args.time_budget,
+        reading="conservative" if args.conservative else "unsafe",
+    )
     area_map = enumerate_policy(
         args.policy,
         pairs,
@@ -501,7 +506,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-budget", type=_positive, default=DEFAULT_TIME_BUDGET, help="seconds per property (default: %(default)s)"
     )
     p.add_argument("--min-fraction", type=_fraction, default=0.05, help="unsafe share that makes an area")
-    p.add_argument("--conservative", action="store_true", help="count undecided boxes as unsafe too")
+    p.add_argument(
+        "--conservative",
+        action="store_true",
+        help="the conservative reading: enumerate the safe set too; unsafe is what is not shown safe "
+        "(undecided boxes included)",
+    )
     p.add_argument(
         "--merge-overlap",
         type=_non_negative,

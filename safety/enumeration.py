@@ -11,7 +11,11 @@ is unsafe; unsafe fraction below ``p_min`` → dropped as safe; otherwise it is 
 unsafe and safe samples differ most, at the unsafe samples' median) and goes on, up to
 ``max_depth``. Boxes still open when the depth, box or time budget runs out are reported as
 *undecided* with their sampled unsafe fraction, so a conservative user can treat them as unsafe
-too (docs/design.md, "Probabilistic enumeration").
+too (docs/design.md, "Probabilistic enumeration"). Enumerating the unsafe set this way
+under-approximates it (a box under ``p_min`` unsafe at the root is dropped whole); the
+*conservative reading* (``EnumerationConfig(reading="conservative")``) enumerates the safe set
+as well — a box counts as safe only when interval bounds prove it or every sample is safe —
+and reads the unsafe set as its complement: the accepted unsafe boxes and the undecided ones.
 
 Each level is one batched forward pass (in chunks), not one box at a time.
 """
@@ -175,6 +179,9 @@ class Property:
         return row_lo.min(axis=-1), row_hi.min(axis=-1)
 
 
+READINGS = ("unsafe", "conservative")
+
+
 @dataclass(frozen=True)
 class EnumerationConfig:
     """ε-ProVe's parameters (paper defaults) and this implementation's budgets."""
@@ -190,8 +197,16 @@ class EnumerationConfig:
     chunk: int = 1 << 13  # samples per forward pass (small passes stay in cache: faster here than big ones)
     seed: int = 0
     max_undecided: float = 0.05  # a result leaving more of the box undecided is inconclusive
+    # "unsafe": enumerate the unsafe set (ε-ProVe): boxes sampled under p_min unsafe are dropped as
+    # safe, an under-approximation. "conservative": enumerate the safe set too: a box is safe only
+    # when interval bounds prove it or all its samples are safe (the same Wilks guarantee, for
+    # safety), nothing is dropped on a low fraction, and the unsafe set is what is not shown safe
+    # (the accepted unsafe boxes and the undecided ones)
+    reading: str = "unsafe"
 
     def __post_init__(self):
+        if self.reading not in READINGS:
+            raise ValueError(f"reading must be one of {', '.join(READINGS)}, got {self.reading!r}")
         if not 0 < self.R < 1 or self.samples < 1 or not 0 <= self.p_min < 1 or self.max_depth < 0:
             raise ValueError("need 0 < R < 1, samples >= 1, 0 <= p_min < 1, max_depth >= 0")
         if self.screen < 0 or self.chunk < 1:
@@ -221,6 +236,9 @@ class EnumerationResult:
     levels: int
     seconds: float
     stopped_by: str  # "done", "max_boxes" or "time_budget" (depth limits make undecided boxes, not a stop)
+    # boxes shown safe (the conservative reading only: proven, or all samples safe)
+    safe_low: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    safe_high: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def _volume(self, lows, highs) -> float:
         width = self.prop.high - self.prop.low
@@ -238,6 +256,12 @@ class EnumerationResult:
     def undecided_volume(self) -> float:
         """Volume fraction left undecided."""
         return self._volume(self.undecided_low, self.undecided_high)
+
+    @property
+    def safe_fraction(self) -> float:
+        """Volume shown safe (the conservative reading; 0 in the unsafe reading, which does not
+        enumerate the safe set)."""
+        return self._volume(self.safe_low, self.safe_high)
 
     @property
     def conclusive(self) -> bool:
@@ -274,6 +298,8 @@ class EnumerationResult:
             "conclusive": self.conclusive,
             "undecided_boxes": len(self.undecided_low),
             "undecided_fraction": self.undecided_volume,
+            "reading": self.config.reading,
+            "safe_fraction": self.safe_fraction,
             "confidence": self.confidence,
             "R": self.config.R,
             "boxes_examined": self.boxes_examined,
@@ -323,6 +349,10 @@ def _split(lows, highs, points, unsafe, prop_width=None):
     median = np.clip(median, 0.05, 0.95)  # never a sliver
     dim = np.where(use_gap, dim_gap, dim_wide)
     cut = np.where(use_gap, cut_u, median)
+    # no unsafe sample among those given (the conservative reading splits boxes whose unsafe
+    # points only its later samples met): halve the widest side
+    blind = count_unsafe == 0
+    dim, cut = np.where(blind, dim_abs, dim), np.where(blind, 0.5, cut)
     at = lows[rows, dim] + cut * width[rows, dim]
     left_high, right_low = highs.copy(), lows.copy()
     left_high[rows, dim] = at
@@ -345,6 +375,8 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
     prop_width = prop.high - prop.low
     lows, highs = prop.low[None, :].copy(), prop.high[None, :].copy()
     found_lo, found_hi, found_proven = [], [], []
+    safe_lo, safe_hi = [], []
+    conservative = config.reading == "conservative"
     open_lo, open_hi, open_frac = [], [], []
     examined, depth, stopped = 0, 0, "done"
     n = config.samples
@@ -376,6 +408,9 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             found_hi.append(highs[sure])
             found_proven.append(np.ones(int(sure.sum()), dtype=bool))
             keep = ~sure & (g_hi > 0)  # g_hi <= 0: not one unsafe point in the box
+            if conservative:
+                safe_lo.append(lows[g_hi <= 0])
+                safe_hi.append(highs[g_hi <= 0])
             lows, highs = lows[keep], highs[keep]
         last = depth >= config.max_depth
         children_lo, children_hi = [], []
@@ -392,7 +427,21 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             found_lo.append(lo[accept])
             found_hi.append(hi[accept])
             found_proven.append(np.zeros(int(accept.sum()), dtype=bool))
-            go_on = ~accept & (fraction >= config.p_min) & (fraction > 0)
+            if conservative:  # safe only on every sample; nothing dropped on a low fraction
+                safe = fraction == 0.0
+                if m < n and safe.any():
+                    idx = np.flatnonzero(safe)
+                    more_points, more = unsafe_at(lo[idx], hi[idx], n - m)
+                    fraction[idx] = more.sum(axis=1) / n
+                    safe[idx] = ~more.any(axis=1)
+                    # where only the later samples met unsafe points, the split reads those
+                    take = min(m, n - m)
+                    points[idx, :take], unsafe[idx, :take] = more_points[:, :take], more[:, :take]
+                safe_lo.append(lo[safe])
+                safe_hi.append(hi[safe])
+                go_on = ~accept & ~safe
+            else:
+                go_on = ~accept & (fraction >= config.p_min) & (fraction > 0)
             if last:
                 open_lo.append(lo[go_on])
                 open_hi.append(hi[go_on])
@@ -422,4 +471,6 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
         depth + 1,
         time.perf_counter() - start,
         stopped,
+        stack(safe_lo, (0, d)),
+        stack(safe_hi, (0, d)),
     )

@@ -9,8 +9,11 @@ merged into the smallest circle covering both; the default (2) merges only a cir
 another, because a covering circle over-approximates both, and the filter takes as many areas
 as there are anyway (the nearest get barrier rows): on the PPO open_room suite, merging at 0.5
 left 5 areas and 80 % success, not merging 12 areas and 85 % (both without collisions).
-``include_undecided`` (conservative) counts undecided boxes whose sampled unsafe fraction is at
-least ``undecided_threshold`` too.
+``include_undecided`` counts undecided boxes whose sampled unsafe fraction is at least
+``undecided_threshold`` too; a result of the enumeration's conservative reading counts every
+undecided box (its unsafe set is what it did not show safe). The filter uses the areas it is
+given: ``safenav enumerate`` and the zoo's areas are of the default (unsafe-set) reading,
+``safenav enumerate --conservative`` gives the conservative one.
 
 An :class:`AreaMap` is saved as JSON with the provenance of the enumeration (policy checksum,
 configuration, per-property figures), and read back by the filter, which uses the
@@ -119,10 +122,13 @@ def areas_from_results(
     rules = rules or AreaRules()
     circles = []
     for result in results:
-        share = result.unsafe_fraction + (result.undecided_volume if rules.include_undecided else 0.0)
+        # the conservative reading's unsafe set is everything not shown safe: undecided boxes too
+        conservative = result.config.reading == "conservative"
+        include = rules.include_undecided or conservative
+        share = result.unsafe_fraction + (result.undecided_volume if include else 0.0)
         if share < rules.min_fraction:
             continue
-        rect = project(result, x_index, y_index, rules.include_undecided, rules.undecided_threshold)
+        rect = project(result, x_index, y_index, include, 0.0 if conservative else rules.undecided_threshold)
         if rect is not None:
             centre = (rect[:2] + rect[2:]) / 2
             circles.append([centre[0], centre[1], float(np.hypot(*(rect[2:] - rect[:2]))) / 2])

@@ -270,3 +270,38 @@ def test_the_split_finds_the_inputs_that_matter_in_many_dimensions():
     result = enumerate_unsafe(net, prop, EnumerationConfig(samples=500, max_depth=18, time_budget=60))
     assert result.unsafe_fraction > 0.35 and result.undecided_volume < 0.2  # truly 1 - 0.7^2 = 0.51
     assert result.unsafe_fraction <= 0.51 + 0.02
+
+
+def test_the_conservative_reading_keeps_an_unsafe_sliver_the_unsafe_reading_drops():
+    """Unsafe where x0 > 0.996: 0.4 % of the box, under p_min at the root. Enumerating the
+    unsafe set drops the root as safe (fraction 0, conclusive); the conservative reading
+    enumerates the safe set and keeps the sliver as unsafe or undecided."""
+    from safenav.safety.unsafe_areas import AreaRules, areas_from_results
+
+    net = linear_net([1.0, 0.0])
+    prop = Property([0.0, 0.0], [1.0, 1.0], [[1.0]], [0.996], name="sliver")
+    plain = enumerate_unsafe(net, prop, EnumerationConfig(interval_bounds=False))
+    assert plain.unsafe_fraction_upper == 0.0 and plain.safe_fraction == 0.0
+    config = EnumerationConfig(interval_bounds=False, reading="conservative", max_depth=12)
+    result = enumerate_unsafe(net, prop, config)
+    assert result.summary()["reading"] == "conservative"
+    # safe, unsafe and undecided boxes partition the property's box
+    total = result.safe_fraction + result.unsafe_fraction + result.undecided_volume
+    assert total == pytest.approx(1.0, abs=1e-9)
+    assert 0.004 <= result.unsafe_fraction_upper < 0.02
+    x = np.random.default_rng(3).random((200_000, 2))
+    unsafe = (
+        np.concatenate([result.unsafe_low, result.undecided_low]),
+        np.concatenate([result.unsafe_high, result.undecided_high]),
+    )
+    truly = x[:, 0] > 0.996
+    missed = np.mean(truly & ~inside(x, *unsafe).any(axis=1))
+    # the sliver is kept: what is missed lies inside boxes accepted as at least R safe
+    assert missed < 0.5 * np.mean(truly) and missed <= (1 - config.R) * result.safe_fraction
+    rng = np.random.default_rng(6)
+    for lo, hi in zip(result.safe_low, result.safe_high, strict=True):  # safe boxes at least R safe
+        assert np.mean(lo[0] + (hi[0] - lo[0]) * rng.random(20_000) > 0.996) <= 0.005
+    rules = AreaRules(min_fraction=0.001)
+    assert len(areas_from_results([plain], 0, 1, rules)) == 0 and len(areas_from_results([result], 0, 1, rules)) == 1
+    with pytest.raises(ValueError, match="reading must be one of"):
+        EnumerationConfig(reading="optimistic")
