@@ -14,8 +14,9 @@ straight way to the goal is free, then hand control back.
   down on the way is not a deadlock: an equilibrium is) *and* a return is within
   ``engage_distance`` — or, whatever the filter did, when the goal came less than
   ``idle_progress`` closer over the last ``idle_window`` steps with a return within
-  ``idle_reach`` (a policy
-  caught in a local minimum of its own: the follower first drives to the nearest boundary); the
+  ``idle_reach``, or with the robot kept within ``still_distance`` of one spot meanwhile, at any
+  distance (a policy caught in a local minimum of its own, or frozen short of an obstacle: the
+  follower first drives to the nearest boundary); the
   *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
   points nearer the goal;
 * **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
@@ -27,8 +28,9 @@ straight way to the goal is free, then hand control back.
   ``leave_check_range``, or the policy's own action is passable: held for ``pass_horizon``
   seconds on the unicycle, it keeps the robot's centre ``corridor`` from every return (a door
   reached while following the wall it is in, whose jambs block any straight corridor toward a
-  goal off its axis; only after an entry on a stall, not on idling); or when the corridor is
-  free all the way to the goal or for ``open_range`` (an opening); then the policy drives again.
+  goal off its axis); or when the corridor is free all the way to the goal or for
+  ``open_range`` (an opening); then the policy drives again. After an entry on idling only the
+  last, and only closer than at the hit: the policy's own action is what kept it in place.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
@@ -66,6 +68,9 @@ class EscapeConfig:
     idle_window: int = 100  # steps over which the goal must come closer ...
     idle_progress: float = 0.1  # ... by this much (m), or the policy is in a local minimum
     idle_reach: float = 1.0  # m: only with a return this near (a policy out in the open is its own)
+    # ... unless the robot stood still meanwhile (moved less than still_distance from where the
+    # window began): a policy frozen short of an obstacle, any distance away, is taken over too
+    still_distance: float = 0.05  # m (0: never)
     heading_gain: float = 2.0  # rad/s per rad of heading error
     distance_gain: float = 3.0  # rad of heading correction per metre of distance error
     max_correction: float = 1.0  # rad
@@ -92,7 +97,14 @@ class EscapeConfig:
         positive = ("follow_distance", "follow_speed", "corridor", "leave_check_range", "engage_distance")
         for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
-        for name in ("min_nominal_speed", "min_progress", "idle_progress", "idle_reach", "leave_margin"):
+        for name in (
+            "min_nominal_speed",
+            "min_progress",
+            "idle_progress",
+            "idle_reach",
+            "leave_margin",
+            "still_distance",
+        ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
         for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon"):
@@ -120,10 +132,12 @@ class BoundaryFollower:
         self._steps = 0
         self._flips = 0
         self._approach = False
+        self._approach_limit = self.config.open_range
         self._trust_policy = False
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
+        self._idle_path: deque[tuple[float, float]] = deque(maxlen=self.config.idle_window)
         self._positions: deque[tuple[float, float]] = deque(maxlen=3 * self.config.stall_window)
         self.entries = 0
 
@@ -152,6 +166,7 @@ class BoundaryFollower:
         self._positions.append((x, y))
         self._recent.append((x, y))
         self._goal.append(goal_distance)
+        self._idle_path.append((x, y))
         if not self.following:
             (x0, y0) = self._recent[0]
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
@@ -163,17 +178,19 @@ class BoundaryFollower:
         nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
         if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
-            if stalled or (idle and nearest < cfg.idle_reach):
+            if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
                 self._trust_policy = stalled
                 self._approach = nearest > cfg.engage_distance  # idle in the open: go to the boundary
+                # lost only when the boundary it drives to gets farther than it was
+                self._approach_limit = max(cfg.open_range, nearest + cfg.lost_distance)
             else:
                 return None
         if nearest <= cfg.engage_distance:
             self._approach = False
-        if nearest > (cfg.open_range if self._approach else cfg.lost_distance):  # nothing left to follow
+        if nearest > (self._approach_limit if self._approach else cfg.lost_distance):  # nothing left to follow
             self._exit()
             return None
         self._steps += 1
@@ -214,6 +231,7 @@ class BoundaryFollower:
         self._blocked.clear()
         self._recent.clear()
         self._goal.clear()
+        self._idle_path.clear()
         self._steps = 0
 
     def _normal(self, x, y, points) -> np.ndarray:
@@ -237,14 +255,18 @@ class BoundaryFollower:
     def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points, nominal=None) -> bool:
         cfg = self.config
         closer = goal_distance <= self.hit_distance - cfg.leave_margin
-        # closer than at the hit with a short free way or a way the policy itself would take
-        # (Bug's leave rule), or a long free way whatever the distance (an opening)
-        if closer and (
-            self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.leave_check_range)
-            or (self._trust_policy and self._passable(x, y, yaw, nominal, points))
-        ):
-            return True
-        return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+        if self._trust_policy:
+            # closer than at the hit with a short free way or a way the policy itself would take
+            # (Bug's leave rule), or a long free way whatever the distance (an opening)
+            if closer and (
+                self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.leave_check_range)
+                or self._passable(x, y, yaw, nominal, points)
+            ):
+                return True
+            return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+        # taken over for idling: its own action is what kept it there, so it gets control back
+        # only closer to the goal with a long free way ahead (it would idle again at the next wall)
+        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
 
     def _passable(self, x, y, yaw, nominal, points) -> bool:
         """The policy's action, held for ``pass_horizon`` on the unicycle, moves the robot and
@@ -277,6 +299,13 @@ class BoundaryFollower:
         across = np.abs(rel @ np.array([-direction[1], direction[0]]))
         blocking = (along > 0) & (along < min(goal_distance, reach)) & (across < self.config.corridor)
         return not bool(np.any(blocking))
+
+    def _still(self) -> bool:
+        """The robot stayed within ``still_distance`` of where the idle window began."""
+        if not self.config.still_distance or len(self._idle_path) < self._idle_path.maxlen:
+            return False
+        path = np.asarray(self._idle_path)
+        return bool(np.max(np.hypot(*(path - path[0]).T)) < self.config.still_distance)
 
     def _no_headway(self) -> bool:
         if len(self._positions) < self._positions.maxlen:

@@ -118,3 +118,27 @@ def test_the_follower_hands_back_where_the_policy_s_own_action_passes_the_door()
     assert not any(_follow_then_reach_the_door(replace(escape, pass_horizon=0.0), idle=False))
     # taken over because the policy idled: its own action is what kept it there, so not trusted
     assert not any(_follow_then_reach_the_door(escape, idle=True))
+
+
+def test_a_policy_frozen_short_of_an_obstacle_is_taken_over():
+    """Standing still for 10 s with no return within idle_reach: a deadlock all the same (a
+    policy keeping still to keep its cost down). The follower carries it round the U toward the
+    goal; with the still trigger off nobody moves it."""
+    from dataclasses import replace
+
+    from safenav.safety.presets import turtlebot3_config
+
+    def still(obs):
+        return np.array([0.0, 0.0])
+
+    escape = turtlebot3_config().escape
+    start, goal = (0.0, -1.0, np.pi / 2), np.array([0.1, 1.3])
+    env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"})
+    spec = EpisodeSpec(start=start, goal=tuple(goal), layout=env.task.scene.nominal_layout, noise_seed=3)
+    traj = run_episode(env, still, spec)
+    assert traj.clearances[0] + 0.105 > escape.idle_reach  # out of reach of the ordinary idle trigger
+    assert env.safety_filter.stats.escapes >= 1 and not any(traj.collisions)
+    assert np.hypot(*(np.array(traj.positions[-1]) - goal)) < 1.0 < np.hypot(*(np.array(start[:2]) - goal)) - 1.0
+    env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"}, escape=replace(escape, still_distance=0.0))
+    run_episode(env, still, spec)
+    assert env.safety_filter.stats.follow_steps == 0
