@@ -76,6 +76,7 @@ def aquatic_config(**overrides) -> FilterConfig:
             idle_window=200,
             idle_progress=0.5,
             idle_reach=4.0,
+            still_distance=0.5,  # the boat's "stuck" radius: drift moves a stopped boat
             corridor=1.6,
             leave_margin=0.5,
             leave_check_range=3.0,
