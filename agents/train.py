@@ -169,7 +169,9 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
     callbacks = CallbackList(
         [
             CheckpointCallback(max(cfg.checkpoint_every // cfg.n_envs, 1), run_dir, record),
-            UnsafePairLogger(run_dir / "unsafe_pairs.npz", action_bounds=native_action_bounds(venv)),
+            UnsafePairLogger(
+                run_dir / "unsafe_pairs.npz", action_bounds=native_action_bounds(venv) if cfg.unit_actions else None
+            ),
             EpisodeStatsCallback(),
             RunStatusCallback(run_dir, cfg.steps),
         ]

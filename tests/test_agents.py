@@ -648,11 +648,13 @@ def test_unit_actions_fold_into_the_exported_actor_and_pairs_keep_the_task_units
 
 
 def test_a_run_folder_from_before_unit_actions_reads_as_the_old_behaviour(tmp_path):
-    old = TrainConfig(steps=512, checkpoint_every=256, unit_actions=False, **SMALL)
+    old = TrainConfig(steps=1024, checkpoint_every=512, unit_actions=False, **SMALL)
     train(old, tmp_path / "run")
+    pairs = np.load(tmp_path / "run" / "unsafe_pairs.npz")["actions"]
+    assert pairs[:, 0].min() < 0.05  # taken as given: no rescaling of actions already in the task's units
     record = json.loads((tmp_path / "run" / "config.json").read_text())
     del record["config"]["unit_actions"]  # as written before the field existed
     (tmp_path / "run" / "config.json").write_text(json.dumps(record))
-    assert load_policy(train(old, tmp_path / "run")).metadata["steps"] == 512
+    assert load_policy(train(old, tmp_path / "run")).metadata["steps"] == 1024
     with pytest.raises(ValueError, match="another config"):
-        train(TrainConfig(steps=512, checkpoint_every=256, **SMALL), tmp_path / "run")
+        train(TrainConfig(steps=1024, checkpoint_every=512, **SMALL), tmp_path / "run")
