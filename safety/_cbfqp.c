@@ -515,4 +515,11 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_cbfqp", "The CBF-QP, solved exactly in C.", -1, methods};
 
-PyMODINIT_FUNC PyInit__cbfqp(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__cbfqp(void) {
+  PyObject *m = PyModule_Create(&module);
+  if (m && PyModule_AddIntConstant(m, "MAX_ROWS", MAX_ROWS) < 0) {
+    Py_DECREF(m);
+    return NULL;
+  }
+  return m;
+}

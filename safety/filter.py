@@ -453,6 +453,8 @@ class CBFSafetyFilter:
     def _solve_compiled(self, x, y, yaw, points, distance, areas, nominal, velocity, goal_xy):
         """:meth:`_solve` (with the horizon and the look-ahead radii) in one C call; ``None``
         where C cannot answer (the numpy route then solves, Clarabel behind it)."""
+        if self.rows > _cbfqp.MAX_ROWS or 2 * len(points) + len(areas) > 2 * _cbfqp.MAX_ROWS:
+            return None  # more rows than the C step holds: the numpy route takes them
         p = self._params
         p[0:3] = x, y, yaw
         p[9] = 0.0 if velocity is None else float(velocity[1])

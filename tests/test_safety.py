@@ -203,6 +203,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
     from safenav.safety import _cbfqp, cbf_qp, filter
 
     class NoStep:  # the filter's compiled step handing over likewise
+        MAX_ROWS = _cbfqp.MAX_ROWS
         returns = staticmethod(_cbfqp.returns)
 
         @staticmethod
@@ -439,3 +440,12 @@ def test_the_compiled_step_agrees_with_the_numpy_route(robot):
         assert fast.stats.unmeetable_rows == slow.stats.unmeetable_rows
         statuses.add(info_a["status"])
     assert {"NominalFeasible", "Exact"} <= statuses  # both the untouched and the corrected case ran
+
+
+def test_a_filter_with_more_rows_than_the_c_step_holds_takes_the_numpy_route():
+    config = replace(turtlebot3_config(), sectors=150, escape=None)  # 300 rows: over the C step's 256
+    f = CBFSafetyFilter(config)
+    ranges = np.full(150, 3.5)
+    ranges[0] = 0.2
+    safe, info = f.certify({"ranges": ranges, "odometry": np.zeros(3), "goal": np.array([2.0, 0.0])}, [0.22, 0.0])
+    assert info["status"] in SOLVED and safe[0] < 0.22
