@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import atexit
 import itertools
+import math
 import time
 import traceback
 import weakref
@@ -186,7 +187,8 @@ def _local(fn, jobs, workers, context, initializer, tick, tick_every, timeout, o
             now = time.monotonic()
             wake = min([next_tick] + [w.deadline for w in busy])
             handles = [w.conn for w in busy] + [w.process.sentinel for w in busy]
-            ready = set(mp_connection.wait(handles, max(0.0, wake - now)))
+            # no tick and no deadline: wait for the workers alone (an infinite timeout is None)
+            ready = set(mp_connection.wait(handles, None if math.isinf(wake) else max(0.0, wake - now)))
             for k, w in enumerate(pool):
                 if w.job is None:
                     continue

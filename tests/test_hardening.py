@@ -264,3 +264,8 @@ def test_the_pool_waits_for_its_workers_without_spinning():
     results = list(completed(_sleep, [(1.5,), (1.5,)], workers=2, timeout=60))
     assert sorted(r for _, r in results) == [1.5, 1.5]
     assert time.process_time() - cpu < 0.5
+    # no time limit and no progress tick either: the wait has no deadline at all (an infinite
+    # timeout once crashed it)
+    cpu = time.process_time()
+    assert sorted(r for _, r in completed(_sleep, [(0.5,), (0.5,)], workers=2)) == [0.5, 0.5]
+    assert time.process_time() - cpu < 0.5
