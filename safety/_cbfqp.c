@@ -410,7 +410,7 @@ static void body_row(const double *p, double c, double s, double px, double py, 
 }
 
 /* step(params[P_COUNT], points[2k], dist[k], areas[3m], rows_a[2 cap], rows_b[cap], rows_h[cap], active[cap])
- *   -> (code, dv, dw, slack, rows, unmeetable, active count)
+ *   -> (code, dv, dw, slack, rows, unmeetable, active count, whether the areas' rows were dropped)
  * The rows the QP saw are left in rows_a/rows_b (for Clarabel where this cannot answer). */
 static PyObject *py_step(PyObject *self, PyObject *args) {
   Py_buffer par, points, dist, areas, ra, rb, rh, act;
@@ -480,12 +480,35 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
       bmax = fmax(bmax, ob[j]);
     }
     double x[2] = {0.0, 0.0}, slack = 0.0, w[2] = {p[P_W_V], p[P_W_W]};
-    int code;
+    int code, soft_dropped = 0;
     if (bmax <= 0.0 && low[0] <= 0.0 && low[1] <= 0.0 && high[0] >= 0.0 && high[1] >= 0.0) {
       code = NOMINAL_FEASIBLE;
     } else {
       code = cbf_qp(n, oa, ob, low, high, w, p[P_RHO], x, &slack);
       if (code == INFEASIBLE_BOX || !(isfinite(x[0]) && isfinite(x[1]) && isfinite(slack))) code = NO_ANSWER;
+    }
+    int soft = 0;
+    for (int j = 0; j < n; j++) soft += !hard[order[j]];
+    if (code != NO_ANSWER && code != NOMINAL_FEASIBLE && slack > 1e-9 && soft) {
+      /* the single slack would relax the lidar's rows for an unsafe area's: the areas are caution
+       * on top of the guarantee, never against it, so the step is solved again without them */
+      int k2 = 0;
+      for (int j = 0; j < n; j++) {
+        if (!hard[order[j]]) continue;
+        order[k2] = order[j], oa[2 * k2] = oa[2 * j], oa[2 * k2 + 1] = oa[2 * j + 1], ob[k2] = ob[j];
+        oh[k2] = oh[j], asked[k2] = asked[j], k2++;
+      }
+      n = k2, soft_dropped = 1;
+      double x2[2] = {0.0, 0.0}, s2 = 0.0;
+      bmax = -1.0;
+      for (int j = 0; j < n; j++) bmax = fmax(bmax, ob[j]);
+      if (bmax <= 0.0 && low[0] <= 0.0 && low[1] <= 0.0 && high[0] >= 0.0 && high[1] >= 0.0) {
+        code = NOMINAL_FEASIBLE;
+      } else {
+        code = cbf_qp(n, oa, ob, low, high, w, p[P_RHO], x2, &s2);
+        if (code == INFEASIBLE_BOX || !(isfinite(x2[0]) && isfinite(x2[1]) && isfinite(s2))) code = NO_ANSWER;
+      }
+      x[0] = x2[0], x[1] = x2[1], slack = s2;
     }
     long long *ac = act.buf;
     int na = 0;
@@ -498,7 +521,7 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
       }
       if (n) slack = reported;
     }
-    result = Py_BuildValue("idddiii", code, x[0], x[1], slack, n, unmeetable, na);
+    result = Py_BuildValue("idddiiii", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped);
   }
   PyBuffer_Release(&par), PyBuffer_Release(&points), PyBuffer_Release(&dist), PyBuffer_Release(&areas);
   PyBuffer_Release(&ra), PyBuffer_Release(&rb), PyBuffer_Release(&rh), PyBuffer_Release(&act);
@@ -509,7 +532,8 @@ static PyMethodDef methods[] = {
     {"solve", py_solve, METH_VARARGS, "solve(a, b, low, high, weights, rho) -> (status, dv, dw, slack)"},
     {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, bearings, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
-     "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, active)"},
+     "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
+     "active, soft_dropped)"},
     {NULL, NULL, 0, NULL},
 };
 

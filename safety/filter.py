@@ -166,6 +166,9 @@ class FilterStats:
     interventions: int = 0
     infeasible: int = 0
     unmeetable_rows: int = 0  # rows no action in the bounds meets (summed over steps)
+    # steps solved again without the unsafe areas' rows, which would have made the QP's single
+    # slack relax the lidar's rows: the areas never weaken the collision guarantee
+    area_rows_dropped: int = 0
     failures: int = 0
     invalid: int = 0
     invalid_actions: int = 0  # wrong-shaped or non-finite actions, replaced by the fallback
@@ -464,13 +467,14 @@ class CBFSafetyFilter:
         p[18:20] = nominal
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
-        code, dv, dw, slack, rows, unmeetable, active = _cbfqp.step(
+        code, dv, dw, slack, rows, unmeetable, active, dropped = _cbfqp.step(
             p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
         )
         elapsed = time.perf_counter() - t0
         if code not in EXACT_STATUS and code != 4:
             return None
         self.stats.unmeetable_rows += unmeetable
+        self.stats.area_rows_dropped += dropped
         status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
         correction = np.array([dv, dw])
         sol = QPSolution(correction, slack, self._active[:active].copy(), status, elapsed, True)
@@ -509,6 +513,15 @@ class CBFSafetyFilter:
         b = np.full(self.rows, -1.0)
         a[:k], b[:k] = a_rows, b_rows
         sol = self.qp.solve(a, b, low, high)
+        if sol.ok and sol.slack > 1e-9 and not hard.all():
+            # the single slack would relax the lidar's rows for an unsafe area's: solved again
+            # without the areas, which are caution on top of the guarantee, never against it
+            self.stats.area_rows_dropped += 1
+            a_rows, b_rows, h, asked = a_rows[hard], b_rows[hard], h[hard], asked[hard]
+            k = len(a_rows)
+            a, b = np.zeros((self.rows, 2)), np.full(self.rows, -1.0)
+            a[:k], b[:k] = a_rows, b_rows
+            sol = self.qp.solve(a, b, low, high)
         if sol.ok and k:
             # the slack reported is what the rows asked and did not get, the set-aside ones included
             sol.slack = max(float(sol.slack), float(np.max(asked - a_rows @ sol.correction)), 0.0)

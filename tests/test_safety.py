@@ -208,7 +208,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
         @staticmethod
         def step(*args):
-            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0
+            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0
 
     monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
     monkeypatch.setattr(filter, "_cbfqp", NoStep)
@@ -438,6 +438,7 @@ def test_the_compiled_step_agrees_with_the_numpy_route(robot):
         assert info_a["min_h"] == pytest.approx(info_b["min_h"], abs=1e-12)
         np.testing.assert_array_equal(info_a["active"], info_b["active"])
         assert fast.stats.unmeetable_rows == slow.stats.unmeetable_rows
+        assert fast.stats.area_rows_dropped == slow.stats.area_rows_dropped
         statuses.add(info_a["status"])
     assert {"NominalFeasible", "Exact"} <= statuses  # both the untouched and the corrected case ran
 
@@ -449,3 +450,21 @@ def test_a_filter_with_more_rows_than_the_c_step_holds_takes_the_numpy_route():
     ranges[0] = 0.2
     safe, info = f.certify({"ranges": ranges, "odometry": np.zeros(3), "goal": np.array([2.0, 0.0])}, [0.22, 0.0])
     assert info["status"] in SOLVED and safe[0] < 0.22
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_an_unsafe_area_never_relaxes_the_lidar_s_rows(compiled):
+    """Inside an area that lies behind, with returns ahead: the area's row alone asks to drive
+    forward (meetable), the returns' rows forbid it; together they need the QP's single slack,
+    which would relax the returns' rows too. The step is solved again without the area: the
+    returns' rows hold exactly, as with the lidar alone."""
+    config = replace(turtlebot3_config(), escape=None)
+    f = CBFSafetyFilter(config, compiled=compiled)
+    ranges = np.full(15, 3.5)
+    ranges[[0, 1, 14]] = 0.19  # returns just ahead
+    observation = {"ranges": ranges, "odometry": np.zeros(3), "goal": np.array([3.0, 0.0])}
+    safe, info = f.certify(observation, [0.0, 0.0], areas=[(-0.3, 0.0, 0.45)])
+    assert f.stats.area_rows_dropped == 1 and f.stats.unmeetable_rows == 0
+    lidar_only, lidar_info = CBFSafetyFilter(config, compiled=compiled).certify(observation, [0.0, 0.0])
+    np.testing.assert_allclose(safe, lidar_only, atol=1e-9)
+    assert info["slack"] == 0.0 == lidar_info["slack"]
