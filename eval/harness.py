@@ -101,11 +101,11 @@ def _file_sha256(path: str) -> str:
 _AREAS: dict = {}  # per worker process: area maps by file
 
 
-def _areas(path: str) -> np.ndarray:
+def _area_map(path: str):
     if path not in _AREAS:
         from safenav.safety.unsafe_areas import AreaMap
 
-        _AREAS[path] = AreaMap.load(path).areas
+        _AREAS[path] = AreaMap.load(path)
     return _AREAS[path]
 
 
@@ -235,7 +235,11 @@ def run_one(
     """Play one episode and return its record (``areas``: an unsafe-area file for the filter)."""
     env = _environment(suite, filtered, low_level)
     if filtered:
-        env.safety_filter.set_areas(_areas(areas) if areas else ())
+        if areas:
+            _area_map(areas).apply(env.safety_filter)
+        else:
+            env.safety_filter.set_areas(())
+            env.safety_filter.set_regions(None)
     name = policy_name(policy_spec)
     policy = _checked(make_policy(policy_spec, env, seed, index), name, f"suite {suite.name}, episode {index}")
     t0 = time.perf_counter()
@@ -271,6 +275,8 @@ def run_one(
         qp = np.array(st.solve_times) * 1e6 if st.solve_times else np.zeros(1)
         record.update(
             areas=len(env.safety_filter.areas),
+            regions=len(env.safety_filter.regions) if env.safety_filter.regions is not None else 0,
+            region_steps=st.region_steps,
             interventions=st.interventions,
             slack_steps=st.infeasible,
             # every step that did not run the QP on the policy's action: solver failures, invalid

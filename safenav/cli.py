@@ -302,20 +302,25 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         hood=Neighbourhood(position=args.position, ranges=args.ranges),
         config=config,
         rules=AreaRules(
-            min_fraction=args.min_fraction, include_undecided=args.conservative, merge_overlap=args.merge_overlap
+            min_fraction=args.min_fraction,
+            include_undecided=args.conservative,
+            merge_overlap=args.merge_overlap,
+            near_range=args.near_range,
         ),
         cell=args.cell,
         max_properties=args.max_properties,
         workers=args.workers,
         executor=args.executor,
         progress=not args.quiet,
+        translation=args.translation,
     )
     rows = area_map.provenance["per_property"]
     unsafe = sum(r["unsafe_fraction"] > 0 for r in rows)
     open_ = [r for r in rows if not r.get("conclusive", True)]
     print(
         f"{len(rows)} properties from {area_map.provenance['pairs_total']} unsafe pairs: {unsafe} with unsafe regions, "
-        f"{len(area_map.areas)} unsafe areas, {area_map.provenance['seconds']:.0f} s"
+        f"{len(area_map.regions)} unsafe regions ({area_map.regions.boxes} boxes), {len(area_map.areas)} unsafe areas; "
+        f"the filter applies the {area_map.translation}, {area_map.provenance['seconds']:.0f} s"
     )
     if open_:
         print(
@@ -517,6 +522,19 @@ def build_parser() -> argparse.ArgumentParser:
         type=_non_negative,
         default=AreaRules().merge_overlap,
         help="merge two areas overlapping by more than this share of the smaller radius (2: only nested ones)",
+    )
+    p.add_argument(
+        "--near-range",
+        type=_positive,
+        default=None,
+        help="m: the sectors closer than this in a pair describe its situation (default: half the filter's horizon)",
+    )
+    p.add_argument(
+        "--translation",
+        choices=["regions", "areas"],
+        default="regions",
+        help="what the filter applies: the unsafe regions, situations that go with the policy to any scene "
+        "(default), or the areas, circles in the training scene",
     )
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--executor", choices=["local", "ray"], default="local")

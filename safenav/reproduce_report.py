@@ -187,7 +187,7 @@ def plot_tracking(zoo: Path, path: Path, seconds: float = 30.0) -> Path:
     policy = load_policy(Path(zoo) / f"{name}.pt")
     task, scene, _ = RECIPES["aquatic_drone"]
     env = make_safe_env("aquatic_drone", task, {"scene": scene, "random": 0})
-    env.safety_filter.set_areas(AreaMap.load(Path(zoo) / f"{name}.areas.json").areas)
+    AreaMap.load(Path(zoo) / f"{name}.areas.json").apply(env.safety_filter)
     env.task.set_next_episode(env.task.episode_spec(0, 0))
     ts = env.reset()
     t, ref, got = [], [], []

@@ -4,9 +4,11 @@ The pipeline of the paper's offline step: unsafe (observation, action) pairs log
 training → one approach property per representative pair (safety/properties.py) → ε-ProVe
 enumeration of each property on the policy network (safety/enumeration.py, one job per
 property, local processes or Ray) → the unsafe boxes projected on the workspace and merged
-into areas (safety/unsafe_areas.py). Writes ``areas.json`` (areas and provenance, per-property
-figures), ``boxes.npz`` (every unsafe box, with the index of its property) and ``areas.png`` (the
-unsafe pairs, the boxes' positions and the areas over the map of the policy's training scene).
+into areas (safety/unsafe_areas.py) and kept over the policy's situation inputs as unsafe
+regions, which the filter applies (safety/unsafe_regions.py). Writes ``areas.json`` (regions,
+areas and provenance, per-property figures), ``boxes.npz`` (every unsafe box, with the index of
+its property) and ``areas.png`` (the unsafe pairs, the boxes' positions and the areas over the
+map of the policy's training scene).
 """
 
 from __future__ import annotations
@@ -55,16 +57,20 @@ def enumerate_policy(
     executor: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    translation: str = "regions",
 ):
-    """Enumerate the unsafe regions of ``policy`` around ``pairs``; write and return the AreaMap."""
+    """Enumerate the unsafe regions of ``policy`` around ``pairs``; write and return the AreaMap
+    (``translation``: what the filter applies, the regions or the areas)."""
     from safenav.agents.policy_file import load_policy, resolve_policy_path
     from safenav.eval.harness import _context, _worker_init
     from safenav.safety.enumeration import EnumerationConfig, Network
     from safenav.safety.presets import config_for_task
     from safenav.safety.properties import Neighbourhood, properties_from_pairs
-    from safenav.safety.unsafe_areas import AreaMap, AreaRules, areas_from_results
+    from safenav.safety.unsafe_areas import TRANSLATIONS, AreaMap, AreaRules, areas_from_results, regions_from_results
     from safenav.tasks.provenance import file_sha256, git_commit, version
 
+    if translation not in TRANSLATIONS:  # before the enumeration's minutes, not after
+        raise ValueError(f"translation must be one of {TRANSLATIONS}, got {translation!r}")
     hood, rules = hood or Neighbourhood(), rules or AreaRules()
     config = config or EnumerationConfig(time_budget=DEFAULT_TIME_BUDGET)
     loaded = load_policy(policy)
@@ -104,6 +110,9 @@ def enumerate_policy(
     line.close()
     s = filter_config.sectors
     areas = areas_from_results(results, s, s + 1, rules)
+    near_range = rules.near_range if rules.near_range is not None else filter_config.horizon / 2
+    pair_obs = [observations[r.prop.meta["pair"]] for r in results]
+    regions = regions_from_results(results, pair_obs, filter_config.odometry_size, near_range, rules)
     out = Path(out)
     provenance = {
         "policy": str(resolve_policy_path(policy)),
@@ -118,12 +127,13 @@ def enumerate_policy(
         "neighbourhood": asdict(hood),
         "enumeration": asdict(config),
         "rules": asdict(rules),
+        "near_range": near_range,
         "seconds": time.monotonic() - line.start_time,
         "safenav": version(),
         "commit": git_commit(),
         "per_property": [{**r.summary(), **r.prop.meta} for r in results],
     }
-    area_map = AreaMap(areas, provenance)
+    area_map = AreaMap(areas, provenance, regions, translation)
     area_map.save(out / "areas.json")
     index = np.concatenate([np.full(len(r.unsafe_low), k) for k, r in enumerate(results)]).astype(int)
     low = np.concatenate([r.unsafe_low for r in results])

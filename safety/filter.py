@@ -1,8 +1,10 @@
 """The CBF safety filter: ``certify(observation, action) -> (safe_action, info)``.
 
 Obstacles are what the lidar sees now (the closest return of each sector, placed on the
-sector's centre bearing), plus any enumerated *unsafe areas* ``(cx, cy, radius)`` the caller
-supplies; each becomes one barrier row of the CBF-QP (safety/barriers.py, safety/cbf_qp.py).
+sector's centre bearing), plus, from the enumeration, a wider keep-out for a return whose
+situation lies in one of the policy's *unsafe regions* (safety/unsafe_regions.py) or any *unsafe
+areas* ``(cx, cy, radius)`` the caller supplies; each becomes one barrier row of the CBF-QP
+(safety/barriers.py, safety/cbf_qp.py).
 
 Documented behaviour on bad input and failure, never an exception in the control loop:
 
@@ -78,6 +80,9 @@ class FilterConfig:
     goal_relief: float | None = None  # m: that keep-out gives way near the goal down to this (None: never)
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
+    # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
+    # of the policy (safety/unsafe_regions.py): the paper's d_safe = max(sigma, ...)
+    region_margin: float = 0.1
 
     def __post_init__(self):
         # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
@@ -103,7 +108,7 @@ class FilterConfig:
             raise ValueError(f"FilterConfig.action_low {low} must not exceed action_high {high}")
         for name in ("safe_distance", "gamma", "horizon", "slack_weight"):
             number(name, getattr(self, name))
-        for name in ("lookahead", "fallback_turn", "drift_margin", "goal_radius"):
+        for name in ("lookahead", "fallback_turn", "drift_margin", "goal_radius", "region_margin"):
             number(name, getattr(self, name), strict=False)
         for name in ("footprint", "weights", "lidar_offset"):
             values = pair(name, getattr(self, name))
@@ -174,6 +179,8 @@ class FilterStats:
     invalid_actions: int = 0  # wrong-shaped or non-finite actions, replaced by the fallback
     contacts: int = 0  # steps with a zero range (a return at the lidar): the fallback action
     goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
+    region_steps: int = 0  # steps whose observation lay in an unsafe region of the policy
+    region_rows: int = 0  # wider keep-outs those steps gave returns (summed over steps)
     follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
     escapes: int = 0  # times it took over
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
@@ -241,6 +248,7 @@ class CBFSafetyFilter:
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
         self.escape = BoundaryFollower(config.escape) if config.escape is not None else None
+        self.regions = None
         self.set_areas(areas)
         self.reset()
 
@@ -251,6 +259,43 @@ class CBFSafetyFilter:
         if not np.all(np.isfinite(areas)) or np.any(areas[:, 2] < 0):
             raise ValueError("unsafe areas must be finite with radius >= 0")
         self.areas = areas
+
+    def set_regions(self, regions) -> None:
+        """The policy's unsafe regions (an :class:`~safety.unsafe_regions.UnsafeRegions`, or
+        None): where the observation lies in one, its sector's return gets a keep-out wider by
+        ``region_margin``."""
+        from safenav.safety.unsafe_regions import UnsafeRegions
+
+        if regions is not None and not isinstance(regions, UnsafeRegions):
+            raise ValueError(f"regions must be UnsafeRegions or None, got {type(regions).__name__}")
+        expected = self.config.sectors + self.config.odometry_size + 2
+        if regions is not None and len(regions) and regions.size != expected:
+            raise ValueError(f"unsafe regions over {regions.size} inputs; this filter's observations have {expected}")
+        self.regions = regions if regions is not None and len(regions) else None
+
+    def region_keepouts(
+        self, observation_vector, points: np.ndarray, distance: np.ndarray, look: np.ndarray, goal_xy
+    ) -> np.ndarray:
+        """Rows ``(cx, cy, radius)`` for the returns whose situation an unsafe region holds."""
+        cfg = self.config
+        sectors = self.regions.matched_sectors(observation_vector)
+        if not len(sectors):
+            return self._no_areas
+        self.stats.region_steps += 1
+        sectors = sectors[distance[sectors] < cfg.horizon]
+        keep = max(cfg.lookahead_radius, cfg.lookahead_keepout or 0.0)
+        # wider by the margin, but never wider than the look-ahead point is from the return now:
+        # a keep-out it is already inside could not be met and would be dropped; at most it asks
+        # for no further approach while the situation lasts
+        centres = points[sectors]
+        now = np.hypot(centres[:, 0] - look[0], centres[:, 1] - look[1])
+        radii = np.maximum(keep, np.minimum(keep + cfg.region_margin, now))
+        rows = np.column_stack([centres, radii])
+        if goal_xy is not None and len(rows):
+            # a keep-out holding the goal would make it unreachable, as an area's would
+            rows = rows[np.hypot(rows[:, 0] - goal_xy[0], rows[:, 1] - goal_xy[1]) >= radii]
+        self.stats.region_rows += len(rows)
+        return rows
 
     def nearby_areas(self, point: np.ndarray) -> np.ndarray:
         """The areas that get a barrier row for a look-ahead point at ``point``."""
@@ -327,6 +372,7 @@ class CBFSafetyFilter:
         cfg = self.config
         self.stats.calls += 1
         ranges, odometry, goal = self._split(observation)
+        seen_ranges = ranges  # what the policy sees: what its unsafe regions are over
         if ranges_min is not None:
             ranges = np.asarray(ranges_min, dtype=float)
         if ranges.shape != (cfg.sectors,) or odometry.shape != (cfg.odometry_size,) or goal.shape != (2,):
@@ -402,6 +448,11 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
+        if self.regions is not None and goal_ok:
+            look = lookahead_point(x, y, yaw, cfg.lookahead)
+            extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
+            if len(extra):
+                areas = np.vstack([areas, extra]) if len(areas) else extra
         solved = None
         if self.compiled and cfg.velocity_lag is None:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)

@@ -16,7 +16,8 @@ from safenav.tasks.hydrodynamics import HydroParams
 
 def turtlebot3_config(**overrides) -> FilterConfig:
     """TurtleBot3: 0.145 m keep-out around every return = the 0.105 m hull + 4 cm (3 x the
-    lidar's 1 cm noise, plus 1 cm for the 0.1 s control step); boundary following out of deadlocks."""
+    lidar's 1 cm noise, plus 1 cm for the 0.1 s control step); one hull radius more for a return
+    in a situation where the policy was found unsafe; boundary following out of deadlocks."""
     cfg = FilterConfig(
         action_low=(0.0, -turtlebot3.MAX_ANGULAR_SPEED),
         action_high=(turtlebot3.MAX_LINEAR_SPEED, turtlebot3.MAX_ANGULAR_SPEED),
@@ -26,6 +27,7 @@ def turtlebot3_config(**overrides) -> FilterConfig:
         horizon=1.0,
         odometry_size=3,
         lidar_offset=(-0.032, 0.0),
+        region_margin=turtlebot3.ROBOT_RADIUS,
         escape=EscapeConfig(
             follow_distance=0.17,
             follow_speed=0.2,
@@ -48,8 +50,9 @@ def aquatic_config(**overrides) -> FilterConfig:
     rectangle (the guarantee: 3 x the lidar's 2 cm noise and what a scan 0.4 m above the water
     misses of a rock, wider at the waterline), and a 1.5 m berth around the look-ahead point that
     steers early (the boat's momentum, and the drift it cannot push back sideways), giving way
-    near the goal so that goals beside an obstacle stay reachable; robust to 0.1 m/s of drift
-    beside the measured sway; boundary following out of deadlocks (docs/design.md, "The safe
+    near the goal so that goals beside an obstacle stay reachable, half a hull length more for a
+    return in a situation where the policy was found unsafe; robust to 0.1 m/s of drift beside
+    the measured sway; boundary following out of deadlocks (docs/design.md, "The safe
     distance")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
@@ -59,6 +62,7 @@ def aquatic_config(**overrides) -> FilterConfig:
         lookahead=0.4,
         lookahead_keepout=1.5,
         goal_relief=0.0,
+        region_margin=aquatic_drone.HULL_HALF_EXTENTS[0],
         gamma=2.0,
         horizon=5.0,
         odometry_size=6,

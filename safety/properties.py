@@ -117,4 +117,7 @@ def properties_from_pairs(
 ) -> list[Property]:
     """One approach property per representative unsafe pair (see :func:`representative_pairs`)."""
     chosen = representative_pairs(observations, config, cell, max_properties)
-    return [approach_property(observations[i], config, range_limits, hood, name=f"pair{i}") for i in chosen]
+    props = [approach_property(observations[i], config, range_limits, hood, name=f"pair{i}") for i in chosen]
+    for i, prop in zip(chosen, props, strict=True):
+        prop.meta["pair"] = int(i)  # the row of ``observations`` it was built around
+    return props

@@ -448,13 +448,16 @@ def test_unsafe_pairs_to_areas_to_a_filtered_evaluation(tmp_path):
     suite = Suite("turtlebot3", "goal", "open_room", 2)
     areas_file = str(tmp_path / "enum" / "areas.json")
     config = RunConfig((str(policy_path),), (0,), (True,), (suite,), ((str(policy_path), areas_file),))
-    assert all(r["areas"] == len(area_map.areas) for r in execute(config, tmp_path / "r.jsonl", progress=False).records)
+    assert area_map.translation == "regions" and area_map.regions.size == 20  # the regions by default
+    assert len(area_map.regions) <= provenance["properties"] and provenance["near_range"] == 0.5
+    played = execute(config, tmp_path / "r.jsonl", progress=False).records
+    assert all(r["areas"] == 0 and r["regions"] == len(area_map.regions) for r in played)
     plain = RunConfig(("goal_seeker",), (0,), (True,), (suite,))
     without = execute(plain, tmp_path / "p.jsonl", progress=False).records
     assert all(r["areas"] == 0 for r in without)
     # areas across each episode's straight line to the goal must change where goal_seeker goes
     midpoints = [(np.add(r["start"][:2], r["goal"][:2]) / 2).tolist() + [0.3] for r in without]
-    mid_file = str(AreaMap(np.array(midpoints), {}).save(tmp_path / "mid.json"))
+    mid_file = str(AreaMap(np.array(midpoints), {}).save(tmp_path / "mid.json"))  # the areas translation
     config = RunConfig(("goal_seeker",), (0,), (True,), (suite,), (("goal_seeker", mid_file),))
     records = execute(config, tmp_path / "m.jsonl", progress=False).records
     assert all(r["areas"] == 2 for r in records)

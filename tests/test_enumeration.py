@@ -246,7 +246,7 @@ def test_areas_cover_the_unsafe_positions_and_merge_when_they_overlap(tmp_path):
     again = AreaMap.load(saved)
     assert np.array_equal(again.areas, merged) and again.provenance == {"policy_sha256": "x"}
     (tmp_path / "bad.json").write_text('{"format": "something else"}')
-    with pytest.raises(ValueError, match="not a safenav-unsafe-areas-1"):
+    with pytest.raises(ValueError, match="not an unsafe-area file"):
         AreaMap.load(tmp_path / "bad.json")
 
 

@@ -144,9 +144,12 @@ def test_safenav_eval_without_arguments_plays_each_algorithms_first_zoo_seed(tmp
         first = {f"zoo:{n}" for n in ENTRIES if n.startswith(robot + "/") and n.endswith("/seed0")}
         assert {r["policy"] for r in records} == first and len(records) == 2 * len(first)
         for r in records:
-            if r["filtered"]:  # the +CBF row carries the policy's own enumerated areas
+            if r["filtered"]:  # the +CBF row carries the policy's own enumerated regions or areas
                 areas = ZOO / f"{r['policy'][4:]}.areas.json"
-                assert r["areas"] == (len(AreaMap.load(areas).areas) if areas.exists() else 0)
+                shipped = AreaMap.load(areas) if areas.exists() else None
+                translation = shipped.translation if shipped else None
+                assert r["areas"] == (len(shipped.areas) if translation == "areas" else 0)
+                assert r["regions"] == (len(shipped.regions) if translation == "regions" else 0)
         assert (tmp_path / robot / "report.md").exists()
 
 
