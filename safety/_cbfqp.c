@@ -336,6 +336,34 @@ static PyObject *py_solve(PyObject *self, PyObject *args) {
 }
 
 
+/* check(ranges, odometry, goal, rays, velocity, nominal) -> flags: the filter's input checks in
+ * one pass (safety/filter.py's certify). 1: a range, odometry value, ray or velocity not finite
+ * (rays and velocity may be empty: absent); 2: a range <= 0 (contact); 4: the goal not finite;
+ * 8: the nominal action not two finite values. */
+static PyObject *py_check(PyObject *self, PyObject *args) {
+  Py_buffer ranges, odom, goal, rays, vel, nominal;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*", &ranges, &odom, &goal, &rays, &vel, &nominal)) return NULL;
+  int flags = 0;
+  const Py_buffer *finite_all[] = {&odom, &rays, &vel};
+  const double *r = ranges.buf;
+  for (Py_ssize_t i = 0; i < ranges.len / (Py_ssize_t)sizeof(double); i++) {
+    if (!isfinite(r[i])) flags |= 1;
+    if (r[i] <= 0.0) flags |= 2; /* -inf too, as numpy's (ranges <= 0).any() */
+  }
+  for (int b = 0; b < 3; b++) {
+    const double *v = finite_all[b]->buf;
+    for (Py_ssize_t i = 0; i < finite_all[b]->len / (Py_ssize_t)sizeof(double); i++)
+      if (!isfinite(v[i])) flags |= 1;
+  }
+  const double *g = goal.buf, *a = nominal.buf;
+  for (Py_ssize_t i = 0; i < goal.len / (Py_ssize_t)sizeof(double); i++)
+    if (!isfinite(g[i])) flags |= 4;
+  if (nominal.len != 2 * (Py_ssize_t)sizeof(double) || !isfinite(a[0]) || !isfinite(a[1])) flags |= 8;
+  PyBuffer_Release(&ranges), PyBuffer_Release(&odom), PyBuffer_Release(&goal);
+  PyBuffer_Release(&rays), PyBuffer_Release(&vel), PyBuffer_Release(&nominal);
+  return PyLong_FromLong(flags);
+}
+
 /* ---- the filter's step around the QP: safety/filter.py's returns() and _solve(), in one pass ----
  *
  * The same arithmetic as safety/barriers.py (sector_points, footprint_distance, body_rows of
@@ -521,7 +549,9 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
       }
       if (n) slack = reported;
     }
-    result = Py_BuildValue("idddiiii", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped);
+    double min_h = INFINITY;
+    for (int j = 0; j < n; j++) min_h = fmin(min_h, oh[j]);
+    result = Py_BuildValue("idddiiiid", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped, min_h);
   }
   PyBuffer_Release(&par), PyBuffer_Release(&points), PyBuffer_Release(&dist), PyBuffer_Release(&areas);
   PyBuffer_Release(&ra), PyBuffer_Release(&rb), PyBuffer_Release(&rh), PyBuffer_Release(&act);
@@ -533,7 +563,8 @@ static PyMethodDef methods[] = {
     {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, bearings, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
-     "active, soft_dropped)"},
+     "active, soft_dropped, min_h)"},
+    {"check", py_check, METH_VARARGS, "check(ranges, odometry, goal, rays, velocity, nominal) -> flags (1, 2, 4, 8)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -171,7 +171,13 @@ class BoundaryFollower:
             (x0, y0) = self._recent[0]
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
             blocked = moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps
-            idle = len(self._goal) == self._goal.maxlen and self._goal[0] - min(self._goal) < cfg.idle_progress
+            # the window's least distance is at most this step's: a robot that came this much
+            # nearer since the window's start is not idle, and the window's minimum is not needed
+            idle = (
+                len(self._goal) == self._goal.maxlen
+                and self._goal[0] - goal_distance < cfg.idle_progress
+                and self._goal[0] - min(self._goal) < cfg.idle_progress
+            )
             if not (blocked or idle):  # the common case: no need to look at the returns
                 return None
         points = points() if callable(points) else points

@@ -247,6 +247,10 @@ class CBFSafetyFilter:
         self._high = np.asarray(config.action_high, dtype=float)
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
+        self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
+        self._pose = np.zeros(3)
+        self._no_values = np.zeros(0)
+        self._bearings = config.bearings
         self.escape = BoundaryFollower(config.escape) if config.escape is not None else None
         self.regions = None
         self.set_areas(areas)
@@ -340,19 +344,36 @@ class CBFSafetyFilter:
         cfg = self.config
         if rays is not None:
             rays = np.asarray(rays, dtype=float).ravel()
-            per = rays.size // cfg.sectors
-            if per < 1 or rays.size != per * cfg.sectors or not np.all(np.isfinite(rays)):
-                raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
-            if per not in self._ray_bearings:
-                self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
+            if not np.all(np.isfinite(rays)):
+                raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got non-finite ones")
+        if self.compiled:
+            return tuple(part.copy() for part in self._returns(x, y, yaw, ranges, rays))
+        return self._returns(x, y, yaw, ranges, rays)
+
+    def _rays_per_sector(self, rays: np.ndarray) -> int:
+        cfg = self.config
+        per = rays.size // cfg.sectors
+        if per < 1 or rays.size != per * cfg.sectors:
+            raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got {rays.size}")
+        if per not in self._ray_bearings:
+            self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
+        return per
+
+    def _returns(self, x, y, yaw, ranges, rays):
+        """:meth:`returns` on finite flat ``rays`` (or None); the C route's arrays are buffers
+        that the next call overwrites."""
+        cfg = self.config
+        per = 1 if rays is None else self._rays_per_sector(rays)
         if self.compiled:
             values = np.ascontiguousarray(ranges if rays is None else rays, dtype=np.float64)
-            bearings = cfg.bearings if rays is None else self._ray_bearings[per]
-            every, every_dist = np.empty((values.size, 2)), np.empty(values.size)
-            points, distance = np.empty((cfg.sectors, 2)), np.empty(cfg.sectors)
-            pose = np.array([x, y, yaw])
-            _cbfqp.returns(pose, values, bearings, self._geometry, 1 if rays is None else per, every, every_dist,
-                           points, distance)  # fmt: skip
+            bearings = self._bearings if rays is None else self._ray_bearings[per]
+            if per not in self._buffers:  # output buffers, reused from step to step
+                n, k = cfg.sectors * per, cfg.sectors
+                self._buffers[per] = (np.empty((n, 2)), np.empty(n), np.empty((k, 2)), np.empty(k))
+            every, every_dist, points, distance = self._buffers[per]
+            pose = self._pose
+            pose[0], pose[1], pose[2] = x, y, yaw
+            _cbfqp.returns(pose, values, bearings, self._geometry, per, every, every_dist, points, distance)
             return points, distance, values, every
         if rays is None:
             points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
@@ -361,6 +382,28 @@ class CBFSafetyFilter:
         distance = footprint_distance(x, y, yaw, cfg.footprint, every)
         pick = np.arange(cfg.sectors) * per + np.argmin(distance.reshape(cfg.sectors, per), axis=1)
         return every[pick], distance[pick], rays, every
+
+    def _input_flags(self, ranges, odometry, goal, rays, velocity, nominal) -> int:
+        """The inputs' checks as :func:`_cbfqp.check`'s flags: 1 not finite (ranges, odometry,
+        rays, velocity), 2 a range <= 0, 4 the goal not finite, 8 the action not two finite values."""
+        if self.compiled:
+            try:
+                empty = self._no_values
+                return _cbfqp.check(ranges, odometry, goal, empty if rays is None else rays,
+                                    empty if velocity is None else velocity, nominal)  # fmt: skip
+            except (BufferError, TypeError, ValueError):  # an array C cannot read as it is: numpy below
+                pass
+        finite = np.isfinite(ranges).all() and np.isfinite(odometry).all()
+        finite = finite and (rays is None or np.isfinite(rays).all())
+        finite = finite and (velocity is None or np.isfinite(velocity).all())
+        flags = 0 if finite else 1
+        if (ranges <= 0.0).any():
+            flags |= 2
+        if not np.isfinite(goal).all():
+            flags |= 4
+        if not (nominal.shape == (2,) and np.isfinite(nominal).all()):
+            flags |= 8
+        return flags
 
     # --- the filter -------------------------------------------------------------------------
     def certify(
@@ -390,7 +433,6 @@ class CBFSafetyFilter:
         except (TypeError, ValueError):  # not numbers at all: replaced and counted below, never raised
             nominal = np.full(1, np.nan)
         info = {"nominal": nominal.copy(), "fallback": False, "following": False, "slack": 0.0}
-        rays_ok = ranges_rays is None or np.isfinite(ranges_rays).all()
         velocity = None
         if body_velocity is not None:
             velocity = np.asarray(body_velocity, dtype=float).ravel()
@@ -398,31 +440,33 @@ class CBFSafetyFilter:
                 raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
         elif cfg.velocity_lag is not None:
             raise ValueError("FilterConfig.velocity_lag needs body_velocity (surge, sway, yaw rate) on every call")
-        velocity_ok = velocity is None or np.isfinite(velocity).all()
-        if not (np.isfinite(ranges).all() and np.isfinite(odometry).all() and rays_ok and velocity_ok):
+        rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
+        flags = self._input_flags(ranges, odometry, goal, rays, velocity, nominal)
+        if flags & 1:
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
             return safe, self._fallback_report(info, safe, "invalid_observation", float("nan"))
-        if (ranges <= 0.0).any():
+        if flags & 2:
             # a zero range is a return at the lidar itself: contact, not free space
             self.stats.contacts += 1
             safe = self.fallback_action(ranges)
             return safe, self._fallback_report(info, safe, "contact", float("-inf"))
-        nominal_ok = nominal.shape == (2,) and bool(np.isfinite(nominal).all())
+        nominal_ok = not flags & 8
         if not nominal_ok:
             info["nominal_invalid"] = True
             self.stats.invalid_actions += 1
             nominal = self.fallback_action(ranges)
-        nominal = np.minimum(np.maximum(nominal, self._low), self._high)
+        lo, hi = self._low, self._high
+        nominal = np.array((min(max(nominal[0], lo[0]), hi[0]), min(max(nominal[1], lo[1]), hi[1])))
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
-        points, distance, every_range, every = self.returns(x, y, yaw, ranges, ranges_rays)
+        points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
         areas = self.nearby_areas(lookahead_point(x, y, yaw, cfg.lookahead)) if len(self.areas) else self.areas
-        goal_ok = bool(np.isfinite(goal).all())
+        goal_ok = not flags & 4
         goal_xy = None
         if goal_ok:
             heading = yaw + float(goal[1])
-            goal_xy = np.array([x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading)])
+            goal_xy = (x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading))
         if len(areas) and goal_xy is not None:
             # an area holding the goal would make it unreachable: it is left out (counted); the
             # lidar's barriers, which are the collision guarantee, stay
@@ -458,9 +502,9 @@ class CBFSafetyFilter:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
         if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
             centres = points[distance < cfg.horizon]
-            radii = cfg.lookahead_radii(centres, goal_xy, (x, y))
+            radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y))
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
-        safe, sol, h = solved
+        safe, sol, min_h, count = solved
         if self.escape is not None and not info["following"]:
             self.escape.note(float(nominal[0]), float(safe[0]))
 
@@ -484,9 +528,9 @@ class CBFSafetyFilter:
             intervened=intervened,
             slack=float(sol.slack) if sol.ok else float("nan"),
             active=sol.active,
-            min_h=float(h.min()) if len(h) else float("inf"),
+            min_h=min_h,
             solve_time=sol.solve_time,
-            constraints=len(h),
+            constraints=count,
         )
         return safe, info
 
@@ -518,7 +562,7 @@ class CBFSafetyFilter:
         p[18:20] = nominal
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
-        code, dv, dw, slack, rows, unmeetable, active, dropped = _cbfqp.step(
+        code, dv, dw, slack, rows, unmeetable, active, dropped, min_h = _cbfqp.step(
             p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
         )
         elapsed = time.perf_counter() - t0
@@ -527,10 +571,11 @@ class CBFSafetyFilter:
         self.stats.unmeetable_rows += unmeetable
         self.stats.area_rows_dropped += dropped
         status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
-        correction = np.array([dv, dw])
-        sol = QPSolution(correction, slack, self._active[:active].copy(), status, elapsed, True)
-        safe = np.minimum(np.maximum(nominal + correction, self._low), self._high)
-        return safe, sol, self._rows_h[:rows].copy()
+        sol = QPSolution(np.array((dv, dw)), slack, self._active[:active].copy(), status, elapsed, True)
+        lo, hi = self._low, self._high
+        v, w = nominal[0] + dv, nominal[1] + dw
+        safe = np.array((min(max(v, lo[0]), hi[0]), min(max(w, lo[1]), hi[1])))
+        return safe, sol, min_h, rows
 
     def _solve(self, x, y, yaw, centres, radii, areas, nominal, velocity):
         cfg = self.config
@@ -577,4 +622,5 @@ class CBFSafetyFilter:
             # the slack reported is what the rows asked and did not get, the set-aside ones included
             sol.slack = max(float(sol.slack), float(np.max(asked - a_rows @ sol.correction)), 0.0)
         safe = nominal + sol.correction if sol.ok else nominal
-        return np.minimum(np.maximum(safe, self._low), self._high), sol, h
+        min_h = float(h.min()) if len(h) else float("inf")
+        return np.minimum(np.maximum(safe, self._low), self._high), sol, min_h, len(h)

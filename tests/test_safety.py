@@ -205,10 +205,11 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
     class NoStep:  # the filter's compiled step handing over likewise
         MAX_ROWS = _cbfqp.MAX_ROWS
         returns = staticmethod(_cbfqp.returns)
+        check = staticmethod(_cbfqp.check)
 
         @staticmethod
         def step(*args):
-            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0
+            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0, float("inf")
 
     monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
     monkeypatch.setattr(filter, "_cbfqp", NoStep)
@@ -219,6 +220,32 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
     assert info["fallback"] and "solver_error" in info["status"]
     assert safe[0] == 0.0 and safe[1] > 0  # stop, turn left: away from the return
     assert tb3_filter.stats.failures == 1
+
+
+def test_the_compiled_input_checks_agree_with_numpy():
+    rng = np.random.default_rng(3)
+    fast, reference = CBFSafetyFilter(turtlebot3_config()), CBFSafetyFilter(turtlebot3_config(), compiled=False)
+    seen = set()
+    for trial in range(600):
+        parts = {
+            "ranges": rng.uniform(0.1, 3.5, 15),
+            "odometry": rng.normal(size=3),
+            "goal": rng.normal(size=2),
+            "rays": rng.uniform(0.1, 3.5, 60) if trial % 2 else None,
+            "velocity": rng.normal(size=3) if trial % 3 else None,
+            "nominal": rng.normal(size=2 if trial % 7 else 3),
+        }
+        for _ in range(rng.integers(0, 3)):  # a bad value or two, anywhere
+            name = rng.choice([k for k, v in parts.items() if v is not None])
+            parts[name][rng.integers(len(parts[name]))] = rng.choice([np.nan, np.inf, -np.inf, 0.0, -0.5])
+        flags = fast._input_flags(*parts.values())
+        assert flags == reference._input_flags(*parts.values()), parts
+        seen.add(flags)
+    assert {0, 1, 2, 4, 8} <= seen
+    strided = np.full(30, 1.0)[::2]  # not contiguous: C cannot read it as it is, numpy answers
+    assert fast._input_flags(strided, np.zeros(3), np.ones(2), None, None, np.zeros(2)) == 0
+    strided[3] = np.nan
+    assert fast._input_flags(strided, np.zeros(3), np.ones(2), None, None, np.zeros(2)) == 1
 
 
 def test_closed_loop_keeps_the_barrier_and_never_collides():
