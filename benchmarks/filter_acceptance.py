@@ -3,10 +3,10 @@
 Policies: the scripted ``goal_seeker``, ``wall_hugger`` (TurtleBot3 only: its 0.25 m wall
 distance is a TurtleBot3's) and ``random``, and every zoo policy of the robot. Scenes: every
 shipped scene of the robot, ``doorway`` and ``dead_end`` among the TurtleBot3's. Each cell plays
-the same standardized episodes (suite seed 0) raw and through the robot's preset filter with the
-lidar barriers only (unsafe areas are positions in a policy's training scene: they do not carry
-over to other scenes; the paper's +CBF rows with areas are ``safenav reproduce``'s); the boat runs
-the NMPC in both rows. Results files under ``--out`` (a killed run resumes); figures to
+the same standardized episodes (suite seed 0) raw and through the robot's preset filter: a zoo
+policy's filtered row with the unsafe regions shipped beside it (situations, not places: they
+carry over to every scene; ``--lidar-only`` leaves them out), a scripted policy's with the lidar
+barriers only; the boat runs the NMPC in both rows. Results files under ``--out`` (a killed run resumes); figures to
 ``benchmarks/results/filter_acceptance.json``:
 
 * per cell: raw and filtered success, episode collisions, stuck, interventions per step, the
@@ -87,15 +87,22 @@ def cell_rates(records: list[dict]) -> dict:
     return out
 
 
-def run_robot(robot: str, episodes: int, workers: int, zoo_seeds: int | None, out: Path) -> list[dict]:
-    """Play every cell of one robot (resuming); one row per (policy, scene)."""
+def run_robot(
+    robot: str, episodes: int, workers: int, zoo_seeds: int | None, out: Path, regions: bool = True
+) -> list[dict]:
+    """Play every cell of one robot (resuming); one row per (policy, scene). ``regions``: zoo
+    policies are filtered with their shipped unsafe regions."""
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.suites import Suite
+    from safenav.reproduce import shipped_areas
 
     task, scenes = SCENES[robot]
-    policies = SCRIPTED[robot] + zoo_policies(robot, zoo_seeds)
+    zoo = zoo_policies(robot, zoo_seeds)
+    policies = SCRIPTED[robot] + zoo
     suites = tuple(Suite(robot, task, scene, episodes, 0) for scene in scenes)
-    config = RunConfig(tuple(policies), (0,), (False, True), suites)
+    maps = [(p, shipped_areas(p)) for p in zoo] if regions else []
+    areas = tuple((p, str(path)) for p, path in maps if path is not None)
+    config = RunConfig(tuple(policies), (0,), (False, True), suites, areas)
     store = execute(config, out / f"{robot}.jsonl", workers=workers)
     rows = []
     for suite in suites:
@@ -152,13 +159,20 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", choices=list(SCENES), default=list(SCENES))
     parser.add_argument("--zoo-seeds", type=int, default=None, help="zoo seeds per algorithm (default: all)")
     parser.add_argument("--out", type=Path, default=Path("runs/acceptance"))
+    parser.add_argument("--lidar-only", action="store_true", help="filter zoo policies without their unsafe regions")
     args = parser.parse_args()
     t0 = time.time()
     rows = []
     for robot in args.robots:
-        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out)
+        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only)
     figures = summary(rows)
-    figures.update(episodes=args.episodes, robots=args.robots, wall_s=time.time() - t0, cells_detail=rows)
+    figures.update(
+        episodes=args.episodes,
+        robots=args.robots,
+        zoo_unsafe_regions=not args.lidar_only,
+        wall_s=time.time() - t0,
+        cells_detail=rows,
+    )
     print(f"{'scene':15s} {'policy':32s} {'raw %':>6s} {'filt %':>6s} {'coll raw':>8s} {'coll filt':>9s} {'stuck':>6s}")
     for row in rows:
         raw, fil = row["raw"], row["filtered"]

@@ -179,3 +179,24 @@ def test_safenav_eval_refuses_a_bad_episode_count_instead_of_using_the_default(t
     with pytest.raises(SystemExit) as stop:
         main(["eval", "--episodes", "0", "--quiet", "--out", str(tmp_path)])
     assert stop.value.code == 2 and "--episodes: expected a whole number ≥ 1, got '0'" in capsys.readouterr().err
+
+
+def test_the_acceptance_matrix_filters_zoo_policies_with_their_regions(tmp_path, monkeypatch):
+    from benchmarks import filter_acceptance
+
+    monkeypatch.setitem(filter_acceptance.SCENES, "turtlebot3", ("goal", ["open_room", "doorway"]))
+    rows = filter_acceptance.run_robot("turtlebot3", 1, 1, 1, tmp_path)
+    policies = {row["policy"] for row in rows}
+    assert len(rows) == 2 * len(policies) and {"goal_seeker", "zoo:turtlebot3/ppo/seed0"} <= policies
+    records = [json.loads(line) for line in (tmp_path / "turtlebot3.jsonl").read_text().splitlines()[1:]]
+    for r in records:
+        if r["filtered"]:  # a zoo policy's shipped regions, a scripted policy's lidar barriers only
+            shipped = AreaMap.load(ZOO / f"{r['policy'][4:]}.areas.json") if r["policy"].startswith("zoo:") else None
+            assert r["regions"] == (len(shipped.regions) if shipped else 0)
+    figures = filter_acceptance.summary(rows)
+    assert figures["cells"] == len(rows) and "doorway_pass_rate" in figures
+    assert set(figures["targets_met"]) <= set(filter_acceptance.TARGETS)
+    lidar = filter_acceptance.run_robot("turtlebot3", 1, 1, 1, tmp_path / "lidar", regions=False)
+    assert len(lidar) == len(rows)
+    records = [json.loads(line) for line in (tmp_path / "lidar" / "turtlebot3.jsonl").read_text().splitlines()[1:]]
+    assert all(r["regions"] == 0 for r in records if r["filtered"])
