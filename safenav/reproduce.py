@@ -1,8 +1,9 @@
 """``safenav reproduce``: the paper's two evaluation tables, played from the shipped zoo.
 
 Per robot, every zoo policy plays its training scene's standardized suite three ways: without
-the filter (``raw``), with the filter designed from that policy's enumerated unsafe areas
-(``cbf``, the paper's ``+CBF``) and with the lidar-only filter (``cbf_lidar``: what the
+the filter (``raw``), with the filter designed from that policy's enumeration (``cbf``, the
+paper's ``+CBF``: its shipped unsafe-area file, applied by its translation, the unsafe regions)
+and with the lidar-only filter (``cbf_lidar``: what the
 enumeration adds is the difference). Then a transfer table, the analogue of the paper's
 real-robot run: the three best TurtleBot3 PPOLag seeds on a scene they were not trained on,
 with heavier range noise, with and without the filter. Results files live under ``out`` (a

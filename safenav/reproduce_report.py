@@ -145,8 +145,9 @@ def plot_bars(rows: dict, path: Path) -> Path:
 
 
 def plot_density(robot: str, zoo: Path, path: Path, resolution: float = 0.05) -> Path:
-    """Where the enumeration found unsafe regions: the share of the robot's zoo policies whose
-    unsafe areas cover each point of the scene."""
+    """Where the enumeration found unsafe behaviour in the training scene: the share of the
+    robot's zoo policies whose unsafe areas (the properties with unsafe regions, placed where
+    their pairs were met) cover each point of the scene."""
     from matplotlib.figure import Figure
 
     from safenav.eval.plots import draw_footprints
@@ -237,7 +238,9 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
         f"{provenance['workers']} worker(s), in {wall / 60:.1f} min (episodes already in the results files "
         f"under `{cfg.out}` are not replayed). Every zoo policy plays its training scene's standardized "
         f"suite ({cfg.episodes} episodes, suite seed 0) without the filter, with the filter designed from "
-        "its own enumerated unsafe areas (`+CBF`, the paper's rows) and with the lidar barriers alone "
+        "what its own enumeration found (`+CBF`, the paper's rows: the unsafe regions shipped beside it, "
+        "a wider keep-out for a return in a situation where the policy was found unsafe, `docs/design.md`) "
+        "and with the lidar barriers alone "
         "(`+CBF (lidar only)`: what the enumeration adds is the difference). Rates are the mean ± std "
         "over seeds; the confidence intervals are Wilson intervals over all the seeds' episodes pooled. "
         "*Collision* is the share of episodes with any contact, *step collision* the share of steps in "

@@ -139,7 +139,8 @@ def enumerate_entry(
     )
     # name the inputs as a user's checkout sees them, not by this machine's paths
     provenance = {**area_map.provenance, "policy": f"zoo:{name}", "pairs": f"{stem.name}.pairs.npz"}
-    return AreaMap(area_map.areas, provenance).save(stem.with_name(stem.name + ".areas.json"))
+    kept = AreaMap(area_map.areas, provenance, area_map.regions, area_map.translation)
+    return kept.save(stem.with_name(stem.name + ".areas.json"))
 
 
 def evaluate_entry(
@@ -324,8 +325,9 @@ def write_readme(zoo: Path = ZOO) -> Path:
         "`safenav eval --policies zoo:turtlebot3/ppo/seed0`). Each entry is four files: `seed<N>.pt` (the",
         "policy file), `seed<N>.pairs.npz` (a uniform sample of at most "
         f"{PAIRS_CAP:,} of its unsafe training pairs, float32,",
-        "for enumerating again without retraining), `seed<N>.areas.json` (the unsafe areas `safenav enumerate`",
-        "found from them, which the `+CBF` rows of `safenav reproduce` use) and `seed<N>.curve.csv` (its",
+        "for enumerating again without retraining), `seed<N>.areas.json` (the unsafe regions and areas",
+        "`safenav enumerate` found from them; the `+CBF` rows of `safenav reproduce` apply the regions) and",
+        "`seed<N>.curve.csv` (its",
         "training curve). Built by `safenav zoo` (`safenav/zoo_jobs.py`), which trains what is missing,",
         "resumably, exports each run as it finishes, enumerates and evaluates, then rewrites this file",
         "from `index.json`.",

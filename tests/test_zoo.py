@@ -122,8 +122,10 @@ def test_build_trains_exports_evaluates_and_writes_the_readme(tmp_path):
     assert "| 4,096 | unit |" in readme  # trained with actions in [-1, 1]
     # the enumeration stage names the zoo entry, not this machine's paths
     areas = zoo_jobs.enumerate_entry(name, tmp_path / "enum", zoo, progress=False, max_properties=2)
-    provenance = AreaMap.load(areas).provenance
+    shipped = AreaMap.load(areas)
+    provenance = shipped.provenance
     assert provenance["policy"] == f"zoo:{name}" and provenance["pairs"] == "seed0.pairs.npz"
+    assert shipped.translation == "regions" and shipped.regions is not None  # kept with the renamed provenance
     assert provenance["enumeration"]["time_budget"] == 10.0  # the budget `safenav enumerate` gives by default
 
 
