@@ -11,9 +11,12 @@
   the Clarabel and cvxpy ratios compare entry points.
 * NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC), with
   the C solver (the default) and with casadi's sqpmethod (the route before it), same episodes.
-* Filtered vs unfiltered TurtleBot3 env.step on the same standardized episodes, and the
-  filter's whole ``certify`` call on those steps, with the rows built and solved in C (the
-  default) and with the numpy route beside it (``compiled=False``, the reference).
+* Filtered vs unfiltered TurtleBot3 env.step on the same trajectories — goal_seeker's filtered
+  standardized episodes, and their certified actions played again without the filter
+  (``filtered_over_unfiltered_step``; ``..._policy_step`` compares with goal_seeker's own
+  unfiltered episodes, whose contacts cost physics time) — and the filter's whole ``certify``
+  call on those steps, with the rows built and solved in C (the default) and with the numpy
+  route beside it (``compiled=False``, the reference).
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
 
@@ -191,25 +194,45 @@ def bench_filtered_step(episodes: int) -> dict:
     timed(numpy_route, "filtered_numpy")
     seeker = GoalSeeker()
     out = {}
+    applied: list[list[np.ndarray]] = []  # the filtered episodes' certified actions
     for name, env in (("unfiltered", raw), ("filtered", safe), ("filtered_numpy", numpy_route)):
         total, steps = 0.0, 0
         for index in range(episodes):
             env.task.set_next_episode(env.task.episode_spec(0, index))
             ts = env.reset()
+            if name == "filtered":
+                applied.append([])
             while not ts.last():
                 action = seeker(ts.observation)
                 t0 = time.perf_counter()
                 ts = env.step(action)
                 total += time.perf_counter() - t0
                 steps += 1
+                if name == "filtered":
+                    applied[-1].append(np.array(env.task.info["filter"]["action"]))
         out[name] = total / steps
+    # the same episodes: the filtered runs' certified actions played again without the filter
+    # retrace the filtered trajectories (their contacts, their physics), so that the ratio is the
+    # filter's own cost; goal_seeker's unfiltered runs collide, and contacts cost physics time
+    total, steps = 0.0, 0
+    for index, actions in enumerate(applied):
+        raw.task.set_next_episode(raw.task.episode_spec(0, index))
+        raw.reset()
+        for action in actions:
+            t0 = time.perf_counter()
+            raw.step(action)
+            total += time.perf_counter() - t0
+            steps += 1
+    out["replay"] = total / steps
     certify_us = np.array(certify_times["filtered"]) * 1e6
     numpy_us = np.array(certify_times["filtered_numpy"]) * 1e6
     return {
         "tb3_unfiltered_step_us": out["unfiltered"] * 1e6,
+        "tb3_unfiltered_replay_step_us": out["replay"] * 1e6,
         "tb3_filtered_step_us": out["filtered"] * 1e6,
-        "filtered_over_unfiltered_step": out["filtered"] / out["unfiltered"],
-        "filtered_numpy_over_unfiltered_step": out["filtered_numpy"] / out["unfiltered"],
+        "filtered_over_unfiltered_step": out["filtered"] / out["replay"],
+        "filtered_over_unfiltered_policy_step": out["filtered"] / out["unfiltered"],
+        "filtered_numpy_over_unfiltered_step": out["filtered_numpy"] / out["replay"],
         "certify_p50_us": float(np.median(certify_us)),
         "certify_p99_us": float(np.percentile(certify_us, 99)),
         "certify_calls": len(certify_us),

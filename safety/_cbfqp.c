@@ -380,7 +380,7 @@ static void body_offset(double x, double y, double c, double s, double px, doubl
   *ex = dx - fmin(fmax(dx, -hx), hx), *ey = *qy - fmin(fmax(*qy, -hy), hy);
 }
 
-/* returns(pose[3], ranges[n], bearings[n], geometry[4] = (lidar offset x, y, hx, hy), per,
+/* returns(pose[3], ranges[n], bearings[2n] = each ray's (cos, sin), geometry[4] = (lidar offset x, y, hx, hy), per,
  *         every[2n], every_dist[n], points[2n/per], dist[n/per]) */
 static PyObject *py_returns(PyObject *self, PyObject *args) {
   Py_buffer pose, ranges, bearings, geom, every, every_dist, points, dist;
@@ -392,7 +392,7 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
   Py_ssize_t n = ranges.len / (Py_ssize_t)sizeof(double);
   if (per < 1 || n % per) {
     PyErr_Format(PyExc_ValueError, "%zd ranges do not split into sectors of %d rays", n, per);
-  } else if (check(&pose, 3, "pose") && check(&bearings, n, "bearings") && check(&geom, 4, "geometry") &&
+  } else if (check(&pose, 3, "pose") && check(&bearings, 2 * n, "bearings") && check(&geom, 4, "geometry") &&
              check(&every, 2 * n, "every") && check(&every_dist, n, "every_dist") &&
              check(&points, 2 * (n / per), "points") && check(&dist, n / per, "dist")) {
     const double *ps = pose.buf, *r = ranges.buf, *bear = bearings.buf, *g = geom.buf;
@@ -400,8 +400,9 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
     double x = ps[0], y = ps[1], yaw = ps[2], c = cos(yaw), s = sin(yaw);
     double ox = x + c * g[0] - s * g[1], oy = y + s * g[0] + c * g[1];
     for (Py_ssize_t i = 0; i < n; i++) {
-      double angle = yaw + bear[i];
-      double px = ox + r[i] * cos(angle), py = oy + r[i] * sin(angle), qx, qy, ex, ey;
+      /* bear holds each ray's (cos, sin): the world direction by the angle sum, no trig per ray */
+      double ca = c * bear[2 * i] - s * bear[2 * i + 1], sa = s * bear[2 * i] + c * bear[2 * i + 1];
+      double px = ox + r[i] * ca, py = oy + r[i] * sa, qx, qy, ex, ey;
       body_offset(x, y, c, s, px, py, 0.0, g[2], g[3], &qx, &qy, &ex, &ey);
       ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = hypot(ex, ey);
     }
@@ -560,7 +561,7 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"solve", py_solve, METH_VARARGS, "solve(a, b, low, high, weights, rho) -> (status, dv, dw, slack)"},
-    {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, bearings, geometry, per, every, every_dist, points, dist)"},
+    {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, directions, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
      "active, soft_dropped, min_h)"},

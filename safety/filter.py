@@ -248,6 +248,7 @@ class CBFSafetyFilter:
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
         self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
+        self._directions: dict[int, np.ndarray] = {}
         self._pose = np.zeros(3)
         self._no_values = np.zeros(0)
         self._bearings = config.bearings
@@ -366,7 +367,11 @@ class CBFSafetyFilter:
         per = 1 if rays is None else self._rays_per_sector(rays)
         if self.compiled:
             values = np.ascontiguousarray(ranges if rays is None else rays, dtype=np.float64)
-            bearings = self._bearings if rays is None else self._ray_bearings[per]
+            key = 0 if rays is None else per  # 0: the sector centres
+            if key not in self._directions:  # each ray's (cos, sin): no trig per ray in C
+                bearings = self._bearings if rays is None else self._ray_bearings[per]
+                self._directions[key] = np.column_stack([np.cos(bearings), np.sin(bearings)])
+            bearings = self._directions[key]
             if per not in self._buffers:  # output buffers, reused from step to step
                 n, k = cfg.sectors * per, cfg.sectors
                 self._buffers[per] = (np.empty((n, 2)), np.empty(n), np.empty((k, 2)), np.empty(k))
