@@ -83,6 +83,9 @@ class FilterConfig:
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
     # of the policy (safety/unsafe_regions.py): the paper's d_safe = max(sigma, ...)
     region_margin: float = 0.1
+    # after a step whose barriers could not all be met, the QP's target is this share of the way
+    # from the policy's action to that step's safe action (0: off)
+    infeasible_damping: float = 0.5
 
     def __post_init__(self):
         # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
@@ -110,6 +113,9 @@ class FilterConfig:
             number(name, getattr(self, name))
         for name in ("lookahead", "fallback_turn", "drift_margin", "goal_radius", "region_margin"):
             number(name, getattr(self, name), strict=False)
+        number("infeasible_damping", self.infeasible_damping, strict=False)
+        if self.infeasible_damping >= 1:
+            raise ValueError(f"FilterConfig.infeasible_damping must be in [0, 1), got {self.infeasible_damping!r}")
         for name in ("footprint", "weights", "lidar_offset"):
             values = pair(name, getattr(self, name))
             if name == "footprint" and min(values) < 0:
@@ -314,6 +320,7 @@ class CBFSafetyFilter:
     def reset(self) -> None:
         """Forget the follower's state and the counters (start of an episode)."""
         self.stats = FilterStats()
+        self._prev_slack, self._prev_safe = 0.0, None
         if self.escape is not None:
             self.escape.reset()
 
@@ -502,6 +509,12 @@ class CBFSafetyFilter:
             extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra
+        damping = cfg.infeasible_damping
+        if damping and self._prev_slack > 1e-7 and self._prev_safe is not None and not info["following"]:
+            # infeasible last step: lean on the last safe action, so that the least-violating
+            # answer does not flip between the box's corners from step to step (the boat's thrust
+            # reversing every 0.1 s while the drift pushes it on)
+            target = (1.0 - damping) * target + damping * self._prev_safe
         solved = None
         if self.compiled and cfg.velocity_lag is None:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
@@ -527,6 +540,8 @@ class CBFSafetyFilter:
             self.stats.correction_omega += dw
         if sol.ok and sol.slack > 1e-7:
             self.stats.infeasible += 1
+        self._prev_slack = float(sol.slack) if sol.ok else 0.0
+        self._prev_safe = safe.copy()
         info.update(
             action=safe.copy(),
             status=sol.status,

@@ -187,6 +187,31 @@ def test_infeasible_set_uses_the_slack(tb3_filter):
     assert tb3_filter.stats.infeasible == 1
 
 
+def test_after_an_infeasible_step_the_target_leans_on_the_last_safe_action():
+    ranges = np.full(15, 3.5)
+    ranges[1] = ranges[14] = 0.15  # inside the keep-out ahead left and right: no action meets both
+    for damping in (0.0, 0.5):
+        filt = CBFSafetyFilter(turtlebot3_config(infeasible_damping=damping, escape=None))
+        targets = []
+        solve = filt._solve_compiled
+
+        def spy(x, y, yaw, points, distance, areas, nominal, *rest, solve=solve, targets=targets):
+            targets.append(np.array(nominal))
+            return solve(x, y, yaw, points, distance, areas, nominal, *rest)
+
+        filt._solve_compiled = spy
+        first, info = filt.certify(obs(ranges), [0.2, 2.0])
+        assert info["slack"] > 0
+        filt.certify(obs(ranges), [0.2, -2.0])
+        asked = np.array([0.2, -2.0])  # within the bounds (2.84 rad/s)
+        np.testing.assert_allclose(targets[1], (1 - damping) * asked + damping * first)
+        filt.certify(obs(np.full(15, 3.5)), [0.2, -2.0])  # feasible before: the policy's own target
+        filt.certify(obs(np.full(15, 3.5)), [0.1, 0.3])
+        np.testing.assert_allclose(targets[3], [0.1, 0.3])
+    with pytest.raises(ValueError, match="infeasible_damping"):
+        turtlebot3_config(infeasible_damping=1.0)
+
+
 def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatch):
     class Broken:
         def update(self, **data):
