@@ -35,6 +35,21 @@ RECIPES: dict[str, tuple[str, str, int]] = {
 }
 ROBOTS = tuple(RECIPES)
 PAIRS_CAP = 4000
+
+
+def enumeration_options(robot: str) -> dict:
+    """What the enumerate stage gives ``safenav enumerate`` per robot (its defaults otherwise).
+
+    The boat's 23-input properties mostly stay undecided: at the default 10 s per property (about
+    23,000 boxes here) 73-93 % of them ran out of time, 18-22 min per policy on one core. Its
+    entries get 60 properties and a budget of 5,000 boxes each, which, unlike seconds, gives the
+    same result on any machine.
+    """
+    from safenav.safety.enumeration import EnumerationConfig
+
+    if robot == "aquatic_drone":
+        return {"max_properties": 60, "config": EnumerationConfig(max_boxes=5000, time_budget=None)}
+    return {}
 CURVE_COLUMNS = {
     "time/total_timesteps": "steps",
     "rollout/success_rate": "success",
@@ -250,7 +265,8 @@ def build(
             continue
         stem = entry_stem(name, zoo)
         if "enumerate" in stages and not stem.with_name(stem.name + ".areas.json").exists():
-            enumerate_entry(name, runs / "enumerate", zoo, workers=workers, progress=progress)
+            options = enumeration_options(cfg.domain)
+            enumerate_entry(name, runs / "enumerate", zoo, workers=workers, progress=progress, **options)
             if on_entry:
                 on_entry(name, "enumerate")
         sha = _policy_sha(stem.with_suffix(".pt"))
