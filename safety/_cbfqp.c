@@ -541,18 +541,21 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
     }
     long long *ac = act.buf;
     int na = 0;
+    double hard_short = 0.0; /* what the lidar's rows asked and did not get (the areas' not counted) */
     if (code != NO_ANSWER) {
       double reported = fmax(slack, 0.0);
+      hard_short = reported;
       for (int j = 0; j < n; j++) {
         double ax = oa[2 * j] * x[0] + oa[2 * j + 1] * x[1];
         if (ax + slack - ob[j] <= 1e-6) ac[na++] = j;
         reported = fmax(reported, asked[j] - ax); /* what the rows asked and did not get */
+        if (hard[order[j]]) hard_short = fmax(hard_short, asked[j] - ax);
       }
       if (n) slack = reported;
     }
     double min_h = INFINITY;
     for (int j = 0; j < n; j++) min_h = fmin(min_h, oh[j]);
-    result = Py_BuildValue("idddiiiid", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped, min_h);
+    result = Py_BuildValue("idddiiiidd", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped, min_h, hard_short);
   }
   PyBuffer_Release(&par), PyBuffer_Release(&points), PyBuffer_Release(&dist), PyBuffer_Release(&areas);
   PyBuffer_Release(&ra), PyBuffer_Release(&rb), PyBuffer_Release(&rh), PyBuffer_Release(&act);
@@ -564,7 +567,7 @@ static PyMethodDef methods[] = {
     {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, directions, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
-     "active, soft_dropped, min_h)"},
+     "active, soft_dropped, min_h, hard_slack)"},
     {"check", py_check, METH_VARARGS, "check(ranges, odometry, goal, rays, velocity, nominal) -> flags (1, 2, 4, 8)"},
     {NULL, NULL, 0, NULL},
 };

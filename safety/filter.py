@@ -83,9 +83,10 @@ class FilterConfig:
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
     # of the policy (safety/unsafe_regions.py): the paper's d_safe = max(sigma, ...)
     region_margin: float = 0.1
-    # after a step whose barriers could not all be met, the QP's target is this share of the way
-    # from the policy's action to that step's safe action (0: off)
-    infeasible_damping: float = 0.5
+    # after a step whose lidar rows could not all be met, the QP's target is this share of the
+    # way from the policy's action to that step's safe action (0: off, the default; measured
+    # both ways in docs/design.md, "What the filter guarantees")
+    infeasible_damping: float = 0.0
 
     def __post_init__(self):
         # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
@@ -320,7 +321,7 @@ class CBFSafetyFilter:
     def reset(self) -> None:
         """Forget the follower's state and the counters (start of an episode)."""
         self.stats = FilterStats()
-        self._prev_slack, self._prev_safe = 0.0, None
+        self._prev_slack, self._prev_safe, self._hard_slack = 0.0, None, 0.0
         if self.escape is not None:
             self.escape.reset()
 
@@ -511,9 +512,11 @@ class CBFSafetyFilter:
                 areas = np.vstack([areas, extra]) if len(areas) else extra
         damping = cfg.infeasible_damping
         if damping and self._prev_slack > 1e-7 and self._prev_safe is not None and not info["following"]:
-            # infeasible last step: lean on the last safe action, so that the least-violating
-            # answer does not flip between the box's corners from step to step (the boat's thrust
-            # reversing every 0.1 s while the drift pushes it on)
+            # the lidar's rows could not all be met last step: lean on the last safe action, so
+            # that the least-violating answer does not flip between the box's corners from step to
+            # step (the boat's thrust reversing every 0.1 s while the drift pushes it on). An
+            # unsafe region's or area's row set aside does not count: leaning on the last action
+            # there kept the robot on a course into the obstacle the lidar's rows then met late
             target = (1.0 - damping) * target + damping * self._prev_safe
         solved = None
         if self.compiled and cfg.velocity_lag is None:
@@ -540,7 +543,7 @@ class CBFSafetyFilter:
             self.stats.correction_omega += dw
         if sol.ok and sol.slack > 1e-7:
             self.stats.infeasible += 1
-        self._prev_slack = float(sol.slack) if sol.ok else 0.0
+        self._prev_slack = self._hard_slack if sol.ok else 0.0
         self._prev_safe = safe.copy()
         info.update(
             action=safe.copy(),
@@ -582,7 +585,7 @@ class CBFSafetyFilter:
         p[18:20] = nominal
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
-        code, dv, dw, slack, rows, unmeetable, active, dropped, min_h = _cbfqp.step(
+        code, dv, dw, slack, rows, unmeetable, active, dropped, min_h, hard_slack = _cbfqp.step(
             p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
         )
         elapsed = time.perf_counter() - t0
@@ -592,6 +595,7 @@ class CBFSafetyFilter:
         self.stats.area_rows_dropped += dropped
         status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
         sol = QPSolution(np.array((dv, dw)), slack, self._active[:active].copy(), status, elapsed, True)
+        self._hard_slack = hard_slack
         lo, hi = self._low, self._high
         v, w = nominal[0] + dv, nominal[1] + dw
         safe = np.array((min(max(v, lo[0]), hi[0]), min(max(w, lo[1]), hi[1])))
@@ -633,14 +637,18 @@ class CBFSafetyFilter:
             # the single slack would relax the lidar's rows for an unsafe area's: solved again
             # without the areas, which are caution on top of the guarantee, never against it
             self.stats.area_rows_dropped += 1
-            a_rows, b_rows, h, asked = a_rows[hard], b_rows[hard], h[hard], asked[hard]
+            a_rows, b_rows, h, asked, hard = a_rows[hard], b_rows[hard], h[hard], asked[hard], hard[hard]
             k = len(a_rows)
             a, b = np.zeros((self.rows, 2)), np.full(self.rows, -1.0)
             a[:k], b[:k] = a_rows, b_rows
             sol = self.qp.solve(a, b, low, high)
+        self._hard_slack = max(float(sol.slack), 0.0) if sol.ok else 0.0
         if sol.ok and k:
             # the slack reported is what the rows asked and did not get, the set-aside ones included
-            sol.slack = max(float(sol.slack), float(np.max(asked - a_rows @ sol.correction)), 0.0)
+            short = asked - a_rows @ sol.correction
+            sol.slack = max(float(sol.slack), float(np.max(short)), 0.0)
+            if hard.any():  # the lidar's rows alone: what the damping after an infeasible step reads
+                self._hard_slack = max(self._hard_slack, float(np.max(short[hard])))
         safe = nominal + sol.correction if sol.ok else nominal
         min_h = float(h.min()) if len(h) else float("inf")
         return np.minimum(np.maximum(safe, self._low), self._high), sol, min_h, len(h)

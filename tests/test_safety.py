@@ -234,7 +234,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
         @staticmethod
         def step(*args):
-            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0, float("inf")
+            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0, float("inf"), 0.0
 
     monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
     monkeypatch.setattr(filter, "_cbfqp", NoStep)
