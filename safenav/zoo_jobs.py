@@ -50,6 +50,8 @@ def enumeration_options(robot: str) -> dict:
     if robot == "aquatic_drone":
         return {"max_properties": 60, "config": EnumerationConfig(max_boxes=5000, time_budget=None)}
     return {}
+
+
 CURVE_COLUMNS = {
     "time/total_timesteps": "steps",
     "rollout/success_rate": "success",
