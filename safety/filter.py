@@ -474,7 +474,8 @@ class CBFSafetyFilter:
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
         points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
-        areas = self.nearby_areas(lookahead_point(x, y, yaw, cfg.lookahead)) if len(self.areas) else self.areas
+        look = lookahead_point(x, y, yaw, cfg.lookahead) if len(self.areas) or self.regions is not None else None
+        areas = self.nearby_areas(look) if len(self.areas) else self.areas
         goal_ok = not flags & 4
         goal_xy = None
         if goal_ok:
@@ -506,7 +507,6 @@ class CBFSafetyFilter:
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
         if self.regions is not None and goal_ok:
-            look = lookahead_point(x, y, yaw, cfg.lookahead)
             extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra

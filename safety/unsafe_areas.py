@@ -130,8 +130,11 @@ def project(
 ) -> np.ndarray | None:
     """The ``(x0, y0, x1, y1)`` rectangle covering the unsafe boxes' positions, or None."""
     lo, hi = _boxes(result, include_undecided, threshold)
-    if not len(lo):
-        return None
+    return _rectangle(lo, hi, x_index, y_index) if len(lo) else None
+
+
+def _rectangle(lo: np.ndarray, hi: np.ndarray, x_index: int, y_index: int) -> np.ndarray:
+    """The ``(x0, y0, x1, y1)`` rectangle covering boxes' positions."""
     return np.array([lo[:, x_index].min(), lo[:, y_index].min(), hi[:, x_index].max(), hi[:, y_index].max()])
 
 
@@ -195,8 +198,7 @@ def areas_from_results(
     for result in results:
         boxes = _counted(result, rules)
         if boxes is not None:
-            lo, hi = boxes
-            rect = np.array([lo[:, x_index].min(), lo[:, y_index].min(), hi[:, x_index].max(), hi[:, y_index].max()])
+            rect = _rectangle(*boxes, x_index, y_index)
             centre = (rect[:2] + rect[2:]) / 2
             circles.append([centre[0], centre[1], float(np.hypot(*(rect[2:] - rect[:2]))) / 2])
     return _merge(np.array(circles).reshape(-1, 3), rules.merge_overlap)
