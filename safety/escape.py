@@ -34,6 +34,12 @@ straight way to the goal is free, then hand control back.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
+* **home** instead of following when the policy idles within ``home_distance`` of its goal:
+  the layer drives at the goal itself (a follower keeps ``follow_distance`` from the boundary and
+  would circle a goal that lies nearer to an obstacle than that; a learned policy deflected on
+  its approach orbits such a goal at full speed, wider than it can turn); stalled by the
+  barriers it follows the boundary, and leaving it goes back to homing (Bug's motion to the goal
+  and boundary following, ``HOMING_ROUNDS`` rounds), not to the policy;
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
@@ -87,6 +93,10 @@ class EscapeConfig:
     stuck_distance: float = 0.05  # m
     pass_horizon: float = 0.3  # s the policy's action is held in the passability check (0: off)
     pass_step: float = 0.1  # s between the poses checked along it
+    # m: a policy idle this near its goal is driven at the goal (homing) instead of along the
+    # boundary, which at follow_distance circles a goal beside an obstacle (default: lost_distance;
+    # 0: never)
+    home_distance: float | None = None
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -94,6 +104,8 @@ class EscapeConfig:
             object.__setattr__(self, "engage_distance", 1.25 * follow)
         if self.lost_distance is None:
             object.__setattr__(self, "lost_distance", 2.0 * follow)
+        if self.home_distance is None:
+            object.__setattr__(self, "home_distance", self.lost_distance)
         positive = ("follow_distance", "follow_speed", "corridor", "leave_check_range", "engage_distance")
         for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
@@ -107,7 +119,7 @@ class EscapeConfig:
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
-        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon"):
+        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon", "home_distance"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
@@ -115,6 +127,9 @@ class EscapeConfig:
         number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
         number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
+
+
+HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 
 
 class BoundaryFollower:
@@ -127,6 +142,8 @@ class BoundaryFollower:
     def reset(self) -> None:
         """Back to the policy, nothing remembered (start of an episode)."""
         self.following = False
+        self.homing = False  # driving at a goal the policy circled (see home_distance)
+        self._from_homing = 0  # rounds of homing left after following the boundary out of it
         self.side = 0.0  # +1: the obstacle on the robot's left, -1: on its right
         self.hit_distance = math.inf
         self._steps = 0
@@ -167,6 +184,8 @@ class BoundaryFollower:
         self._recent.append((x, y))
         self._goal.append(goal_distance)
         self._idle_path.append((x, y))
+        if self.homing:
+            return self._home(x, y, yaw, goal_distance, goal_bearing, points)
         if not self.following:
             (x0, y0) = self._recent[0]
             moved = math.hypot(x - x0, y - y0) if len(self._recent) == self._recent.maxlen else math.inf
@@ -184,6 +203,11 @@ class BoundaryFollower:
         nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
         if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
+            if not stalled and idle and goal_distance < cfg.home_distance:
+                # a goal this near the boundary is one following at follow_distance circles and
+                # never reaches: the layer drives to it itself, the filter still certifying
+                self._start_homing()
+                return self._home(x, y, yaw, goal_distance, goal_bearing, points)
             if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
                 # a policy the barriers stalled may be handed back where its own action passes;
@@ -204,6 +228,12 @@ class BoundaryFollower:
             x, y, yaw, goal_distance, goal_bearing, points, nominal
         ):
             self._exit()
+            if self._from_homing and goal_distance < cfg.home_distance + cfg.lost_distance:
+                # Bug2: back to motion to the goal, by the layer, not to the policy that circled it
+                self._from_homing -= 1
+                self._start_homing(entry=False)
+                return self._home(x, y, yaw, goal_distance, goal_bearing, points)
+            self._from_homing = 0
             return None
         # going astray only flips the first side: the second is followed as far as it takes (Bug2)
         astray = self._flips == 0 and goal_distance > self.hit_distance + cfg.flip_distance
@@ -217,9 +247,48 @@ class BoundaryFollower:
             self._positions.clear()
         return self._follow(x, y, yaw, points)
 
+    # --- homing: motion to a goal that the policy circles ----------------------------------
+    def _start_homing(self, entry: bool = True) -> None:
+        self.homing = True
+        if entry:  # a takeover; a return to homing after following is part of the same one
+            self.entries += 1
+            self._from_homing = HOMING_ROUNDS
+        self._steps = 0
+        self._blocked.clear()
+        self._recent.clear()
+
+    def _home(self, x, y, yaw, goal_distance, goal_bearing, points) -> np.ndarray | None:
+        """Drive at the goal; stalled by the barriers, follow the boundary instead (Bug's
+        motion-to-goal, then boundary following); lost (the goal this far again) or out of
+        steps, hand back to the policy."""
+        cfg = self.config
+        self._steps += 1
+        if goal_distance > cfg.lost_distance + cfg.home_distance or self._steps > cfg.max_follow_steps:
+            self.homing = False
+            self._exit()
+            return None
+        full = len(self._recent) == self._recent.maxlen
+        moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
+        if moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps:
+            self.homing = False
+            points = points() if callable(points) else points
+            if not len(points):
+                self._exit()
+                return None
+            from_homing = self._from_homing
+            self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+            self._from_homing = from_homing  # leaving the boundary goes back to homing
+            self._trust_policy = False  # the policy is what circled: it gets control back only far on
+            self._approach = False
+            return self._follow(x, y, yaw, points)
+        error = wrap_angle(goal_bearing)
+        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
+        return np.array([v, cfg.heading_gain * error])
+
     # --- the three parts ----------------------------------------------------------------------
     def _enter(self, x, y, yaw, goal_distance, goal_bearing, points) -> None:
         self.following = True
+        self._from_homing = 0
         self.entries += 1
         self.hit_distance = goal_distance
         self._steps = 0

@@ -526,8 +526,9 @@ class CBFSafetyFilter:
             radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y))
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
-        if self.escape is not None and not info["following"]:
-            self.escape.note(float(nominal[0]), float(safe[0]))
+        if self.escape is not None and (not info["following"] or self.escape.homing):
+            # homing stalls as a policy does: against the barriers, which then hand it to following
+            self.escape.note(float(target[0] if info["following"] else nominal[0]), float(safe[0]))
 
         self.stats.solve_times.append(sol.solve_time)
         if not sol.ok:

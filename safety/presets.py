@@ -52,8 +52,8 @@ def aquatic_config(**overrides) -> FilterConfig:
     steers early (the boat's momentum, and the drift it cannot push back sideways), giving way
     near the goal so that goals beside an obstacle stay reachable, half a hull length more for a
     return in a situation where the policy was found unsafe; robust to 0.1 m/s of drift beside
-    the measured sway; boundary following out of deadlocks (docs/design.md, "The safe
-    distance")."""
+    the measured sway; boundary following out of deadlocks, and homing onto a goal the policy
+    circles (docs/design.md, "The safe distance", "Leaving deadlocks")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
@@ -81,12 +81,12 @@ def aquatic_config(**overrides) -> FilterConfig:
             idle_progress=0.5,
             idle_reach=4.0,
             still_distance=0.5,  # the boat's "stuck" radius: drift moves a stopped boat
-            corridor=1.6,
+            corridor=aquatic_drone.HULL_HALF_EXTENTS[1] + 0.35,  # the hull's half-width + sigma
             leave_margin=0.5,
             leave_check_range=3.0,
-            open_range=8.0,
+            open_range=4.0,
             flip_distance=4.0,
-            max_follow_steps=400,
+            max_follow_steps=150,
             stuck_distance=0.3,
         ),
     )

@@ -147,3 +147,36 @@ def test_a_policy_frozen_short_of_an_obstacle_is_taken_over():
     env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"}, escape=replace(escape, still_distance=0.0))
     run_episode(env, still, spec)
     assert env.safety_filter.stats.follow_steps == 0
+
+
+def _orbit_the_goal(observation) -> np.ndarray:
+    """A policy caught circling its goal: the goal kept abeam to port 1.5 m out, at full surge."""
+    distance, bearing = float(observation["goal"][0]), float(observation["goal"][1])
+    bearing = float(np.arctan2(np.sin(bearing), np.cos(bearing)))
+    return np.array([1.0, 1.5 * (bearing - np.pi / 2) + 0.8 * (distance - 1.5)])
+
+
+def test_a_boat_circling_its_goal_beside_a_buoy_is_driven_onto_it():
+    """The goal 0.95 m from a buoy's surface: following the buoy 2 m out circles it for good; the
+    layer homing onto it (the default) reaches it, without touching anything."""
+    from dataclasses import replace
+
+    from safenav.safety.presets import aquatic_config
+
+    reached = []
+    for home in (None, 0.0):
+        escape = aquatic_config().escape
+        escape = escape if home is None else replace(escape, home_distance=home)
+        env = make_safe_env("aquatic_drone", "monitoring", {"scene": "lake_buoys"}, escape=escape)
+        layout = env.task.scene.nominal_layout  # buoy_3 at the origin, radius 0.3 m
+        spec = EpisodeSpec(start=(2.0, -3.0, np.pi / 2), goal=(1.25, 0.0), layout=layout, noise_seed=3)
+        traj = run_episode(env, _orbit_the_goal, spec)
+        assert not any(traj.collisions) and env.safety_filter.stats.escapes >= 1
+        reached.append(traj.success)
+    assert reached == [True, False]
+
+
+def test_homing_distance_is_checked():
+    with pytest.raises(ValueError, match="home_distance"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_distance=-1.0)
+    assert EscapeConfig(follow_distance=0.2, follow_speed=0.2).home_distance == pytest.approx(0.4)
