@@ -34,6 +34,10 @@ straight way to the goal is free, then hand control back.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
+* **pass** an opening found while following after a stall (``gap_range``): a corridor toward
+  the goal's side, square into the followed boundary, free of returns between returns on both
+  sides (a door in the wall) and ending closer to the goal than the hit: the layer drives
+  through it, down its middle, then hands back;
 * **home** instead of following when the policy idles within ``home_distance`` of its goal:
   the layer drives at the goal itself (a follower keeps ``follow_distance`` from the boundary and
   would circle a goal that lies nearer to an obstacle than that; a learned policy deflected on
@@ -97,6 +101,13 @@ class EscapeConfig:
     # boundary, which at follow_distance circles a goal beside an obstacle (default: lost_distance;
     # 0: never)
     home_distance: float | None = None
+    # m: while following after a stall, a corridor `corridor` wide and this long into the
+    # boundary's side (within 45 deg of square), free of returns but with returns ahead on both
+    # sides within a corridor's width (jambs), within gap_angle of the goal's heading and ending
+    # closer to the goal than the hit, is an opening (a door in the wall being followed): the
+    # layer drives through it (0: never)
+    gap_range: float = 0.0
+    gap_angle: float = math.radians(60.0)  # rad
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -119,7 +130,8 @@ class EscapeConfig:
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
-        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon", "home_distance"):
+        number("EscapeConfig.gap_angle", self.gap_angle, low=0.0, high=math.pi)
+        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon", "home_distance", "gap_range"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
@@ -130,6 +142,9 @@ class EscapeConfig:
 
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
+GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
+PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
+GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
 
 
 class BoundaryFollower:
@@ -137,12 +152,18 @@ class BoundaryFollower:
 
     def __init__(self, config: EscapeConfig):
         self.config = config
+        # candidate headings for an opening, relative to the goal's: nearest first, then either side
+        steps = int(config.gap_angle // GAP_STEP)
+        self._gap_offsets = np.array([0.0] + [sign * k * GAP_STEP for k in range(1, steps + 1) for sign in (1, -1)])
         self.reset()
 
     def reset(self) -> None:
         """Back to the policy, nothing remembered (start of an episode)."""
         self.following = False
         self.homing = False  # driving at a goal the policy circled (see home_distance)
+        self.passing = False  # driving through an opening found while following (see gap_range)
+        self._pass_heading, self._pass_start, self._pass_steps = 0.0, (0.0, 0.0), 0
+        self.passes = 0
         self._from_homing = 0  # rounds of homing left after following the boundary out of it
         self.side = 0.0  # +1: the obstacle on the robot's left, -1: on its right
         self.hit_distance = math.inf
@@ -184,6 +205,8 @@ class BoundaryFollower:
         self._recent.append((x, y))
         self._goal.append(goal_distance)
         self._idle_path.append((x, y))
+        if self.passing:
+            return self._pass(x, y, yaw, goal_distance, goal_bearing, points)
         if self.homing:
             return self._home(x, y, yaw, goal_distance, goal_bearing, points)
         if not self.following:
@@ -224,6 +247,13 @@ class BoundaryFollower:
             self._exit()
             return None
         self._steps += 1
+        if cfg.gap_range > 0 and self._trust_policy:
+            # after a stall only: the hit is then where the boundary blocked the way, and an end
+            # closer than it is past that boundary; a robot taken over for idling was hit where it
+            # idled, inside a trap as often as not, with "openings" all round it
+            heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
+            if heading is not None:
+                return self._start_passing(x, y, yaw, heading)
         if self._steps >= cfg.min_follow_steps and self._may_leave(
             x, y, yaw, goal_distance, goal_bearing, points, nominal
         ):
@@ -281,8 +311,108 @@ class BoundaryFollower:
             self._trust_policy = False  # the policy is what circled: it gets control back only far on
             self._approach = False
             return self._follow(x, y, yaw, points)
-        error = wrap_angle(goal_bearing)
-        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
+        return self._steer(yaw, yaw + goal_bearing)
+
+    # --- passing: through an opening in the boundary being followed --------------------------
+    def _gap(self, x, y, yaw, goal_distance, goal_bearing, points) -> float | None:
+        """An opening in the boundary being followed, as the heading to drive through it (None:
+        none). Of the headings within ``gap_angle`` of the goal's, one whose corridor (``corridor``
+        half-wide, ``gap_range`` long) is free of returns, has returns ahead on both sides within
+        twice that (jambs: an opening, not open water), points within 45 deg of square into the
+        boundary's side (a way *along* the boundary is the following's own business) and ends
+        ``leave_margin`` closer to the goal than the hit (Bug's guard against cycling); of those,
+        the squarest through the boundary, the widest way through a door."""
+        cfg = self.config
+        if not len(points):
+            return None
+        offsets = self._gap_offsets
+        # the goal relative to each corridor's end, in the frame of the goal's heading
+        ex = goal_distance - cfg.gap_range * np.cos(offsets)
+        ey = -cfg.gap_range * np.sin(offsets)
+        useful = np.hypot(ex, ey) <= self.hit_distance - cfg.leave_margin
+        headings = yaw + goal_bearing + offsets
+        into = yaw + self.side * math.pi / 2  # the followed boundary's side of the robot
+        square = np.cos(headings - into)
+        useful &= square >= GAP_CROSS
+        if not useful.any():
+            return None
+        c, s = np.cos(headings), np.sin(headings)
+        rel = points - (x, y)
+        along = c[:, None] * rel[None, :, 0] + s[:, None] * rel[None, :, 1]
+        side = c[:, None] * rel[None, :, 1] - s[:, None] * rel[None, :, 0]  # > 0: to the left
+        reach = (along > -cfg.corridor) & (along < cfg.gap_range + cfg.corridor)
+        useful &= ~(reach & (np.abs(side) < cfg.corridor)).any(axis=1)
+        flank = (along > 0) & reach & (np.abs(side) < 2.0 * cfg.corridor)
+        useful &= (flank & (side > 0)).any(axis=1) & (flank & (side < 0)).any(axis=1)
+        hits = np.flatnonzero(useful)
+        return float(headings[hits[np.argmax(square[hits])]]) if len(hits) else None
+
+    def _start_passing(self, x, y, yaw, heading) -> np.ndarray:
+        self.following = False
+        self.passing = True
+        self._pass_heading = heading
+        self._pass_start = (x, y)
+        self._pass_steps = 0
+        self._blocked.clear()
+        self._recent.clear()
+        self._recent.append((x, y))
+        self.passes += 1
+        return self._steer(yaw, heading, PASS_ALIGN)
+
+    def _pass(self, x, y, yaw, goal_distance, goal_bearing, points) -> np.ndarray | None:
+        """Drive along the opening's heading for ``gap_range``; then the policy (or homing) has
+        the robot again; stalled in it, or out of time, the boundary is followed again."""
+        cfg = self.config
+        self._pass_steps += 1
+        if math.hypot(x - self._pass_start[0], y - self._pass_start[1]) >= cfg.gap_range:
+            self.passing = False
+            if self._from_homing:
+                self._from_homing -= 1
+                self._start_homing(entry=False)
+                return self._home(x, y, yaw, goal_distance, goal_bearing, points)
+            self._exit()
+            return None
+        full = len(self._recent) == self._recent.maxlen
+        moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
+        stalled = moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps
+        if stalled or self._pass_steps > cfg.max_follow_steps:
+            self.passing = False
+            points = points() if callable(points) else points
+            if not len(points):
+                self._exit()
+                return None
+            self.following = True  # the same boundary, side and hit as before the opening
+            self._steps = 0
+            self._positions.clear()
+            return self._follow(x, y, yaw, points)
+        # square up before driving in: a door leaves a few centimetres either side
+        return self._steer(yaw, self._pass_heading + self._centring(x, y, points), PASS_ALIGN)
+
+    def _centring(self, x, y, points) -> float:
+        """Heading correction (rad) toward the middle between the nearest returns either side of
+        the opening's axis through the robot: drive down the door's middle, not along a jamb."""
+        cfg = self.config
+        points = points() if callable(points) else points
+        if not len(points):
+            return 0.0
+        c, s = math.cos(self._pass_heading), math.sin(self._pass_heading)
+        rel = points - (x, y)
+        along = rel @ (c, s)
+        side = rel @ (-s, c)
+        near = (along > -cfg.corridor) & (along < cfg.gap_range) & (np.abs(side) < 2.0 * cfg.corridor)
+        left, right = side[near & (side > 0)], side[near & (side < 0)]
+        if not (len(left) and len(right)):
+            return 0.0
+        offset = 0.5 * (float(left.min()) + float(right.max()))  # > 0: the middle is to the left
+        return max(-cfg.max_correction, min(cfg.max_correction, cfg.distance_gain * offset))
+
+    def _steer(self, yaw, heading, turn_in_place: float | None = None) -> np.ndarray:
+        """``follow_speed`` along ``heading``, turning on the spot when it is more than
+        ``turn_in_place`` (default the config's) off."""
+        cfg = self.config
+        error = wrap_angle(heading - yaw)
+        limit = cfg.turn_in_place if turn_in_place is None else turn_in_place
+        v = 0.0 if abs(error) > limit else cfg.follow_speed * math.cos(error)
         return np.array([v, cfg.heading_gain * error])
 
     # --- the three parts ----------------------------------------------------------------------

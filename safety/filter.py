@@ -526,7 +526,7 @@ class CBFSafetyFilter:
             radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y))
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
-        if self.escape is not None and (not info["following"] or self.escape.homing):
+        if self.escape is not None and (not info["following"] or self.escape.homing or self.escape.passing):
             # homing stalls as a policy does: against the barriers, which then hand it to following
             self.escape.note(float(target[0] if info["following"] else nominal[0]), float(safe[0]))
 

@@ -36,6 +36,7 @@ def turtlebot3_config(**overrides) -> FilterConfig:
             corridor=turtlebot3.ROBOT_RADIUS + 0.045,
             leave_margin=0.05,
             leave_check_range=0.6,
+            gap_range=0.6,  # a door in the wall being followed: driven through
             open_range=1.5,
             idle_reach=0.75,
             flip_distance=1.5,

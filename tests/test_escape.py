@@ -180,3 +180,42 @@ def test_homing_distance_is_checked():
     with pytest.raises(ValueError, match="home_distance"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_distance=-1.0)
     assert EscapeConfig(follow_distance=0.2, follow_speed=0.2).home_distance == pytest.approx(0.4)
+
+
+def test_following_a_wall_past_its_door_drives_through_the_door():
+    """Entered on a stall west of a 0.35 m door, the goal beyond the wall: walking the wall, the
+    follower finds no opening until the robot is at the door, then turns square into it; with
+    gap_range 0 it walks on."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    wall, goal = _door_wall(), np.array([0.5, 1.0])
+
+    def polar(x, y, yaw):
+        dx, dy = goal - (x, y)
+        return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
+
+    def walk(escape):
+        follower = BoundaryFollower(escape)
+        stall = (-0.6, -0.18, np.pi / 2)
+        for _ in range(escape.stall_window):
+            follower.note(0.2, 0.0)
+            follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
+        assert follower.following and follower.side == 1.0  # east, the wall on its left
+        seen = []
+        for x in np.arange(-0.55, 0.3, 0.01):  # along the wall's south face, 0.17 m off it
+            pose = (float(x), -0.17, 0.0)
+            action = follower.update(*pose, *polar(*pose), wall)  # no passability test: no nominal
+            seen.append((round(float(x), 2), follower.passing, action))
+            if follower.passing:
+                break
+        return seen
+
+    steps = walk(turtlebot3_config().escape)
+    x, passing, action = steps[-1]
+    assert passing and abs(x) < 0.175  # in front of the door (a slanted way through it), not before
+    assert not any(p for _, p, _ in steps[:-1])
+    assert action[0] == 0.0 and action[1] > 0  # turning on the spot, left: square into the door
+    assert not any(p for _, p, _ in walk(replace(turtlebot3_config().escape, gap_range=0.0)))
