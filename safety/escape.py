@@ -334,17 +334,22 @@ class BoundaryFollower:
         into = yaw + self.side * math.pi / 2  # the followed boundary's side of the robot
         square = np.cos(headings - into)
         useful &= square >= GAP_CROSS
-        if not useful.any():
+        tried = np.flatnonzero(useful)
+        if not len(tried):
             return None
-        c, s = np.cos(headings), np.sin(headings)
         rel = points - (x, y)
+        # only returns that can lie in a corridor or beside it matter
+        rel = rel[np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + cfg.corridor) ** 2 + 4.0 * cfg.corridor**2]
+        if not len(rel):
+            return None  # no jambs: open floor
+        c, s = np.cos(headings[tried]), np.sin(headings[tried])
         along = c[:, None] * rel[None, :, 0] + s[:, None] * rel[None, :, 1]
         side = c[:, None] * rel[None, :, 1] - s[:, None] * rel[None, :, 0]  # > 0: to the left
         reach = (along > -cfg.corridor) & (along < cfg.gap_range + cfg.corridor)
-        useful &= ~(reach & (np.abs(side) < cfg.corridor)).any(axis=1)
+        open_ = ~(reach & (np.abs(side) < cfg.corridor)).any(axis=1)
         flank = (along > 0) & reach & (np.abs(side) < 2.0 * cfg.corridor)
-        useful &= (flank & (side > 0)).any(axis=1) & (flank & (side < 0)).any(axis=1)
-        hits = np.flatnonzero(useful)
+        open_ &= (flank & (side > 0)).any(axis=1) & (flank & (side < 0)).any(axis=1)
+        hits = tried[open_]
         return float(headings[hits[np.argmax(square[hits])]]) if len(hits) else None
 
     def _start_passing(self, x, y, yaw, heading) -> np.ndarray:
