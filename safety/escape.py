@@ -231,6 +231,8 @@ class BoundaryFollower:
                 # never reaches: the layer drives to it itself, the filter still certifying
                 self._start_homing()
                 return self._home(x, y, yaw, goal_distance, goal_bearing, points)
+            if not len(points):
+                return None  # nothing in sight: no boundary to follow, no takeover
             if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
                 # a policy the barriers stalled may be handed back where its own action passes;

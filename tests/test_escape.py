@@ -219,3 +219,17 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
     assert not any(p for _, p, _ in steps[:-1])
     assert action[0] == 0.0 and action[1] > 0  # turning on the spot, left: square into the door
     assert not any(p for _, p, _ in walk(replace(turtlebot3_config().escape, gap_range=0.0)))
+
+
+def test_a_robot_standing_still_with_nothing_in_sight_is_left_alone():
+    """Idle and still for longer than the idle window, no return within the lidar's range (open
+    water): nothing to follow, so no takeover, and no error."""
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    escape = aquatic_config().escape
+    follower = BoundaryFollower(escape)
+    nothing = np.zeros((0, 2))
+    for _ in range(escape.idle_window + 20):
+        assert follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
+    assert not follower.following and follower.entries == 0
