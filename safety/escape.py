@@ -235,6 +235,7 @@ class BoundaryFollower:
                 return None  # nothing in sight: no boundary to follow, no takeover
             if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
                 self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+                self._from_homing = 0  # the policy's takeover, not homing's
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
                 self._trust_policy = stalled
@@ -307,9 +308,7 @@ class BoundaryFollower:
             if not len(points):
                 self._exit()
                 return None
-            from_homing = self._from_homing
-            self._enter(x, y, yaw, goal_distance, goal_bearing, points)
-            self._from_homing = from_homing  # leaving the boundary goes back to homing
+            self._enter(x, y, yaw, goal_distance, goal_bearing, points)  # leaving it goes back to homing
             self._trust_policy = False  # the policy is what circled: it gets control back only far on
             self._approach = False
             return self._follow(x, y, yaw, points)
@@ -425,7 +424,6 @@ class BoundaryFollower:
     # --- the three parts ----------------------------------------------------------------------
     def _enter(self, x, y, yaw, goal_distance, goal_bearing, points) -> None:
         self.following = True
-        self._from_homing = 0
         self.entries += 1
         self.hit_distance = goal_distance
         self._steps = 0
