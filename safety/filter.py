@@ -527,7 +527,7 @@ class CBFSafetyFilter:
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
         if self.escape is not None and (not info["following"] or self.escape.homing or self.escape.passing):
-            # homing stalls as a policy does: against the barriers, which then hand it to following
+            # homing and passing stall as a policy does: against the barriers, then the boundary is followed
             self.escape.note(float(target[0] if info["following"] else nominal[0]), float(safe[0]))
 
         self.stats.solve_times.append(sol.solve_time)

@@ -46,6 +46,9 @@ def turtlebot3_config(**overrides) -> FilterConfig:
     return replace(cfg, **overrides)
 
 
+BOAT_SIGMA = 0.35  # m kept between every return and the boat's hull (see aquatic_config)
+
+
 def aquatic_config(**overrides) -> FilterConfig:
     """Aquatic drone: 0.35 m kept between every return and the hull's 1.35 m x 1.02 m
     rectangle (the guarantee: 3 x the lidar's 2 cm noise and what a scan 0.4 m above the water
@@ -58,7 +61,7 @@ def aquatic_config(**overrides) -> FilterConfig:
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
-        safe_distance=0.35,
+        safe_distance=BOAT_SIGMA,
         footprint=aquatic_drone.HULL_HALF_EXTENTS,
         lookahead=0.4,
         lookahead_keepout=1.5,
@@ -82,7 +85,7 @@ def aquatic_config(**overrides) -> FilterConfig:
             idle_progress=0.5,
             idle_reach=4.0,
             still_distance=0.5,  # the boat's "stuck" radius: drift moves a stopped boat
-            corridor=aquatic_drone.HULL_HALF_EXTENTS[1] + 0.35,  # the hull's half-width + sigma
+            corridor=aquatic_drone.HULL_HALF_EXTENTS[1] + BOAT_SIGMA,  # the hull's half-width + sigma
             leave_margin=0.5,
             leave_check_range=3.0,
             open_range=4.0,
