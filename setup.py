@@ -10,6 +10,7 @@ made for another MuJoCo version and says how to rebuild.
 ``safenav.safety._nmpc`` is the boat's NMPC solver; it includes the prediction model that
 casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.py rebuilds it).
 ``safenav.safety._cbfqp`` solves the CBF-QP exactly (safety/cbf_qp.py keeps Clarabel as fallback).
+``safenav.safety._follower`` is the boundary follower's geometry (numpy references in safety/escape.py).
 """
 
 import os
@@ -32,5 +33,6 @@ setup(
             "safenav.tasks._hydro", ["tasks/_hydro.c"], include_dirs=[MUJOCO_INCLUDE], extra_compile_args=["-O2"]
         ),
         Extension("safenav.safety._cbfqp", ["safety/_cbfqp.c"], extra_compile_args=["-O2"]),
+        Extension("safenav.safety._follower", ["safety/_follower.c"], extra_compile_args=["-O2"]),
     ]
 )

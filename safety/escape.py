@@ -60,8 +60,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safenav.safety import _follower
 from safenav.tasks.checks import number
 from safenav.tasks.geometry import wrap_angle
+
+
+def _resolve(points: np.ndarray | Callable[[], np.ndarray]) -> np.ndarray:
+    """The returns as a contiguous (k, 2) float array (``points`` called if it is a function)."""
+    points = points() if callable(points) else points
+    return np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
@@ -150,8 +157,11 @@ GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg
 class BoundaryFollower:
     """State machine policy -> follow -> policy; :meth:`update` once per control step."""
 
-    def __init__(self, config: EscapeConfig):
+    def __init__(self, config: EscapeConfig, compiled: bool = True):
+        """``compiled``: the geometry over the returns in C (safety/_follower.c); ``False``, the
+        numpy methods here, the reference the tests hold C to."""
         self.config = config
+        self.compiled = bool(compiled)
         # candidate headings for an opening, relative to the goal's: nearest first, then either side
         steps = int(config.gap_angle // GAP_STEP)
         self._gap_offsets = np.array([0.0] + [sign * k * GAP_STEP for k in range(1, steps + 1) for sign in (1, -1)])
@@ -222,8 +232,8 @@ class BoundaryFollower:
             )
             if not (blocked or idle):  # the common case: no need to look at the returns
                 return None
-        points = points() if callable(points) else points
-        nearest = float(np.sqrt(np.min(np.sum((points - (x, y)) ** 2, axis=1)))) if len(points) else math.inf
+        points = _resolve(points)
+        nearest = math.sqrt(self._nearest(x, y, points)[1])
         if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
             if not stalled and idle and goal_distance < cfg.home_distance:
@@ -304,7 +314,7 @@ class BoundaryFollower:
         moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
         if moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps:
             self.homing = False
-            points = points() if callable(points) else points
+            points = _resolve(points)
             if not len(points):
                 self._exit()
                 return None
@@ -326,6 +336,11 @@ class BoundaryFollower:
         cfg = self.config
         if not len(points):
             return None
+        if self.compiled:
+            return _follower.gap(
+                points, x, y, yaw, goal_distance, goal_bearing, self.side, self.hit_distance, self._gap_offsets,
+                cfg.corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS,
+            )  # fmt: skip
         offsets = self._gap_offsets
         # the goal relative to each corridor's end, in the frame of the goal's heading
         ex = goal_distance - cfg.gap_range * np.cos(offsets)
@@ -383,7 +398,7 @@ class BoundaryFollower:
         stalled = moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps
         if stalled or self._pass_steps > cfg.max_follow_steps:
             self.passing = False
-            points = points() if callable(points) else points
+            points = _resolve(points)
             if not len(points):
                 self._exit()
                 return None
@@ -398,7 +413,7 @@ class BoundaryFollower:
         """Heading correction (rad) toward the middle between the nearest returns either side of
         the opening's axis through the robot: drive down the door's middle, not along a jamb."""
         cfg = self.config
-        points = points() if callable(points) else points
+        points = _resolve(points)
         if not len(points):
             return 0.0
         c, s = math.cos(self._pass_heading), math.sin(self._pass_heading)
@@ -444,14 +459,26 @@ class BoundaryFollower:
         self._idle_path.clear()
         self._steps = 0
 
-    def _normal(self, x, y, points) -> np.ndarray:
+    def _nearest(self, x, y, points) -> tuple[int, float]:
+        """The nearest return's index and squared distance ((-1, inf): none)."""
+        if self.compiled:
+            return _follower.nearest(points, x, y)
+        if not len(points):
+            return -1, math.inf
         offsets = np.array([x, y]) - points
-        return offsets[int(np.argmin(np.einsum("ij,ij->i", offsets, offsets)))]
+        d2 = np.einsum("ij,ij->i", offsets, offsets)
+        index = int(np.argmin(d2))
+        return index, float(d2[index])
+
+    def _normal(self, x, y, points) -> tuple[float, float]:
+        """From the nearest return to the robot."""
+        index = self._nearest(x, y, points)[0]
+        return x - float(points[index, 0]), y - float(points[index, 1])
 
     def _follow(self, x, y, yaw, points) -> np.ndarray:
         cfg = self.config
         normal = self._normal(x, y, points)
-        distance = float(np.hypot(*normal))
+        distance = math.hypot(*normal)
         s = self.side
         tangent = math.atan2(s * normal[0], -s * normal[1])
         # too far: turn toward the obstacle (left when it is on the left), too close: away
@@ -487,7 +514,10 @@ class BoundaryFollower:
         v, omega = float(nominal[0]), float(nominal[1])
         if not (math.isfinite(v) and math.isfinite(omega)) or v <= cfg.min_nominal_speed:
             return False  # turning on the spot or stopping: not a way out by itself
-        t = np.arange(1, int(math.ceil(cfg.pass_horizon / cfg.pass_step)) + 1) * cfg.pass_step
+        steps = int(math.ceil(cfg.pass_horizon / cfg.pass_step))
+        if self.compiled:
+            return _follower.arc_clear(points, x, y, yaw, v, omega, steps, cfg.pass_step, cfg.corridor)
+        t = np.arange(1, steps + 1) * cfg.pass_step
         heading = yaw + omega * t
         if abs(omega) > 1e-9:
             px = x + v / omega * (np.sin(heading) - math.sin(yaw))
@@ -503,6 +533,8 @@ class BoundaryFollower:
         if not len(points):
             return True
         heading = yaw + goal_bearing
+        if self.compiled:
+            return _follower.clear(points, x, y, heading, min(goal_distance, reach), self.config.corridor)
         direction = np.array([math.cos(heading), math.sin(heading)])
         rel = points - np.array([x, y])
         along = rel @ direction

@@ -229,11 +229,13 @@ class CBFSafetyFilter:
 
     def __init__(self, config: FilterConfig, areas=(), compiled: bool = True):
         """``compiled``: build the rows and solve in one C call (safety/_cbfqp.c) where the rows
-        are first order; ``False`` keeps everything in numpy, the reference the tests hold it to."""
+        are first order, and the follower's geometry in C (safety/_follower.c); ``False`` keeps
+        everything in numpy, the reference the tests hold it to."""
         self.config = config
         self.rows = 2 * config.sectors + config.max_areas
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
-        self.compiled = bool(compiled)
+        self.escape = BoundaryFollower(config.escape, compiled) if config.escape is not None else None
+        self.compiled = compiled
         implied = config.lookahead_radius
         keep = max(implied, config.lookahead_keepout if config.lookahead_keepout is not None else implied)
         relief = config.goal_relief is not None and keep > implied
@@ -252,6 +254,7 @@ class CBFSafetyFilter:
         self._no_areas = np.zeros((0, 3))
         self._low = np.asarray(config.action_low, dtype=float)
         self._high = np.asarray(config.action_high, dtype=float)
+        self._box = (*map(float, config.action_low), *map(float, config.action_high))  # floats: clipped per step
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
         self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
@@ -259,10 +262,20 @@ class CBFSafetyFilter:
         self._pose = np.zeros(3)
         self._no_values = np.zeros(0)
         self._bearings = config.bearings
-        self.escape = BoundaryFollower(config.escape) if config.escape is not None else None
         self.regions = None
         self.set_areas(areas)
         self.reset()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the C routes run (the follower's included); ``False``: the numpy reference."""
+        return self._compiled
+
+    @compiled.setter
+    def compiled(self, value: bool) -> None:
+        self._compiled = bool(value)
+        if self.escape is not None:
+            self.escape.compiled = self._compiled
 
     def set_areas(self, areas) -> None:
         """Unsafe areas as rows ``(cx, cy, radius)``, any number: each step uses the nearest
@@ -469,8 +482,7 @@ class CBFSafetyFilter:
             info["nominal_invalid"] = True
             self.stats.invalid_actions += 1
             nominal = self.fallback_action(ranges)
-        lo, hi = self._low, self._high
-        nominal = np.array((min(max(nominal[0], lo[0]), hi[0]), min(max(nominal[1], lo[1]), hi[1])))
+        nominal = self._clip(*nominal.tolist())
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
         points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
@@ -578,12 +590,12 @@ class CBFSafetyFilter:
         if self.rows > _cbfqp.MAX_ROWS or 2 * len(points) + len(areas) > 2 * _cbfqp.MAX_ROWS:
             return None  # more rows than the C step holds: the numpy route takes them
         p = self._params
-        p[0:3] = x, y, yaw
+        p[0], p[1], p[2] = x, y, yaw
         p[9] = 0.0 if velocity is None else float(velocity[1])
         p[14] = goal_xy is not None
         if goal_xy is not None:
-            p[15:17] = goal_xy
-        p[18:20] = nominal
+            p[15], p[16] = goal_xy
+        p[18], p[19] = nominal.tolist()
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
         code, dv, dw, slack, rows, unmeetable, active, dropped, min_h, hard_slack = _cbfqp.step(
@@ -597,10 +609,12 @@ class CBFSafetyFilter:
         status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
         sol = QPSolution(np.array((dv, dw)), slack, self._active[:active].copy(), status, elapsed, True)
         self._hard_slack = hard_slack
-        lo, hi = self._low, self._high
-        v, w = nominal[0] + dv, nominal[1] + dw
-        safe = np.array((min(max(v, lo[0]), hi[0]), min(max(w, lo[1]), hi[1])))
-        return safe, sol, min_h, rows
+        return self._clip(p[18] + dv, p[19] + dw), sol, min_h, rows
+
+    def _clip(self, v: float, w: float) -> np.ndarray:
+        """``[v, omega]`` clipped to the action box."""
+        lo_v, lo_w, hi_v, hi_w = self._box
+        return np.array((min(max(v, lo_v), hi_v), min(max(w, lo_w), hi_w)))
 
     def _solve(self, x, y, yaw, centres, radii, areas, nominal, velocity):
         cfg = self.config

@@ -233,3 +233,57 @@ def test_a_robot_standing_still_with_nothing_in_sight_is_left_alone():
     for _ in range(escape.idle_window + 20):
         assert follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
     assert not follower.following and follower.entries == 0
+
+
+def test_the_compiled_geometry_agrees_with_numpy():
+    """safety/_follower.c against the numpy methods (compiled=False), on random returns and poses:
+    the nearest return, the corridor toward the goal, the policy's arc and the opening scan."""
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    escape = turtlebot3_config().escape
+    fast, reference = BoundaryFollower(escape), BoundaryFollower(escape, compiled=False)
+    rng = np.random.default_rng(11)
+    found = {"gap": 0, "free": 0, "arc": 0}
+    for trial in range(600):
+        n = int(rng.integers(1, 80))
+        points = rng.uniform(-1.2, 1.2, (n, 2))
+        if trial % 2:  # a wall with a door across the way: openings to find
+            xs = rng.uniform(-1.0, 1.0, n)
+            door = rng.uniform(-0.5, 0.5)
+            xs = xs[np.abs(xs - door) > rng.uniform(0.1, 0.3)]
+            points = np.column_stack([xs, np.full(len(xs), 0.3)]) + rng.normal(0, 0.01, (len(xs), 2))
+        pose = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.1), rng.uniform(-np.pi, np.pi))
+        goal = (rng.uniform(0.2, 3.0), rng.uniform(-np.pi, np.pi))
+        action = np.array([rng.uniform(0, 0.22), rng.uniform(-2.8, 2.8) * (trial % 5 != 0)])
+        side, hit = (1.0 if trial % 3 else -1.0), goal[0] + rng.uniform(-0.2, 0.8)  # the hit: nearer or farther
+        for f in (fast, reference):
+            f.side, f.hit_distance = side, hit
+        assert fast._nearest(pose[0], pose[1], points) == reference._nearest(pose[0], pose[1], points)
+        for reach in (0.4, 1.0):
+            free = fast._free(*pose, *goal, points, reach)
+            assert free == reference._free(*pose, *goal, points, reach)
+            found["free"] += free
+        arc = fast._passable(*pose, action, points)
+        assert arc == reference._passable(*pose, action, points)
+        found["arc"] += arc
+        gap = fast._gap(*pose, *goal, points)
+        assert gap == reference._gap(*pose, *goal, points)
+        found["gap"] += gap is not None
+    assert fast._nearest(0.0, 0.0, np.zeros((0, 2))) == reference._nearest(0.0, 0.0, np.zeros((0, 2)))
+    assert all(count > 20 for count in found.values()), found  # both answers of each came up
+
+
+def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
+    """A doorway episode the follower takes over (stall, follow, pass the door), bit for bit
+    either way (the standardized suite's episode 18)."""
+    runs = []
+    for compiled in (True, False):
+        env = make_safe_env("turtlebot3", "goal", {"scene": "doorway"})
+        env.safety_filter.escape.compiled = compiled
+        traj = run_episode(env, GoalSeeker(), env.task.episode_spec(0, 18))
+        runs.append((np.asarray(traj.positions), np.asarray(traj.actions), env.safety_filter.stats))
+    (p, a, stats), (q, b, _) = runs
+    assert stats.follow_steps > 20 and stats.escapes >= 1 and env.safety_filter.escape.passes >= 1
+    np.testing.assert_array_equal(p, q)
+    np.testing.assert_array_equal(a, b)
