@@ -12,8 +12,9 @@
 * NMPC: every solve of 100 filtered lake_buoys episodes (goal_seeker -> CBF-QP -> NMPC), with
   the C solver (the default) and with casadi's sqpmethod (the route before it), same episodes.
 * Filtered vs unfiltered TurtleBot3 env.step on the same trajectories — goal_seeker's filtered
-  standardized episodes, and their certified actions played again without the filter
-  (``filtered_over_unfiltered_step``; ``..._policy_step`` compares with goal_seeker's own
+  standardized episodes, and their certified actions played again without the filter, each
+  replay right after its episode, three passes (``filtered_over_unfiltered_step``: the median
+  pass, ``..._passes`` all three; ``..._policy_step`` compares with goal_seeker's own
   unfiltered episodes, whose contacts cost physics time) — and the filter's whole ``certify``
   call on those steps, with the rows built and solved in C (the default) and with the numpy
   route beside it (``compiled=False``, the reference).
@@ -170,9 +171,14 @@ def bench_nmpc(episodes: int) -> dict:
     }
 
 
-def bench_filtered_step(episodes: int) -> dict:
+def bench_filtered_step(episodes: int, passes: int = 3) -> dict:
     """TurtleBot3 steps without and with the filter (rows and QP in C, and the numpy route
-    beside it), goal_seeker on the same episodes; the certify calls timed on their own."""
+    beside it), goal_seeker on the same episodes; the certify calls timed on their own.
+
+    Each filtered episode is followed at once by its replay (its certified actions played without
+    the filter, the same trajectory), ``passes`` times over the episodes: the ratio compares steps
+    timed moments apart, not phases minutes apart on a machine whose speed drifts; the median
+    pass's ratio is reported."""
     raw = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "cluttered_room", "random": 0})
     safe = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
     numpy_route = make_safe_env("turtlebot3", "goal", {"scene": "cluttered_room", "random": 0})
@@ -193,37 +199,51 @@ def bench_filtered_step(episodes: int) -> dict:
     timed(safe, "filtered")
     timed(numpy_route, "filtered_numpy")
     seeker = GoalSeeker()
-    out = {}
-    applied: list[list[np.ndarray]] = []  # the filtered episodes' certified actions
-    for name, env in (("unfiltered", raw), ("filtered", safe), ("filtered_numpy", numpy_route)):
-        total, steps = 0.0, 0
-        for index in range(episodes):
-            env.task.set_next_episode(env.task.episode_spec(0, index))
-            ts = env.reset()
-            if name == "filtered":
-                applied.append([])
-            while not ts.last():
-                action = seeker(ts.observation)
+
+    def play(env, index, actions=None) -> tuple[float, int, list]:
+        """One episode's summed env.step time, steps and the applied actions (``actions``: replayed)."""
+        env.task.set_next_episode(env.task.episode_spec(0, index))
+        ts = env.reset()
+        total, steps, applied = 0.0, 0, []
+        if actions is not None:
+            for action in actions:
                 t0 = time.perf_counter()
-                ts = env.step(action)
+                env.step(action)
                 total += time.perf_counter() - t0
-                steps += 1
-                if name == "filtered":
-                    applied[-1].append(np.array(env.task.info["filter"]["action"]))
-        out[name] = total / steps
-    # the same episodes: the filtered runs' certified actions played again without the filter
-    # retrace the filtered trajectories (their contacts, their physics), so that the ratio is the
-    # filter's own cost; goal_seeker's unfiltered runs collide, and contacts cost physics time
-    total, steps = 0.0, 0
-    for index, actions in enumerate(applied):
-        raw.task.set_next_episode(raw.task.episode_spec(0, index))
-        raw.reset()
-        for action in actions:
+            return total, len(actions), actions
+        while not ts.last():
+            action = seeker(ts.observation)
             t0 = time.perf_counter()
-            raw.step(action)
+            ts = env.step(action)
             total += time.perf_counter() - t0
             steps += 1
-    out["replay"] = total / steps
+            if "filter" in env.task.info:
+                applied.append(np.array(env.task.info["filter"]["action"]))
+        return total, steps, applied
+
+    out = {}
+    for name, env in (("unfiltered", raw), ("filtered_numpy", numpy_route), ("certify", safe)):
+        total = steps = 0
+        for index in range(episodes):
+            t, n, _ = play(env, index)
+            total, steps = total + t, steps + n
+        out[name] = total / steps
+    del safe.safety_filter.certify  # the certify calls timed above; the step's passes run without the timer
+    ratios, filtered, replay = [], [], []
+    for _ in range(passes):
+        f_total = r_total = steps = 0
+        for index in range(episodes):
+            t, n, actions = play(safe, index)
+            f_total, steps = f_total + t, steps + n
+            # the same episode: its certified actions played again without the filter retrace the
+            # filtered trajectory (its contacts, its physics), so that the ratio is the filter's own
+            # cost; goal_seeker's unfiltered runs collide, and contacts cost physics time
+            r_total += play(raw, index, actions)[0]
+        ratios.append(f_total / r_total)
+        filtered.append(f_total / steps)
+        replay.append(r_total / steps)
+    middle = int(np.argsort(ratios)[len(ratios) // 2])
+    out.update(filtered=filtered[middle], replay=replay[middle])
     certify_us = np.array(certify_times["filtered"]) * 1e6
     numpy_us = np.array(certify_times["filtered_numpy"]) * 1e6
     return {
@@ -231,6 +251,7 @@ def bench_filtered_step(episodes: int) -> dict:
         "tb3_unfiltered_replay_step_us": out["replay"] * 1e6,
         "tb3_filtered_step_us": out["filtered"] * 1e6,
         "filtered_over_unfiltered_step": out["filtered"] / out["replay"],
+        "filtered_over_unfiltered_step_passes": [float(r) for r in ratios],
         "filtered_over_unfiltered_policy_step": out["filtered"] / out["unfiltered"],
         "filtered_numpy_over_unfiltered_step": out["filtered_numpy"] / out["replay"],
         "certify_p50_us": float(np.median(certify_us)),

@@ -404,7 +404,7 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
       double ca = c * bear[2 * i] - s * bear[2 * i + 1], sa = s * bear[2 * i] + c * bear[2 * i + 1];
       double px = ox + r[i] * ca, py = oy + r[i] * sa, qx, qy, ex, ey;
       body_offset(x, y, c, s, px, py, 0.0, g[2], g[3], &qx, &qy, &ex, &ey);
-      ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = hypot(ex, ey);
+      ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = sqrt(ex * ex + ey * ey); /* hypot's care is for overflow */
     }
     for (Py_ssize_t k = 0; k < n / per; k++) { /* each sector's return nearest the footprint */
       Py_ssize_t best = k * per;

@@ -55,6 +55,10 @@ from safenav.safety.cbf_qp import CBFQP, EXACT_STATUS, QPSolution
 from safenav.safety.escape import BoundaryFollower, EscapeConfig
 from safenav.tasks.lidar import LidarConfig
 
+# the C step's answers (safety/_cbfqp.c): the exact QP's, and 4, the nominal action already safe;
+# any other code hands the step to the numpy route
+STEP_STATUS = {**EXACT_STATUS, 4: "NominalFeasible"}
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -257,8 +261,7 @@ class CBFSafetyFilter:
         self._box = (*map(float, config.action_low), *map(float, config.action_high))  # floats: clipped per step
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
-        self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
-        self._directions: dict[int, np.ndarray] = {}
+        self._routes: dict[int, tuple] = {}  # the C route's per ray count (0: sector centres only)
         self._pose = np.zeros(3)
         self._no_values = np.zeros(0)
         self._bearings = config.bearings
@@ -381,26 +384,33 @@ class CBFSafetyFilter:
             self._ray_bearings[per] = LidarConfig(sectors=cfg.sectors, rays=per).bearings().ravel()
         return per
 
+    def _route(self, rays: np.ndarray | None) -> tuple:
+        """The C route's rays per sector, each ray's (cos, sin) (no trig per ray in C) and output
+        buffers (reused from step to step), made once per ray count."""
+        cfg = self.config
+        per = 1 if rays is None else self._rays_per_sector(rays)
+        bearings = self._bearings if rays is None else self._ray_bearings[per]
+        n, k = cfg.sectors * per, cfg.sectors
+        buffers = (np.empty((n, 2)), np.empty(n), np.empty((k, 2)), np.empty(k))
+        route = (per, np.column_stack([np.cos(bearings), np.sin(bearings)]), buffers)
+        self._routes[0 if rays is None else rays.size] = route
+        return route
+
     def _returns(self, x, y, yaw, ranges, rays):
         """:meth:`returns` on finite flat ``rays`` (or None); the C route's arrays are buffers
         that the next call overwrites."""
         cfg = self.config
-        per = 1 if rays is None else self._rays_per_sector(rays)
         if self.compiled:
             values = np.ascontiguousarray(ranges if rays is None else rays, dtype=np.float64)
-            key = 0 if rays is None else per  # 0: the sector centres
-            if key not in self._directions:  # each ray's (cos, sin): no trig per ray in C
-                bearings = self._bearings if rays is None else self._ray_bearings[per]
-                self._directions[key] = np.column_stack([np.cos(bearings), np.sin(bearings)])
-            bearings = self._directions[key]
-            if per not in self._buffers:  # output buffers, reused from step to step
-                n, k = cfg.sectors * per, cfg.sectors
-                self._buffers[per] = (np.empty((n, 2)), np.empty(n), np.empty((k, 2)), np.empty(k))
-            every, every_dist, points, distance = self._buffers[per]
+            route = self._routes.get(0 if rays is None else rays.size)  # 0: the sector centres
+            if route is None:
+                route = self._route(rays)
+            per, directions, (every, every_dist, points, distance) = route
             pose = self._pose
             pose[0], pose[1], pose[2] = x, y, yaw
-            _cbfqp.returns(pose, values, bearings, self._geometry, per, every, every_dist, points, distance)
+            _cbfqp.returns(pose, values, directions, self._geometry, per, every, every_dist, points, distance)
             return points, distance, values, every
+        per = 1 if rays is None else self._rays_per_sector(rays)
         if rays is None:
             points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
             return points, footprint_distance(x, y, yaw, cfg.footprint, points), ranges, points
@@ -485,14 +495,15 @@ class CBFSafetyFilter:
         nominal = self._clip(*nominal.tolist())
 
         x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
+        goal_distance, goal_bearing = float(goal[0]), float(goal[1])
         points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
         look = lookahead_point(x, y, yaw, cfg.lookahead) if len(self.areas) or self.regions is not None else None
         areas = self.nearby_areas(look) if len(self.areas) else self.areas
         goal_ok = not flags & 4
         goal_xy = None
         if goal_ok:
-            heading = yaw + float(goal[1])
-            goal_xy = (x + float(goal[0]) * math.cos(heading), y + float(goal[0]) * math.sin(heading))
+            heading = yaw + goal_bearing
+            goal_xy = (x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading))
         if len(areas) and goal_xy is not None:
             # an area holding the goal would make it unreachable: it is left out (counted); the
             # lidar's barriers, which are the collision guarantee, stay
@@ -512,9 +523,9 @@ class CBFSafetyFilter:
                     near = np.vstack([near, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
                 return near
 
-            proposal = self.escape.update(x, y, yaw, float(goal[0]), float(goal[1]), seen, nominal)
+            proposal = self.escape.update(x, y, yaw, goal_distance, goal_bearing, seen, nominal)
             if proposal is not None:
-                target = np.minimum(np.maximum(proposal, self._low), self._high)
+                target = self._clip(*proposal.tolist())
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
@@ -529,7 +540,7 @@ class CBFSafetyFilter:
             # step (the boat's thrust reversing every 0.1 s while the drift pushes it on). An
             # unsafe region's or area's row set aside does not count: leaning on the last action
             # there kept the robot on a course into the obstacle the lidar's rows then met late
-            target = (1.0 - damping) * target + damping * self._prev_safe
+            target = (1.0 - damping) * target + damping * np.array(self._prev_safe)
         solved = None
         if self.compiled and cfg.velocity_lag is None:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
@@ -541,23 +552,28 @@ class CBFSafetyFilter:
         if self.escape is not None and (not info["following"] or self.escape.homing or self.escape.passing):
             # homing and passing stall as a policy does: against the barriers, then the boundary is followed
             self.escape.note(float(target[0] if info["following"] else nominal[0]), float(safe[0]))
+        stats = self.stats
 
-        self.stats.solve_times.append(sol.solve_time)
+        stats.solve_times.append(sol.solve_time)
         if not sol.ok:
-            self.stats.failures += 1
+            stats.failures += 1
             safe = self.fallback_action(ranges)
             info["fallback"] = True
-        asked = info["nominal"]  # as the policy gave it, before clipping to the bounds
-        dv, dw = (abs(float(safe[0] - asked[0])), abs(float(safe[1] - asked[1]))) if nominal_ok else (0, 0)
-        intervened = dv > 1e-6 or dw > 1e-6 or not nominal_ok
-        self.stats.interventions += intervened
-        if intervened and nominal_ok:
-            self.stats.correction_v += dv
-            self.stats.correction_omega += dw
+        safe_v, safe_w = safe.tolist()
+        if nominal_ok:
+            asked_v, asked_w = info["nominal"].tolist()  # as the policy gave it, before clipping to the bounds
+            dv, dw = abs(safe_v - asked_v), abs(safe_w - asked_w)
+            intervened = dv > 1e-6 or dw > 1e-6
+            if intervened:
+                stats.correction_v += dv
+                stats.correction_omega += dw
+        else:
+            intervened = True
+        stats.interventions += intervened
         if sol.ok and sol.slack > 1e-7:
-            self.stats.infeasible += 1
+            stats.infeasible += 1
         self._prev_slack = self._hard_slack if sol.ok else 0.0
-        self._prev_safe = safe.copy()
+        self._prev_safe = (safe_v, safe_w)
         info.update(
             action=safe.copy(),
             status=sol.status,
@@ -595,21 +611,23 @@ class CBFSafetyFilter:
         p[14] = goal_xy is not None
         if goal_xy is not None:
             p[15], p[16] = goal_xy
-        p[18], p[19] = nominal.tolist()
+        nominal_v, nominal_w = nominal.tolist()
+        p[18], p[19] = nominal_v, nominal_w
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
         code, dv, dw, slack, rows, unmeetable, active, dropped, min_h, hard_slack = _cbfqp.step(
             p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
         )
         elapsed = time.perf_counter() - t0
-        if code not in EXACT_STATUS and code != 4:
+        status = STEP_STATUS.get(code)
+        if status is None:
             return None
-        self.stats.unmeetable_rows += unmeetable
-        self.stats.area_rows_dropped += dropped
-        status = "NominalFeasible" if code == 4 else EXACT_STATUS[code]
+        if unmeetable or dropped:
+            self.stats.unmeetable_rows += unmeetable
+            self.stats.area_rows_dropped += dropped
         sol = QPSolution(np.array((dv, dw)), slack, self._active[:active].copy(), status, elapsed, True)
         self._hard_slack = hard_slack
-        return self._clip(p[18] + dv, p[19] + dw), sol, min_h, rows
+        return self._clip(nominal_v + dv, nominal_w + dw), sol, min_h, rows
 
     def _clip(self, v: float, w: float) -> np.ndarray:
         """``[v, omega]`` clipped to the action box."""

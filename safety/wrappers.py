@@ -27,7 +27,8 @@ class SafeEnvironment:
         """Certify ``action`` against the current observation, then step with the safe one."""
         if self._last is None or self._last.last():
             return self.reset()
-        info = self._env.task.info
+        task = self._env.task
+        info = task.info
         safe, report = self.safety_filter.certify(
             self._last.observation,
             action,
@@ -36,7 +37,7 @@ class SafeEnvironment:
             body_velocity=info.get("body_velocity"),
         )
         self._last = self._env.step(safe)
-        self._env.task.info["filter"] = report
+        task.info["filter"] = report  # the step's own info dict (the task makes a new one per step)
         return self._last
 
     def __getattr__(self, name):
