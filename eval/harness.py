@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -321,15 +322,19 @@ def failed_record(policy_spec, seed: int, filtered: bool, suite: Suite, index: i
 
 
 def _worker_init() -> None:
+    """One thread per worker process (torch with two threads is 5-8x slower here).
+
+    torch is not imported for it: importing it costs a worker ~1.5 s, more than a scripted
+    policy's whole 100-episode share; torch imported later (a learned policy loading) reads
+    OMP_NUM_THREADS and starts with one thread; one already imported (forked from a caller that
+    had it) is set to one.
+    """
     os.environ.setdefault("MUJOCO_GL", "egl")
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
 def _context():

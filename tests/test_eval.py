@@ -331,3 +331,38 @@ def test_duplicate_episode_records_are_dropped_and_counted(tmp_path):
         store = ResultsStore(path, {"a": 1})
     assert len(store.records) == 2
     store.close()
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def _has_torch() -> bool:
+    import sys
+
+    return "torch" in sys.modules
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_a_worker_s_torch_runs_one_thread_without_the_worker_importing_it(method):
+    """Workers start without importing torch (seconds each); torch imported later in a fresh
+    (spawned) worker, or inherited by a forked one, still runs one thread."""
+    import multiprocessing
+
+    from safenav.eval.harness import _worker_init
+
+    if method not in multiprocessing.get_all_start_methods():
+        pytest.skip(f"no {method} here")
+    if method == "fork":
+        import torch
+
+        torch.set_num_threads(2)  # the caller's own setting, inherited by the fork
+    try:
+        with multiprocessing.get_context(method).Pool(1, initializer=_worker_init) as pool:
+            assert pool.apply(_has_torch) == (method == "fork")  # a spawned worker: not imported by the init
+            assert pool.apply(_torch_threads) == 1
+    finally:
+        if method == "fork":
+            torch.set_num_threads(1)
