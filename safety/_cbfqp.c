@@ -340,13 +340,12 @@ static PyObject *py_solve(PyObject *self, PyObject *args) {
  * one pass (safety/filter.py's certify). 1: a range, odometry value, ray or velocity not finite
  * (rays and velocity may be empty: absent); 2: a range <= 0 (contact); 4: the goal not finite;
  * 8: the nominal action not two finite values. */
-static PyObject *py_check(PyObject *self, PyObject *args) {
-  Py_buffer ranges, odom, goal, rays, vel, nominal;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*", &ranges, &odom, &goal, &rays, &vel, &nominal)) return NULL;
+static int input_flags(const Py_buffer *ranges, const Py_buffer *odom, const Py_buffer *goal, const Py_buffer *rays,
+                       const Py_buffer *vel, const Py_buffer *nominal) {
   int flags = 0;
-  const Py_buffer *finite_all[] = {&odom, &rays, &vel};
-  const double *r = ranges.buf;
-  for (Py_ssize_t i = 0; i < ranges.len / (Py_ssize_t)sizeof(double); i++) {
+  const Py_buffer *finite_all[] = {odom, rays, vel};
+  const double *r = ranges->buf;
+  for (Py_ssize_t i = 0; i < ranges->len / (Py_ssize_t)sizeof(double); i++) {
     if (!isfinite(r[i])) flags |= 1;
     if (r[i] <= 0.0) flags |= 2; /* -inf too, as numpy's (ranges <= 0).any() */
   }
@@ -355,10 +354,17 @@ static PyObject *py_check(PyObject *self, PyObject *args) {
     for (Py_ssize_t i = 0; i < finite_all[b]->len / (Py_ssize_t)sizeof(double); i++)
       if (!isfinite(v[i])) flags |= 1;
   }
-  const double *g = goal.buf, *a = nominal.buf;
-  for (Py_ssize_t i = 0; i < goal.len / (Py_ssize_t)sizeof(double); i++)
+  const double *g = goal->buf, *a = nominal->buf;
+  for (Py_ssize_t i = 0; i < goal->len / (Py_ssize_t)sizeof(double); i++)
     if (!isfinite(g[i])) flags |= 4;
-  if (nominal.len != 2 * (Py_ssize_t)sizeof(double) || !isfinite(a[0]) || !isfinite(a[1])) flags |= 8;
+  if (nominal->len != 2 * (Py_ssize_t)sizeof(double) || !isfinite(a[0]) || !isfinite(a[1])) flags |= 8;
+  return flags;
+}
+
+static PyObject *py_check(PyObject *self, PyObject *args) {
+  Py_buffer ranges, odom, goal, rays, vel, nominal;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*", &ranges, &odom, &goal, &rays, &vel, &nominal)) return NULL;
+  int flags = input_flags(&ranges, &odom, &goal, &rays, &vel, &nominal);
   PyBuffer_Release(&ranges), PyBuffer_Release(&odom), PyBuffer_Release(&goal);
   PyBuffer_Release(&rays), PyBuffer_Release(&vel), PyBuffer_Release(&nominal);
   return PyLong_FromLong(flags);
@@ -380,6 +386,37 @@ static void body_offset(double x, double y, double c, double s, double px, doubl
   *ex = dx - fmin(fmax(dx, -hx), hx), *ey = *qy - fmin(fmax(*qy, -hy), hy);
 }
 
+/* every ray's world point and footprint distance, and each sector's return nearest the footprint */
+static void compute_returns(double x, double y, double yaw, const double *r, const double *bear, const double *g,
+                            Py_ssize_t n, int per, double *ev, double *ed, double *pt, double *pd) {
+  double c = cos(yaw), s = sin(yaw);
+  double ox = x + c * g[0] - s * g[1], oy = y + s * g[0] + c * g[1];
+  for (Py_ssize_t i = 0; i < n; i++) {
+    /* bear holds each ray's (cos, sin): the world direction by the angle sum, no trig per ray */
+    double ca = c * bear[2 * i] - s * bear[2 * i + 1], sa = s * bear[2 * i] + c * bear[2 * i + 1];
+    double px = ox + r[i] * ca, py = oy + r[i] * sa, qx, qy, ex, ey;
+    body_offset(x, y, c, s, px, py, 0.0, g[2], g[3], &qx, &qy, &ex, &ey);
+    ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = sqrt(ex * ex + ey * ey); /* hypot's care is for overflow */
+  }
+  for (Py_ssize_t k = 0; k < n / per; k++) { /* each sector's return nearest the footprint */
+    Py_ssize_t best = k * per;
+    for (Py_ssize_t i = k * per + 1; i < (k + 1) * per; i++)
+      if (ed[i] < ed[best]) best = i;
+    pt[2 * k] = ev[2 * best], pt[2 * k + 1] = ev[2 * best + 1], pd[k] = ed[best];
+  }
+}
+
+/* the returns' buffers for n readings in sectors of per rays; 0 with an error set */
+static int check_returns(Py_ssize_t n, int per, Py_buffer *bearings, Py_buffer *geom, Py_buffer *every,
+                         Py_buffer *every_dist, Py_buffer *points, Py_buffer *dist) {
+  if (per < 1 || n % per) {
+    PyErr_Format(PyExc_ValueError, "%zd ranges do not split into sectors of %d rays", n, per);
+    return 0;
+  }
+  return check(bearings, 2 * n, "bearings") && check(geom, 4, "geometry") && check(every, 2 * n, "every") &&
+         check(every_dist, n, "every_dist") && check(points, 2 * (n / per), "points") && check(dist, n / per, "dist");
+}
+
 /* returns(pose[3], ranges[n], bearings[2n] = each ray's (cos, sin), geometry[4] = (lidar offset x, y, hx, hy), per,
  *         every[2n], every_dist[n], points[2n/per], dist[n/per]) */
 static PyObject *py_returns(PyObject *self, PyObject *args) {
@@ -390,28 +427,10 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
     return NULL;
   PyObject *result = NULL;
   Py_ssize_t n = ranges.len / (Py_ssize_t)sizeof(double);
-  if (per < 1 || n % per) {
-    PyErr_Format(PyExc_ValueError, "%zd ranges do not split into sectors of %d rays", n, per);
-  } else if (check(&pose, 3, "pose") && check(&bearings, 2 * n, "bearings") && check(&geom, 4, "geometry") &&
-             check(&every, 2 * n, "every") && check(&every_dist, n, "every_dist") &&
-             check(&points, 2 * (n / per), "points") && check(&dist, n / per, "dist")) {
-    const double *ps = pose.buf, *r = ranges.buf, *bear = bearings.buf, *g = geom.buf;
-    double *ev = every.buf, *ed = every_dist.buf, *pt = points.buf, *pd = dist.buf;
-    double x = ps[0], y = ps[1], yaw = ps[2], c = cos(yaw), s = sin(yaw);
-    double ox = x + c * g[0] - s * g[1], oy = y + s * g[0] + c * g[1];
-    for (Py_ssize_t i = 0; i < n; i++) {
-      /* bear holds each ray's (cos, sin): the world direction by the angle sum, no trig per ray */
-      double ca = c * bear[2 * i] - s * bear[2 * i + 1], sa = s * bear[2 * i] + c * bear[2 * i + 1];
-      double px = ox + r[i] * ca, py = oy + r[i] * sa, qx, qy, ex, ey;
-      body_offset(x, y, c, s, px, py, 0.0, g[2], g[3], &qx, &qy, &ex, &ey);
-      ev[2 * i] = px, ev[2 * i + 1] = py, ed[i] = sqrt(ex * ex + ey * ey); /* hypot's care is for overflow */
-    }
-    for (Py_ssize_t k = 0; k < n / per; k++) { /* each sector's return nearest the footprint */
-      Py_ssize_t best = k * per;
-      for (Py_ssize_t i = k * per + 1; i < (k + 1) * per; i++)
-        if (ed[i] < ed[best]) best = i;
-      pt[2 * k] = ev[2 * best], pt[2 * k + 1] = ev[2 * best + 1], pd[k] = ed[best];
-    }
+  if (check(&pose, 3, "pose") && check_returns(n, per, &bearings, &geom, &every, &every_dist, &points, &dist)) {
+    const double *ps = pose.buf;
+    compute_returns(ps[0], ps[1], ps[2], ranges.buf, bearings.buf, geom.buf, n, per, every.buf, every_dist.buf,
+                    points.buf, dist.buf);
     Py_INCREF(Py_None);
     result = Py_None;
   }
@@ -426,6 +445,49 @@ enum {
   P_W_W, P_RHO, P_CAP, P_COUNT
 };
 enum { NOMINAL_FEASIBLE = 4, NO_ANSWER = 5 };
+
+/* prepare(params[P_COUNT], ranges[k], odometry, goal[2], rays[n or 0], velocity[3 or 0], nominal,
+ *         bearings[2n'], geometry[4], per, every[2n'], every_dist[n'], points[2k], dist[k])
+ *   -> (flags, nominal_v, nominal_w, x, y, yaw, goal_distance, goal_bearing, goal_x, goal_y)
+ * The front half of safety/filter.py's certify in one call: check()'s flags; the nominal action
+ * clipped to the box (NaN with flag 8); the pose (odometry's first two values and its last), the
+ * measured sway and the goal's world position written into params (the goal NaN with flag 4);
+ * and the returns of the rays (of the ranges where no rays are given: n' = k) as returns(). */
+static PyObject *py_prepare(PyObject *self, PyObject *args) {
+  Py_buffer par, ranges, odom, goal, rays, vel, nominal, bearings, geom, every, every_dist, points, dist;
+  int per;
+  if (!PyArg_ParseTuple(args, "w*y*y*y*y*y*y*y*y*iw*w*w*w*", &par, &ranges, &odom, &goal, &rays, &vel, &nominal,
+                        &bearings, &geom, &per, &every, &every_dist, &points, &dist))
+    return NULL;
+  PyObject *result = NULL;
+  const Py_buffer *values = rays.len ? &rays : &ranges;
+  Py_ssize_t n = values->len / (Py_ssize_t)sizeof(double), m = odom.len / (Py_ssize_t)sizeof(double);
+  if (check(&par, P_COUNT, "params") && check(&goal, 2, "goal") && (m >= 3 || check(&odom, 3, "odometry")) &&
+      (!vel.len || check(&vel, 3, "velocity")) &&
+      check_returns(n, per, &bearings, &geom, &every, &every_dist, &points, &dist)) {
+    double *p = par.buf;
+    const double *o = odom.buf, *g = goal.buf, *a = nominal.buf, *v = vel.buf;
+    int flags = input_flags(&ranges, &odom, &goal, &rays, &vel, &nominal);
+    double nv = NAN, nw = NAN, x = o[0], y = o[1], yaw = o[m - 1], gx = NAN, gy = NAN;
+    if (!(flags & 8))
+      nv = fmin(fmax(a[0], p[P_LOW_V]), p[P_HIGH_V]), nw = fmin(fmax(a[1], p[P_LOW_W]), p[P_HIGH_W]);
+    if (!(flags & 4)) {
+      double heading = yaw + g[1];
+      gx = x + g[0] * cos(heading), gy = y + g[0] * sin(heading);
+    }
+    p[P_X] = x, p[P_Y] = y, p[P_YAW] = yaw, p[P_SWAY] = vel.len ? v[1] : 0.0;
+    p[P_GOAL_OK] = !(flags & 4), p[P_GOAL_X] = gx, p[P_GOAL_Y] = gy;
+    if (!(flags & 1))
+      compute_returns(x, y, yaw, values->buf, bearings.buf, geom.buf, n, per, every.buf, every_dist.buf, points.buf,
+                      dist.buf);
+    result = Py_BuildValue("iddddddddd", flags, nv, nw, x, y, yaw, g[0], g[1], gx, gy);
+  }
+  PyBuffer_Release(&par), PyBuffer_Release(&ranges), PyBuffer_Release(&odom), PyBuffer_Release(&goal);
+  PyBuffer_Release(&rays), PyBuffer_Release(&vel), PyBuffer_Release(&nominal), PyBuffer_Release(&bearings);
+  PyBuffer_Release(&geom), PyBuffer_Release(&every), PyBuffer_Release(&every_dist), PyBuffer_Release(&points);
+  PyBuffer_Release(&dist);
+  return result;
+}
 
 /* one row a.x >= b of a body part (first order) */
 static void body_row(const double *p, double c, double s, double px, double py, double ahead, double hx, double hy,
@@ -569,6 +631,9 @@ static PyMethodDef methods[] = {
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
      "active, soft_dropped, min_h, hard_slack)"},
     {"check", py_check, METH_VARARGS, "check(ranges, odometry, goal, rays, velocity, nominal) -> flags (1, 2, 4, 8)"},
+    {"prepare", py_prepare, METH_VARARGS,
+     "prepare(params, ranges, odometry, goal, rays, velocity, nominal, bearings, geometry, per, every, every_dist, "
+     "points, dist) -> (flags, nominal_v, nominal_w, x, y, yaw, goal_distance, goal_bearing, goal_x, goal_y)"},
     {NULL, NULL, 0, NULL},
 };
 

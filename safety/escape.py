@@ -211,10 +211,11 @@ class BoundaryFollower:
         ``[v, omega]`` this step (``None``: the passability check is skipped).
         """
         cfg = self.config
-        self._positions.append((x, y))
-        self._recent.append((x, y))
+        here = (x, y)
+        self._positions.append(here)
+        self._recent.append(here)
         self._goal.append(goal_distance)
-        self._idle_path.append((x, y))
+        self._idle_path.append(here)
         if self.passing:
             return self._pass(x, y, yaw, goal_distance, goal_bearing, points)
         if self.homing:

@@ -232,11 +232,13 @@ class CBFSafetyFilter:
     """Corrects ``[v, omega]`` as little as possible to keep the barriers non-negative."""
 
     def __init__(self, config: FilterConfig, areas=(), compiled: bool = True):
-        """``compiled``: build the rows and solve in one C call (safety/_cbfqp.c) where the rows
-        are first order, and the follower's geometry in C (safety/_follower.c); ``False`` keeps
-        everything in numpy, the reference the tests hold it to."""
+        """``compiled``: check the inputs and place the returns in one C call, build the rows and
+        solve in another (safety/_cbfqp.c) where the rows are first order, and the follower's
+        geometry in C (safety/_follower.c); ``False`` keeps everything in numpy, the reference the
+        tests hold it to."""
         self.config = config
         self.rows = 2 * config.sectors + config.max_areas
+        self._c_rows = self.rows <= _cbfqp.MAX_ROWS and config.sectors <= _cbfqp.MAX_ROWS  # the C step holds them
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
         self.escape = BoundaryFollower(config.escape, compiled) if config.escape is not None else None
         self.compiled = compiled
@@ -277,6 +279,8 @@ class CBFSafetyFilter:
     @compiled.setter
     def compiled(self, value: bool) -> None:
         self._compiled = bool(value)
+        # certify's front half and the step in C (first-order rows, all of them in the C step)
+        self._fused = self._compiled and self.config.velocity_lag is None and self._c_rows
         if self.escape is not None:
             self.escape.compiled = self._compiled
 
@@ -441,6 +445,25 @@ class CBFSafetyFilter:
             flags |= 8
         return flags
 
+    def _prepare(self, ranges, odometry, goal, rays, velocity, nominal) -> tuple | None:
+        """:func:`_cbfqp.prepare` (the checks' flags, the clipped action, pose and goal; the
+        returns left in :attr:`_prepared`); ``None`` for arrays C cannot read as they are."""
+        route = self._routes.get(0 if rays is None else rays.size)  # 0: the sector centres
+        try:
+            if route is None:
+                route = self._route(rays)
+            per, directions, (every, every_dist, points, distance) = route
+            empty = self._no_values
+            result = _cbfqp.prepare(
+                self._params, ranges, odometry, goal, empty if rays is None else rays,
+                empty if velocity is None else velocity, nominal, directions, self._geometry, per, every, every_dist,
+                points, distance,
+            )  # fmt: skip
+        except (BufferError, TypeError, ValueError):  # the checks and numpy say what is wrong
+            return None
+        self._prepared = (points, distance, ranges if rays is None else rays, every)
+        return result
+
     # --- the filter -------------------------------------------------------------------------
     def certify(
         self, observation, action, ranges_min=None, areas=None, ranges_rays=None, body_velocity=None
@@ -477,7 +500,12 @@ class CBFSafetyFilter:
         elif cfg.velocity_lag is not None:
             raise ValueError("FilterConfig.velocity_lag needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
-        flags = self._input_flags(ranges, odometry, goal, rays, velocity, nominal)
+        # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
+        # one call, which also leaves them in the step's parameters
+        prepared = self._prepare(ranges, odometry, goal, rays, velocity, nominal) if self._fused else None
+        flags = (
+            prepared[0] if prepared is not None else self._input_flags(ranges, odometry, goal, rays, velocity, nominal)
+        )
         if flags & 1:
             self.stats.invalid += 1
             safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
@@ -491,19 +519,28 @@ class CBFSafetyFilter:
         if not nominal_ok:
             info["nominal_invalid"] = True
             self.stats.invalid_actions += 1
-            nominal = self.fallback_action(ranges)
-        nominal = self._clip(*nominal.tolist())
-
-        x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
-        goal_distance, goal_bearing = float(goal[0]), float(goal[1])
-        points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
+            nominal = self._clip(*self.fallback_action(ranges).tolist())
+        if prepared is not None:
+            _, nominal_v, nominal_w, x, y, yaw, goal_distance, goal_bearing, goal_x, goal_y = prepared
+            if nominal_ok:
+                nominal = np.array((nominal_v, nominal_w))
+            points, distance, every_range, every = self._prepared
+        else:
+            if nominal_ok:
+                nominal = self._clip(*nominal.tolist())
+            x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
+            goal_distance, goal_bearing = float(goal[0]), float(goal[1])
+            points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
         look = lookahead_point(x, y, yaw, cfg.lookahead) if len(self.areas) or self.regions is not None else None
         areas = self.nearby_areas(look) if len(self.areas) else self.areas
         goal_ok = not flags & 4
         goal_xy = None
         if goal_ok:
-            heading = yaw + goal_bearing
-            goal_xy = (x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading))
+            if prepared is not None:
+                goal_xy = (goal_x, goal_y)
+            else:
+                heading = yaw + goal_bearing
+                goal_xy = (x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading))
         if len(areas) and goal_xy is not None:
             # an area holding the goal would make it unreachable: it is left out (counted); the
             # lidar's barriers, which are the collision guarantee, stay
@@ -542,24 +579,27 @@ class CBFSafetyFilter:
             # there kept the robot on a course into the obstacle the lidar's rows then met late
             target = (1.0 - damping) * target + damping * np.array(self._prev_safe)
         solved = None
-        if self.compiled and cfg.velocity_lag is None:
+        if prepared is not None:  # the pose, sway and goal already in the step's parameters
+            solved = self._step_compiled(points, distance, areas, target)
+        elif self.compiled and cfg.velocity_lag is None:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
         if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
             centres = points[distance < cfg.horizon]
             radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y))
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
-        if self.escape is not None and (not info["following"] or self.escape.homing or self.escape.passing):
+        safe_v, safe_w = safe.tolist()
+        following = info["following"]
+        if self.escape is not None and (not following or self.escape.homing or self.escape.passing):
             # homing and passing stall as a policy does: against the barriers, then the boundary is followed
-            self.escape.note(float(target[0] if info["following"] else nominal[0]), float(safe[0]))
+            self.escape.note(float(target[0] if following else nominal[0]), safe_v)
         stats = self.stats
-
         stats.solve_times.append(sol.solve_time)
         if not sol.ok:
             stats.failures += 1
             safe = self.fallback_action(ranges)
+            safe_v, safe_w = safe.tolist()
             info["fallback"] = True
-        safe_v, safe_w = safe.tolist()
         if nominal_ok:
             asked_v, asked_w = info["nominal"].tolist()  # as the policy gave it, before clipping to the bounds
             dv, dw = abs(safe_v - asked_v), abs(safe_w - asked_w)
@@ -603,7 +643,7 @@ class CBFSafetyFilter:
     def _solve_compiled(self, x, y, yaw, points, distance, areas, nominal, velocity, goal_xy):
         """:meth:`_solve` (with the horizon and the look-ahead radii) in one C call; ``None``
         where C cannot answer (the numpy route then solves, Clarabel behind it)."""
-        if self.rows > _cbfqp.MAX_ROWS or 2 * len(points) + len(areas) > 2 * _cbfqp.MAX_ROWS:
+        if not self._c_rows:
             return None  # more rows than the C step holds: the numpy route takes them
         p = self._params
         p[0], p[1], p[2] = x, y, yaw
@@ -611,6 +651,13 @@ class CBFSafetyFilter:
         p[14] = goal_xy is not None
         if goal_xy is not None:
             p[15], p[16] = goal_xy
+        return self._step_compiled(points, distance, areas, nominal)
+
+    def _step_compiled(self, points, distance, areas, nominal):
+        """The C step on the parameters as they stand (pose, sway, goal), for ``nominal``."""
+        if len(areas) and 2 * len(points) + len(areas) > 2 * _cbfqp.MAX_ROWS:
+            return None  # more rows than the C step holds: the numpy route takes them
+        p = self._params
         nominal_v, nominal_w = nominal.tolist()
         p[18], p[19] = nominal_v, nominal_w
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas

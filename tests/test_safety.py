@@ -193,13 +193,13 @@ def test_after_an_infeasible_step_the_target_leans_on_the_last_safe_action():
     for damping in (0.0, 0.5):
         filt = CBFSafetyFilter(turtlebot3_config(infeasible_damping=damping, escape=None))
         targets = []
-        solve = filt._solve_compiled
+        step = filt._step_compiled
 
-        def spy(x, y, yaw, points, distance, areas, nominal, *rest, solve=solve, targets=targets):
+        def spy(points, distance, areas, nominal, step=step, targets=targets):
             targets.append(np.array(nominal))
-            return solve(x, y, yaw, points, distance, areas, nominal, *rest)
+            return step(points, distance, areas, nominal)
 
-        filt._solve_compiled = spy
+        filt._step_compiled = spy
         first, info = filt.certify(obs(ranges), [0.2, 2.0])
         assert info["slack"] > 0
         filt.certify(obs(ranges), [0.2, -2.0])
@@ -231,6 +231,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
         MAX_ROWS = _cbfqp.MAX_ROWS
         returns = staticmethod(_cbfqp.returns)
         check = staticmethod(_cbfqp.check)
+        prepare = staticmethod(_cbfqp.prepare)
 
         @staticmethod
         def step(*args):
@@ -265,6 +266,7 @@ def test_the_compiled_input_checks_agree_with_numpy():
             parts[name][rng.integers(len(parts[name]))] = rng.choice([np.nan, np.inf, -np.inf, 0.0, -0.5])
         flags = fast._input_flags(*parts.values())
         assert flags == reference._input_flags(*parts.values()), parts
+        assert fast._prepare(*parts.values())[0] == flags  # certify's fused front half: the same checks
         seen.add(flags)
     assert {0, 1, 2, 4, 8} <= seen
     strided = np.full(30, 1.0)[::2]  # not contiguous: C cannot read it as it is, numpy answers
