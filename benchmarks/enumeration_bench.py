@@ -42,7 +42,8 @@ def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from benchmarks.common import write_results
+    from benchmarks.common import update_results
+    from benchmarks.eprove_reference import eprove
     from safenav.agents.policy_file import load_policy
     from safenav.agents.train import TrainConfig, train
     from safenav.safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
@@ -82,6 +83,28 @@ def main() -> None:
         figures["speedup_batched_screened_ibp_over_one_at_a_time"] = (
             figures["one_box_at_a_time_ms_per_box"] / figures["batched_screened_ibp_ms_per_box"]
         )
+        # ε-ProVe's algorithm as published (benchmarks/eprove_reference.py: safenav's transcription,
+        # one node at a time) at the default's n, depth, p_min and box budget, no coverage stop
+        ours = EnumerationConfig(max_boxes=args.boxes)
+        t0 = time.perf_counter()
+        ref = [
+            eprove(lambda x, p=p: p.margin(network(x)), p.low, p.high, samples=ours.samples,
+                   max_depth=ours.max_depth, p_min=ours.p_min, coverage=None, max_nodes=args.boxes)
+            for p in hard
+        ]  # fmt: skip
+        seconds = time.perf_counter() - t0
+        ref_boxes = sum(r.nodes for r in ref)
+        figures["reference_ms_per_box"] = 1e3 * seconds / max(ref_boxes, 1)
+        figures["reference_boxes"] = ref_boxes
+        fast = figures["batched_screened_ibp_ms_per_box"]
+        figures["per_box_speedup_vs_reference"] = figures["reference_ms_per_box"] / fast
+        figures["undecided_fraction_reference"] = float(
+            np.mean([_share(r.undecided_low, r.undecided_high, p) for r, p in zip(ref, hard, strict=True)])
+        )
+        figures["undecided_fraction_ours"] = float(
+            np.mean([enumerate_unsafe(network, p, ours).undecided_volume for p in hard])
+        )
+        print(f"{'reference (transcribed)':24s} {ref_boxes:7d} boxes  {figures['reference_ms_per_box']:7.3f} ms/box")
         rng = np.random.default_rng(0)
         centre = pairs[rng.integers(len(pairs), size=10_000)]
         width = rng.uniform(0, 0.2, size=centre.shape)
@@ -106,9 +129,27 @@ def main() -> None:
             pipeline_properties_stopped_by_budget=sum(r["stopped_by"] != "done" for r in rows),
             pipeline_areas=len(area_map.areas),
         )
-    for key in ("speedup_batched_screened_ibp_over_one_at_a_time", "ibp_ms_per_10k_boxes", "pipeline_seconds_2workers"):
-        print(f"{key:50s} {figures[key]:.2f}")
-    print(f"wrote {write_results('enumeration', figures)}")
+    for key in (
+        "speedup_batched_screened_ibp_over_one_at_a_time",
+        "per_box_speedup_vs_reference",
+        "undecided_fraction_ours",
+        "undecided_fraction_reference",
+        "ibp_ms_per_10k_boxes",
+        "pipeline_seconds_2workers",
+    ):
+        print(f"{key:50s} {figures[key]:.3f}")
+    path = update_results("enumeration", figures)
+    print(
+        "target: per_box_speedup_vs_reference >= 20 with undecided_fraction_ours <= undecided_fraction_reference; "
+        f"wrote {path}"
+    )
+
+
+def _share(low: np.ndarray, high: np.ndarray, prop) -> float:
+    """Volume of the boxes over the property's box (its free inputs)."""
+    width = prop.high - prop.low
+    free = width > 0
+    return float(np.sum(np.prod((high[:, free] - low[:, free]) / width[free], axis=1))) if len(low) else 0.0
 
 
 if __name__ == "__main__":

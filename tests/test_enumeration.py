@@ -305,3 +305,44 @@ def test_the_conservative_reading_keeps_an_unsafe_sliver_the_unsafe_reading_drop
     assert len(areas_from_results([plain], 0, 1, rules)) == 0 and len(areas_from_results([result], 0, 1, rules)) == 1
     with pytest.raises(ValueError, match="reading must be one of"):
         EnumerationConfig(reading="optimistic")
+
+
+def test_accepted_boxes_keep_their_promise_on_exactly_known_sets():
+    """The small version of benchmarks/enumeration_guarantee.py: on nets whose sets are known,
+    every accepted box's exact share is at least R; a 40-sample control breaks the promise (the
+    check can see it), and the published algorithm's transcription runs on the same sets."""
+    from benchmarks.enumeration_guarantee import R
+    from benchmarks.eprove_reference import eprove
+    from benchmarks.exact_sets import exact_set
+
+    broken, checked = 0, 0
+    for kind, seed in (("linear2d", 0), ("linear2d", 1), ("diamond", 0), ("diamond", 1)):
+        ex = exact_set(kind, seed)
+        prop = Property(ex.low, ex.high, [[1.0]], [0.0], name=kind)
+        ours = enumerate_unsafe(ex.network, prop, EnumerationConfig(seed=seed))
+        shares = np.array([ex.share(lo, hi) for lo, hi in zip(ours.unsafe_low, ours.unsafe_high, strict=True)])
+        assert np.all(shares[ours.proven] == pytest.approx(1.0))  # interval bounds are exact claims
+        assert np.all(shares[~ours.proven] >= R)
+        checked += int((~ours.proven).sum())
+        weak = enumerate_unsafe(ex.network, prop, EnumerationConfig(seed=seed, samples=40))
+        sampled = zip(weak.unsafe_low[~weak.proven], weak.unsafe_high[~weak.proven], strict=True)
+        broken += sum(ex.share(lo, hi) < R for lo, hi in sampled)
+        ref = eprove(lambda x, ex=ex: ex.network(x)[:, 0], ex.low, ex.high, samples=1000, seed=seed)
+        accepted = float(np.sum(np.prod((ref.high - ref.low) / 2.0, axis=1)))  # share of the [-1, 1]^2 box
+        assert ref.stopped_by == "coverage" and accepted >= 0.74 * ex.share(ex.low, ex.high)  # its 75 % stop
+    assert checked > 10 and broken > 0
+
+
+def test_the_exact_shares_are_the_sampled_ones():
+    """benchmarks/exact_sets.py's areas and closed form against 200,000 samples per box."""
+    from benchmarks.exact_sets import KINDS, exact_set
+
+    rng = np.random.default_rng(9)
+    for kind in KINDS:
+        ex = exact_set(kind, 3)
+        d = len(ex.low)
+        for _ in range(4):
+            lo = rng.uniform(-1, 0.4, d)
+            hi = lo + rng.uniform(0.05, 0.6, d)
+            x = lo + (hi - lo) * rng.random((200_000, d))
+            assert ex.share(lo, hi) == pytest.approx(np.mean(ex.network(x)[:, 0] > 0), abs=0.005)
