@@ -289,6 +289,8 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         source = resolve_policy_path(args.policy)
         beside = source.with_suffix(".pairs.npz")
         pairs = beside if beside.exists() else source.with_name("unsafe_pairs.npz")
+        if args.properties is not None and not pairs.exists():
+            pairs = None  # written properties need no pairs (the map's plot then shows none)
     config = EnumerationConfig(
         samples=args.samples,
         max_depth=args.max_depth,
@@ -313,12 +315,14 @@ def cmd_enumerate(args: argparse.Namespace) -> int:
         executor=args.executor,
         progress=not args.quiet,
         translation=args.translation,
+        properties=args.properties,
     )
     rows = area_map.provenance["per_property"]
     unsafe = sum(r["unsafe_fraction"] > 0 for r in rows)
     open_ = [r for r in rows if not r.get("conclusive", True)]
+    origin = args.properties or f"{area_map.provenance['pairs_total']} unsafe pairs"
     print(
-        f"{len(rows)} properties from {area_map.provenance['pairs_total']} unsafe pairs: {unsafe} with unsafe regions, "
+        f"{len(rows)} properties from {origin}: {unsafe} with unsafe regions, "
         f"{len(area_map.regions)} unsafe regions ({area_map.regions.boxes} boxes), {len(area_map.areas)} unsafe areas; "
         f"the filter applies the {area_map.translation}, {area_map.provenance['seconds']:.0f} s"
     )
@@ -496,6 +500,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("enumerate", help="enumerate a policy's unsafe regions around its unsafe pairs -> areas")
     p.add_argument("policy", help="a policy file or zoo name")
     p.add_argument("--pairs", default=None, help="unsafe_pairs.npz (default: the one beside the policy file)")
+    p.add_argument(
+        "--properties",
+        default=None,
+        help="a file of properties written by hand (format safenav-properties-1; examples in "
+        "safety/property_examples/), enumerated instead of the pairs' automatic ones",
+    )
     p.add_argument("--out", default="runs/enumerate", help="output folder (default: %(default)s)")
     p.add_argument(
         "--max-properties", type=_positive_int, default=100, help="properties at most (default: %(default)s)"

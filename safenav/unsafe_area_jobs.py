@@ -45,7 +45,7 @@ def range_limits(metadata: dict) -> tuple[float, float]:
 
 def enumerate_policy(
     policy: str | Path,
-    pairs: str | Path,
+    pairs: str | Path | None,
     out: str | Path,
     *,
     hood=None,
@@ -58,9 +58,12 @@ def enumerate_policy(
     ray_address: str | None = None,
     progress: bool = True,
     translation: str = "regions",
+    properties: str | Path | None = None,
 ):
     """Enumerate the unsafe regions of ``policy`` around ``pairs``; write and return the AreaMap
-    (``translation``: what the filter applies, the regions or the areas)."""
+    (``translation``: what the filter applies, the regions or the areas). ``properties``: a file
+    of properties written by hand (safety/property_files.py), enumerated instead of the pairs'
+    automatic ones (``pairs`` may then be None)."""
     from safenav.agents.policy_file import load_policy, resolve_policy_path
     from safenav.eval.harness import _context, _worker_init
     from safenav.safety.enumeration import EnumerationConfig, Network
@@ -77,19 +80,30 @@ def enumerate_policy(
     task = loaded.metadata.get("task", "")
     filter_config = config_for_task(task)
     network = Network.from_policy(loaded)
-    pairs = Path(pairs)
-    try:
-        with np.load(pairs) as data:
-            observations = np.asarray(data["obs"], dtype=np.float64)
-    except (OSError, KeyError, ValueError) as err:
-        raise ValueError(f"{pairs}: not an unsafe_pairs.npz written by training ({err})") from None
-    if observations.ndim != 2 or observations.shape[1] != network.input_dim:
-        raise ValueError(f"{pairs}: observations of shape {observations.shape}, the policy reads {network.input_dim}")
-    props = properties_from_pairs(
-        observations, filter_config, range_limits(loaded.metadata), hood, cell, max_properties
-    )
-    if not props:
-        raise ValueError(f"{pairs}: no finite unsafe pair to build a property from")
+    observations = np.zeros((0, network.input_dim))
+    if pairs is not None:
+        pairs = Path(pairs)
+        try:
+            with np.load(pairs) as data:
+                observations = np.asarray(data["obs"], dtype=np.float64)
+        except (OSError, KeyError, ValueError) as err:
+            raise ValueError(f"{pairs}: not an unsafe_pairs.npz written by training ({err})") from None
+        if observations.ndim != 2 or observations.shape[1] != network.input_dim:
+            raise ValueError(
+                f"{pairs}: observations of shape {observations.shape}, the policy reads {network.input_dim}"
+            )
+    if properties is not None:
+        from safenav.safety.property_files import load_properties
+
+        props = load_properties(properties, loaded)
+    elif pairs is None:
+        raise ValueError("enumerate_policy needs the unsafe pairs or a property file")
+    else:
+        props = properties_from_pairs(
+            observations, filter_config, range_limits(loaded.metadata), hood, cell, max_properties
+        )
+        if not props:
+            raise ValueError(f"{pairs}: no finite unsafe pair to build a property from")
     line = Progress(len(props), "properties", enabled=progress)
     results = [None] * len(props)
     done = 0
@@ -111,7 +125,9 @@ def enumerate_policy(
     s = filter_config.sectors
     areas = areas_from_results(results, s, s + 1, rules)
     near_range = rules.near_range if rules.near_range is not None else filter_config.horizon / 2
-    pair_obs = [observations[r.prop.meta["pair"]] for r in results]
+    # a written property's situation is its box's centre (the sectors it keeps near, the rest far)
+    pair_obs = [r.prop.meta.get("centre", None) for r in results]
+    pair_obs = [observations[r.prop.meta["pair"]] if c is None else c for r, c in zip(results, pair_obs, strict=True)]
     regions = regions_from_results(results, pair_obs, filter_config.odometry_size, near_range, rules)
     out = Path(out)
     provenance = {
@@ -119,9 +135,11 @@ def enumerate_policy(
         "policy_sha256": loaded.sha256,
         "task": task,
         "scene": loaded.metadata.get("scene"),
-        "pairs": str(pairs),
-        "pairs_sha256": file_sha256(pairs),
+        "pairs": None if pairs is None else str(pairs),
+        "pairs_sha256": None if pairs is None else file_sha256(pairs),
         "pairs_total": int(len(observations)),
+        "properties_file": None if properties is None else str(properties),
+        "properties_sha256": None if properties is None else file_sha256(Path(properties)),
         "properties": len(props),
         "cell": cell,
         "neighbourhood": asdict(hood),
@@ -131,7 +149,7 @@ def enumerate_policy(
         "seconds": time.monotonic() - line.start_time,
         "safenav": version(),
         "commit": git_commit(),
-        "per_property": [{**r.summary(), **r.prop.meta} for r in results],
+        "per_property": [{**r.summary(), **_json_meta(r.prop.meta)} for r in results],
     }
     area_map = AreaMap(areas, provenance, regions, translation)
     area_map.save(out / "areas.json")
@@ -142,6 +160,11 @@ def enumerate_policy(
                         property=index)  # fmt: skip
     _plot(task, loaded.metadata.get("scene"), low, high, areas, observations[:, [s, s + 1]], out / "areas.png")
     return area_map
+
+
+def _json_meta(meta: dict) -> dict:
+    """A property's meta as JSON values (a written property's box centre is an array)."""
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in meta.items()}
 
 
 def _plot(task: str, scene_name: str | None, low, high, areas, pairs_xy, path: Path) -> None:

@@ -168,6 +168,7 @@ class AquaticMonitoring(NavigationTask):
     """Reach target locations on a lake; action ``[v1, omega3]`` (m/s, rad/s)."""
 
     stuck_distance = 0.5  # a drifting hull moves a little even when it is going nowhere
+    odometry_names = ("x", "y", "z", "roll", "pitch", "yaw")
     odometry_bounds = (
         np.array([-np.inf, -np.inf, -np.inf, -np.pi, -np.pi / 2, -np.pi]),
         np.array([np.inf, np.inf, np.inf, np.pi, np.pi / 2, np.pi]),

@@ -411,7 +411,8 @@ class NavigationTask(base.Task):
         high = np.concatenate([np.full(n, lidar.range_max), ohigh, [np.inf, np.pi]])
         return low, high
 
-    #: bounds of the odometry readout (x, y, yaw)
+    #: the odometry readout's values, by name, and their bounds
+    odometry_names = ("x", "y", "yaw")
     odometry_bounds = (np.array([-np.inf, -np.inf, -np.pi]), np.array([np.inf, np.inf, np.pi]))
 
     def get_observation(self, physics: NavigationPhysics) -> OrderedDict:

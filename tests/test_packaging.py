@@ -35,9 +35,15 @@ def test_the_wheels_only_top_level_name_is_safenav(wheel):
     assert top == {"safenav"}
     for layer in LAYERS:
         assert f"safenav/{layer}/__init__.py" in names
-    for ext in ("tasks/_hotpath", "tasks/_hydro", "safety/_nmpc"):
+    for ext in ("tasks/_hotpath", "tasks/_hydro", "safety/_nmpc", "safety/_cbfqp", "safety/_follower"):
         assert any(n.startswith(f"safenav/{ext}.") and n.endswith(".so") for n in names), ext
-    for data in ("assets/turtlebot3/burger.xml", "assets/aquatic_drone/heron.xml", "assets/scenes/open_room.xml"):
+    for data in (
+        "assets/turtlebot3/burger.xml",
+        "assets/aquatic_drone/heron.xml",
+        "assets/scenes/open_room.xml",
+        "safety/property_examples/turtlebot3.json",
+        "safety/property_examples/aquatic_drone.json",
+    ):
         assert f"safenav/{data}" in names
     assert "safenav/agents/zoo/README.md" in names
     shipped = sorted(p.relative_to(ROOT / "agents").as_posix() for p in (ROOT / "agents" / "zoo").rglob("*.pt"))
