@@ -34,13 +34,14 @@ def write_results(name: str, figures: dict) -> Path:
     return path
 
 
-def update_results(name: str, figures: dict) -> Path:
-    """Add ``figures`` to ``benchmarks/results/<name>.json``, keeping the keys another benchmark wrote there."""
+def update_results(name: str, figures: dict, section: str) -> Path:
+    """Add ``figures`` to ``benchmarks/results/<name>.json``, keeping the keys another benchmark
+    wrote there; ``when`` is the latest write, ``when_<section>`` this benchmark's."""
     path = RESULTS / f"{name}.json"
     record = json.loads(path.read_text()) if path.exists() else {}
     record.update(figures)
     stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     record["machine"] = machine()
-    record[f"when_{next(iter(figures)).split('_')[0]}"] = stamp  # when this benchmark's keys were written
+    record["when"] = record[f"when_{section}"] = stamp
     path.write_text(json.dumps(record, indent=2) + "\n")
     return path

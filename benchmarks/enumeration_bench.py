@@ -1,8 +1,10 @@
 """Enumeration speed: milliseconds per box, safenav's own loop one box at a time vs batched, screened, IBP.
 
 The "one box at a time" variant is safenav's enumeration with the screen and the interval bounds
-off and one box per forward pass: the shape of ε-ProVe's loop, not the published reference code,
-which is not timed here (it is not in the project).
+off and one box per forward pass. The published algorithm itself runs beside them as
+benchmarks/eprove_reference.py transcribes it (safenav's code, not the authors', which is not in
+the project), at the default's samples, depth, p_min and box budget: ``per_box_speedup_vs_reference``
+and the undecided share each leaves (``undecided_fraction_ours`` / ``_reference``).
 
 The workload is real: a TurtleBot3 PPO policy trained here for ``--train-steps`` (seed 0, the
 TrainConfig defaults on open_room), and approach properties built from the unsafe pairs of
@@ -14,7 +16,7 @@ each: ``safenav enumerate --max-properties 100 --time-budget 10``).
 
     python -m benchmarks.enumeration_bench [--properties 10] [--boxes 1000]
 
-Writes benchmarks/results/enumeration.json.
+Adds its keys to benchmarks/results/enumeration.json (enumeration_guarantee's are kept).
 """
 
 from __future__ import annotations
@@ -138,7 +140,7 @@ def main() -> None:
         "pipeline_seconds_2workers",
     ):
         print(f"{key:50s} {figures[key]:.3f}")
-    path = update_results("enumeration", figures)
+    path = update_results("enumeration", figures, "speed")
     print(
         "target: per_box_speedup_vs_reference >= 20 with undecided_fraction_ours <= undecided_fraction_reference; "
         f"wrote {path}"

@@ -120,7 +120,7 @@ def main() -> None:
         "guarantee_per_kind": per_kind,
         "guarantee_wall_s": time.perf_counter() - start,
     }
-    path = update_results("enumeration", figures)
+    path = update_results("enumeration", figures, "guarantee")
     for key, value in figures.items():
         if key != "guarantee_per_kind":
             print(f"{key:36s} {value:.4g}" if isinstance(value, float) else f"{key:36s} {value}")

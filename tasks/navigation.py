@@ -415,6 +415,15 @@ class NavigationTask(base.Task):
     odometry_names = ("x", "y", "yaw")
     odometry_bounds = (np.array([-np.inf, -np.inf, -np.pi]), np.array([np.inf, np.inf, np.pi]))
 
+    def observation_spec(self, physics: NavigationPhysics) -> OrderedDict:
+        """The observation's arrays, known before the first reset (dm_control asks for them with
+        ``env.observation_spec()``, which would otherwise measure an episode not yet begun)."""
+        return OrderedDict(
+            ranges=specs.Array((physics.lidar.sectors,), np.float64, "ranges"),
+            odometry=specs.Array((len(self.odometry_names),), np.float64, "odometry"),
+            goal=specs.Array((2,), np.float64, "goal"),
+        )
+
     def get_observation(self, physics: NavigationPhysics) -> OrderedDict:
         """Policy input: 15 sector ranges, odometry ``(x, y, yaw)``, goal ``(distance, bearing)``."""
         if not self._measured:

@@ -270,3 +270,13 @@ def test_set_next_episode_checks_the_layout(tb3_env):
 def test_a_time_limit_that_never_ends_an_episode_is_refused(limit):
     with pytest.raises(ValueError, match="time_limit"):
         tasks.load("turtlebot3", "goal", task_kwargs={"time_limit": limit})
+
+
+@pytest.mark.parametrize(("domain", "task"), [("turtlebot3", "goal"), ("aquatic_drone", "monitoring")])
+def test_the_observation_spec_is_there_before_the_first_reset_and_matches_the_observations(domain, task):
+    env = tasks.load(domain, task)
+    spec = env.observation_spec()  # before any reset: no episode to measure yet
+    observation = env.reset().observation
+    assert list(spec) == list(observation)
+    for key, array in spec.items():
+        assert observation[key].shape == array.shape and observation[key].dtype == array.dtype, key
