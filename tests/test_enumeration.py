@@ -346,3 +346,27 @@ def test_the_exact_shares_are_the_sampled_ones():
             hi = lo + rng.uniform(0.05, 0.6, d)
             x = lo + (hi - lo) * rng.random((200_000, d))
             assert ex.share(lo, hi) == pytest.approx(np.mean(ex.network(x)[:, 0] > 0), abs=0.005)
+
+
+def test_the_sigma_experiment_reads_the_smallest_collision_free_sigma_from_the_top():
+    """benchmarks/enumeration_value.py's summary: σ_min is where the sweep, from its largest σ
+    down, first has a colliding episode (a lucky clean cell below a colliding one does not count),
+    and one real episode of each kind plays."""
+    from types import SimpleNamespace
+
+    from benchmarks.enumeration_value import _job, summarize
+
+    def episode(sigma, regions, collided):
+        return {"robot": "turtlebot3", "scene": "cluttered_room", "algo": "ppo", "seed": 0, "sigma": sigma,
+                "regions": regions, "index": 0, "success": not collided, "collided": collided, "stuck": False,
+                "steps": 10, "collision_steps": int(collided)}  # fmt: skip
+
+    records = [episode(None, False, True)]
+    for sigma, lidar_hits, region_hits in ((0.06, False, False), (0.04, True, False), (0.02, False, False),
+                                           (0.01, False, True)):  # fmt: skip
+        records += [episode(sigma, False, lidar_hits), episode(sigma, True, region_hits)]
+    row = summarize(records, SimpleNamespace(episodes=1, seeds=[0]))["robots"]["turtlebot3"]["ppo"]
+    assert row["sigma_min_lidar"] == 0.06 and row["sigma_min_areas"] == 0.02
+    assert row["success_at_sigma_min_areas"] == 100.0 and row["cells"]["raw"]["both"]["collision"] == 100.0
+    played = _job("turtlebot3", "cluttered_room", "ppo", 0, 0.02, True, 0, 1)
+    assert played["sigma"] == 0.02 and played["regions"] and played["steps"] > 0
