@@ -286,6 +286,7 @@ def run_one(
             invalid_actions=st.invalid_actions,
             follow_steps=st.follow_steps,
             escapes=st.escapes,
+            passes=st.passes,
             interventions_per_step=st.interventions / max(st.calls, 1),
             correction_v_mean=st.correction_v / max(st.calls, 1),
             correction_omega_mean=st.correction_omega / max(st.calls, 1),

@@ -194,6 +194,7 @@ class FilterStats:
     region_rows: int = 0  # wider keep-outs those steps gave returns (summed over steps)
     follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
     escapes: int = 0  # times it took over
+    passes: int = 0  # openings it drove through (EscapeConfig.gap_range: a door in the wall it followed)
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
     correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
@@ -566,6 +567,7 @@ class CBFSafetyFilter:
                 info["following"] = True
                 self.stats.follow_steps += 1
                 self.stats.escapes = self.escape.entries
+                self.stats.passes = self.escape.passes
         if self.regions is not None and goal_ok:
             extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
             if len(extra):

@@ -284,6 +284,6 @@ def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
         traj = run_episode(env, GoalSeeker(), env.task.episode_spec(0, 18))
         runs.append((np.asarray(traj.positions), np.asarray(traj.actions), env.safety_filter.stats))
     (p, a, stats), (q, b, _) = runs
-    assert stats.follow_steps > 20 and stats.escapes >= 1 and env.safety_filter.escape.passes >= 1
+    assert stats.follow_steps > 20 and stats.escapes >= 1 and stats.passes == env.safety_filter.escape.passes >= 1
     np.testing.assert_array_equal(p, q)
     np.testing.assert_array_equal(a, b)
