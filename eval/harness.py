@@ -238,9 +238,10 @@ def run_one(
     if filtered:
         if areas:
             _area_map(areas).apply(env.safety_filter)
-        else:
+        else:  # the cached environment's filter as the preset made it: no areas, no regions, its sigma
             env.safety_filter.set_areas(())
             env.safety_filter.set_regions(None)
+            env.safety_filter.set_safe_distance(None)
     name = policy_name(policy_spec)
     policy = _checked(make_policy(policy_spec, env, seed, index), name, f"suite {suite.name}, episode {index}")
     t0 = time.perf_counter()

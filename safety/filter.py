@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from numbers import Real
 
 import numpy as np
@@ -243,16 +243,10 @@ class CBFSafetyFilter:
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
         self.escape = BoundaryFollower(config.escape, compiled) if config.escape is not None else None
         self.compiled = compiled
-        implied = config.lookahead_radius
-        keep = max(implied, config.lookahead_keepout if config.lookahead_keepout is not None else implied)
-        relief = config.goal_relief is not None and keep > implied
-        least = min(max(implied, config.goal_relief), keep) if relief else keep
+        self._preset_safe_distance = config.safe_distance
         # the C step's parameters; the per-step ones are filled in by _solve_compiled
         self._params = np.zeros(28)
-        self._params[3:9] = (config.horizon, config.safe_distance, config.lookahead, *config.footprint, config.gamma)
-        self._params[10:14] = (config.drift_margin, keep, least, float(relief))
-        self._params[17] = config.goal_radius
-        self._params[20:] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+        self._set_params()
         self._rows_a = np.zeros((self.rows, 2))
         self._rows_b = np.zeros(self.rows)
         self._rows_h = np.zeros(self.rows)
@@ -271,6 +265,26 @@ class CBFSafetyFilter:
         self.regions = None
         self.set_areas(areas)
         self.reset()
+
+    def _set_params(self) -> None:
+        """The C step's parameters that come from the configuration."""
+        config = self.config
+        implied = config.lookahead_radius
+        keep = max(implied, config.lookahead_keepout if config.lookahead_keepout is not None else implied)
+        relief = config.goal_relief is not None and keep > implied
+        least = min(max(implied, config.goal_relief), keep) if relief else keep
+        self._params[3:9] = (config.horizon, config.safe_distance, config.lookahead, *config.footprint, config.gamma)
+        self._params[10:14] = (config.drift_margin, keep, least, float(relief))
+        self._params[17] = config.goal_radius
+        self._params[20:] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+
+    def set_safe_distance(self, safe_distance: float | None) -> None:
+        """σ, the distance kept between every return and the footprint (m); ``None``: the one this
+        filter was made with (an unsafe-area file may name a smaller σ for its policy)."""
+        value = self._preset_safe_distance if safe_distance is None else safe_distance
+        if value != self.config.safe_distance:
+            self.config = replace(self.config, safe_distance=value)  # checked as any FilterConfig
+            self._set_params()
 
     @property
     def compiled(self) -> bool:

@@ -522,3 +522,34 @@ def test_an_unsafe_area_never_relaxes_the_lidar_s_rows(compiled):
     lidar_only, lidar_info = CBFSafetyFilter(config, compiled=compiled).certify(observation, [0.0, 0.0])
     np.testing.assert_allclose(safe, lidar_only, atol=1e-9)
     assert info["slack"] == 0.0 == lidar_info["slack"]
+
+
+def test_an_area_file_can_name_the_sigma_of_its_policy_s_filter(tmp_path):
+    """A zoo policy's area file names the σ its filter uses with its regions (found safe by the σ
+    sweep); applying another map, or none, gives the filter back the σ it was made with."""
+    from safenav.eval import harness
+    from safenav.eval.suites import Suite
+    from safenav.safety.unsafe_areas import AreaMap
+
+    f = CBFSafetyFilter(turtlebot3_config())
+    preset = f.config.safe_distance
+    ranges = np.full(15, 3.5)
+    ranges[0] = 0.24  # a return ahead: how close the robot may come depends on sigma
+    obs_ = {"ranges": ranges, "odometry": np.zeros(3), "goal": np.array([2.0, 0.0])}
+    wide, _ = f.certify(obs_, [0.22, 0.0])
+    AreaMap(np.zeros((0, 3)), safe_distance=preset - 0.02).apply(f)
+    assert f.config.safe_distance == pytest.approx(preset - 0.02)
+    narrow, _ = f.certify(obs_, [0.22, 0.0])
+    assert narrow[0] > wide[0]  # a smaller keep-out lets it drive on faster
+    AreaMap(np.zeros((0, 3))).apply(f)
+    assert f.config.safe_distance == preset
+    path = AreaMap(np.zeros((0, 3)), safe_distance=0.125).save(tmp_path / "a.json")
+    assert AreaMap.load(path).safe_distance == 0.125
+    for bad in (0.0, -0.1, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match="safe_distance"):
+            AreaMap(np.zeros((0, 3)), safe_distance=bad)
+    suite = Suite("turtlebot3", "goal", "open_room", 1)
+    env = harness._environment(suite, True)
+    env.safety_filter.set_safe_distance(0.11)
+    harness.run_one("goal_seeker", 0, True, suite, 0)  # a run without a map: the preset's sigma again
+    assert env.safety_filter.config.safe_distance == preset
