@@ -79,6 +79,99 @@ def claims(rows: dict) -> list[str]:
     return lines
 
 
+def _seed_of(policy: str) -> str:
+    return policy.rsplit("/", 1)[-1]
+
+
+def _collision_reasons(cbf: list[dict]) -> str:
+    """Each colliding filtered episode: where its first contact was and how deep."""
+    hits = [r for r in cbf if r["collided"]]
+    parts = []
+    for r in sorted(hits, key=lambda r: (r["policy"], r["index"])):
+        where = ""
+        if r.get("collision_points"):
+            first = np.asarray(r["collision_points"][0], float)[:2]
+            where = f", first contact {np.linalg.norm(first - np.asarray(r['goal'], float)):.1f} m from the goal"
+        parts.append(
+            f"{_seed_of(r['policy'])} episode {r['index']} ({r['collision_steps']} contact step"
+            f"{'' if r['collision_steps'] == 1 else 's'}, least clearance "
+            f"{r['min_clearance']:.2f} m{where})"
+        )
+    return f"{len(hits)} colliding filtered episodes: " + "; ".join(parts)
+
+
+def _success_reasons(raw: list[dict], cbf: list[dict], robot: str) -> str:
+    """Which goals the filter lost and gained against the same episodes raw, and how the lost ones ended."""
+    reached = {(r["policy"], r["index"]): r["success"] for r in raw}
+    lost = [r for r in cbf if not r["success"] and reached.get((r["policy"], r["index"]))]
+    gained = [r for r in cbf if r["success"] and reached.get((r["policy"], r["index"])) is False]
+    ends = {"collided": 0, "stuck": 0, "left the arena": 0, "timed out moving": 0}
+    for r in lost:
+        key = "left the arena" if r["left_arena"] else "stuck" if stuck(r, robot) else None
+        key = key or ("collided" if r["collided"] else "timed out moving")
+        ends[key] += 1
+    text = (
+        f"the filter lost {len(lost)} goals the raw policy reached in the same episodes and gained {len(gained)} "
+        "it missed"
+    )
+    if lost:
+        text += " (lost: " + ", ".join(f"{n} {k}" for k, n in ends.items() if n)
+        steps = sum(r["steps"] for r in lost)
+        if steps and "interventions" in lost[0]:
+            text += (
+                f"; the filter corrected {100 * sum(r['interventions'] for r in lost) / steps:.0f} % of their steps, "
+                f"the boundary follower drove {100 * sum(r.get('follow_steps', 0) for r in lost) / steps:.0f} %"
+            )
+        text += "; " + ", ".join(f"{_seed_of(r['policy'])} ep {r['index']}" for r in lost[:8])
+        text += ", …)" if len(lost) > 8 else ")"
+    return text
+
+
+def reasons(rows: dict, records: dict) -> list[str]:
+    """Why each claim that does not hold fails, from the episodes themselves."""
+    lines = []
+    for robot in ROBOTS:
+        for algo in ALGOS:
+            raw, cbf = records.get((robot, algo, "raw")), records.get((robot, algo, "cbf"))
+            if not raw or not cbf:
+                continue
+            why = []
+            if any(r["collided"] for r in cbf):
+                why.append(_collision_reasons(cbf))
+            if rows[(robot, algo, "cbf")]["success_mean"] < rows[(robot, algo, "raw")]["success_mean"]:
+                why.append(_success_reasons(raw, cbf, robot))
+            if why:
+                lines.append(f"- **{robot} {_label(algo, 'raw')}**: " + "; ".join(why) + ".")
+    return lines
+
+
+def penalty_effect(rows: dict) -> list[str]:
+    """Without the filter: how far the safety-minded algorithms cut PPO's collisions, beside the paper."""
+    lines = []
+    for robot in ROBOTS:
+        ppo = rows.get((robot, "ppo", "raw"))
+        if ppo is None:
+            continue
+        parts = []
+        for algo in ("ppo_penalty", "ppo_lag"):
+            row = rows.get((robot, algo, "raw"))
+            if row is None:
+                continue
+            paper = PAPER[robot][(algo, "raw")][2] / PAPER[robot][("ppo", "raw")][2]
+            parts.append(
+                f"{_label(algo, 'raw')} {100 * row['episode_collision_mean']:.1f} % of episodes and "
+                f"{100 * row['step_collision_mean']:.1f} % of steps in collision "
+                f"({row['step_collision_mean'] / max(ppo['step_collision_mean'], 1e-12):.2f} × PPO's steps; "
+                f"the paper's column: {paper:.2f} × PPO's)"
+            )
+        if parts:
+            lines.append(
+                f"- **{robot}**, without the filter, against PPO's {100 * ppo['episode_collision_mean']:.1f} % "
+                f"and {100 * ppo['step_collision_mean']:.1f} %: " + "; ".join(parts) + "."
+            )
+    return lines
+
+
 def _scene(robot: str, scene: str | None = None):
     from safenav.tasks.scene import load_scene
 
@@ -262,6 +355,17 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
         lines += [f"## {robot}: `{robot}/{task}:{scene}`", "", *table(robot, rows), ""]
         lines += [f"![{robot} paths]({rel}/{robot}_paths.png)", ""]
     lines += ["## The paper's claims", "", *claims(rows), ""]
+    why = reasons(rows, records)
+    if why:
+        lines += ["Where a claim does not hold, the episodes say why (seed, episode index of the suite):", "", *why, ""]
+    lines += [
+        "The safety-minded algorithms cut PPO's collisions less than the paper's did; what the penalty's "
+        "weight and the training budget change, and why contacts persist (a robot pinned against an "
+        "obstacle), is measured in `docs/design.md` (PPO_penalty and PPO-Lagrangian):",
+        "",
+        *penalty_effect(rows),
+        "",
+    ]
     lines += [
         "![success and collision rates](" + rel + "/rates.png)",
         "",

@@ -67,6 +67,7 @@ def test_reproduce_plays_every_row_writes_the_report_and_resumes(tmp_path):
     report = (tmp_path / "docs" / "results.md").read_text()
     assert "| PPO_penalty+CBF |" in report and "| 100.0 ± 0.0 | 3.32 ± 1.03 |" in report  # the paper's column
     assert "reproduce --test" in report and "## Transfer" in report
+    assert "× PPO's steps; the paper's column: 0.22 × PPO's)" in report  # PPO_penalty 3.32 / 14.99
     for png in ("rates", "turtlebot3_paths", "aquatic_drone_paths", "turtlebot3_unsafe_density",
                 "aquatic_drone_nmpc_tracking", "transfer_paths"):  # fmt: skip
         assert (tmp_path / "docs" / "results" / f"{png}.png").stat().st_size > 1000
@@ -107,3 +108,37 @@ def test_a_quick_run_keeps_the_full_runs_figures(tmp_path):
     data = json.loads(path.read_text())
     assert data["turtlebot3_ppo_raw_success"] == 1.0 and data["quick"]["turtlebot3_ppo_raw_success"] == 0.5
     assert data["reproduce_wall_s"] == 100.0 and data["reproduce_quick_wall_s"] == 10.0
+
+
+def test_a_claim_that_fails_is_explained_from_its_episodes():
+    from safenav.reproduce_report import reasons
+
+    def record(seed, index, success, filtered, collided=False, path=None, **extra):
+        path = path or [[0.1 * k, 0.0] for k in range(30)]  # moving
+        return {"policy": f"zoo:aquatic_drone/ppo/seed{seed}", "policy_seed": 0, "index": index, "success": success,
+                "filtered": filtered, "collided": collided, "left_arena": False, "steps": 100,
+                "collision_steps": 2 * collided, "min_clearance": -0.3 if collided else 0.5,
+                "collision_points": [[1.0, 0.0]] if collided else [], "goal": [1.0, 2.0], "path": path,
+                "interventions": 80 if filtered else 0, "follow_steps": 40 if filtered else 0, **extra}  # fmt: skip
+
+    still = [[0.0, 0.0]] * 30
+    raw = [record(0, 0, True, False), record(0, 1, True, False), record(0, 2, False, False)]
+    cbf = [record(0, 0, False, True, path=still), record(0, 1, False, True, collided=True), record(0, 2, True, True)]
+    key = ("aquatic_drone", "ppo")
+    rows = {
+        (*key, "raw"): summarize_method(raw, "aquatic_drone"),
+        (*key, "cbf"): summarize_method(cbf, "aquatic_drone"),
+    }
+    (line,) = reasons(rows, {(*key, "raw"): raw, (*key, "cbf"): cbf})
+    assert "1 colliding filtered episodes: seed0 episode 1 (2 contact steps, least clearance -0.30 m" in line
+    assert "2.0 m from the goal" in line
+    assert "lost 2 goals the raw policy reached in the same episodes and gained 1" in line
+    assert "1 collided, 1 stuck" in line and "corrected 80 % of their steps" in line
+    # claims that hold need no reasons
+    assert (
+        reasons(
+            {(*key, "raw"): rows[(*key, "raw")], (*key, "cbf"): rows[(*key, "raw")]},
+            {(*key, "raw"): raw, (*key, "cbf"): raw},
+        )
+        == []
+    )
