@@ -100,6 +100,20 @@ def _collision_reasons(cbf: list[dict]) -> str:
     return f"{len(hits)} colliding filtered episodes: " + "; ".join(parts)
 
 
+def _out_of_reach(robot: str, goals: list) -> list[bool]:
+    """Whether each goal lies so near an obstacle that the preset filter's clearance (σ beyond the
+    hull's narrowest half-width) keeps the robot's centre out of the goal radius around it."""
+    from safenav import tasks
+    from safenav.safety.presets import PRESETS
+
+    task, scene, _ = RECIPES[robot]
+    config = PRESETS[robot]()
+    reach = config.safe_distance + min(config.footprint)
+    radius = tasks.load(robot, task, task_kwargs={"scene": scene}).task.goal_radius
+    clearance = _scene(robot).footprints.distance(np.asarray(goals, float).reshape(-1, 2))
+    return [bool(c + radius < reach) for c in clearance]
+
+
 def _success_reasons(raw: list[dict], cbf: list[dict], robot: str) -> str:
     """Which goals the filter lost and gained against the same episodes raw, and how the lost ones ended."""
     reached = {(r["policy"], r["index"]): r["success"] for r in raw}
@@ -116,6 +130,12 @@ def _success_reasons(raw: list[dict], cbf: list[dict], robot: str) -> str:
     )
     if lost:
         text += " (lost: " + ", ".join(f"{n} {k}" for k, n in ends.items() if n)
+        far = _out_of_reach(robot, [r["goal"] for r in lost])
+        if any(far):
+            text += (
+                f"; {sum(far)} of them with a goal nearer an obstacle than the filter's clearance lets the robot "
+                "come within the goal radius of it"
+            )
         steps = sum(r["steps"] for r in lost)
         if steps and "interventions" in lost[0]:
             text += (

@@ -118,12 +118,17 @@ def test_a_claim_that_fails_is_explained_from_its_episodes():
         return {"policy": f"zoo:aquatic_drone/ppo/seed{seed}", "policy_seed": 0, "index": index, "success": success,
                 "filtered": filtered, "collided": collided, "left_arena": False, "steps": 100,
                 "collision_steps": 2 * collided, "min_clearance": -0.3 if collided else 0.5,
-                "collision_points": [[1.0, 0.0]] if collided else [], "goal": [1.0, 2.0], "path": path,
-                "interventions": 80 if filtered else 0, "follow_steps": 40 if filtered else 0, **extra}  # fmt: skip
+                "collision_points": [[1.0, 0.0]] if collided else [], "path": path,
+                "interventions": 80 if filtered else 0, "follow_steps": 40 if filtered else 0,
+                "goal": [1.0, 2.0], **extra}  # fmt: skip
 
     still = [[0.0, 0.0]] * 30
     raw = [record(0, 0, True, False), record(0, 1, True, False), record(0, 2, False, False)]
     cbf = [record(0, 0, False, True, path=still), record(0, 1, False, True, collided=True), record(0, 2, True, True)]
+    # a goal 0.32 m from lake_buoys' central buoy (r 0.3): the boat's 0.51 m half-width + 0.35 m
+    # sigma keep its centre 1.16 m from the buoy's, outside the 0.5 m goal radius
+    raw.append(record(0, 3, True, False, goal=[0.0, 0.62]))
+    cbf.append(record(0, 3, False, True, goal=[0.0, 0.62]))
     key = ("aquatic_drone", "ppo")
     rows = {
         (*key, "raw"): summarize_method(raw, "aquatic_drone"),
@@ -132,8 +137,9 @@ def test_a_claim_that_fails_is_explained_from_its_episodes():
     (line,) = reasons(rows, {(*key, "raw"): raw, (*key, "cbf"): cbf})
     assert "1 colliding filtered episodes: seed0 episode 1 (2 contact steps, least clearance -0.30 m" in line
     assert "2.0 m from the goal" in line
-    assert "lost 2 goals the raw policy reached in the same episodes and gained 1" in line
-    assert "1 collided, 1 stuck" in line and "corrected 80 % of their steps" in line
+    assert "lost 3 goals the raw policy reached in the same episodes and gained 1" in line
+    assert "1 collided, 1 stuck, 1 timed out moving" in line and "corrected 80 % of their steps" in line
+    assert "; 1 of them with a goal nearer an obstacle than the filter's clearance" in line
     # claims that hold need no reasons
     assert (
         reasons(
