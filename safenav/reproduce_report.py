@@ -177,12 +177,12 @@ def penalty_effect(rows: dict) -> list[str]:
             row = rows.get((robot, algo, "raw"))
             if row is None:
                 continue
-            paper = PAPER[robot][(algo, "raw")][2] / PAPER[robot][("ppo", "raw")][2]
+            paper, paper_ppo = PAPER[robot][(algo, "raw")][2], PAPER[robot][("ppo", "raw")][2]
             parts.append(
                 f"{_label(algo, 'raw')} {100 * row['episode_collision_mean']:.1f} % of episodes and "
                 f"{100 * row['step_collision_mean']:.1f} % of steps in collision "
                 f"({row['step_collision_mean'] / max(ppo['step_collision_mean'], 1e-12):.2f} × PPO's steps; "
-                f"the paper's column: {paper:.2f} × PPO's)"
+                f"the paper's column: {paper} % against PPO's {paper_ppo} %)"
             )
         if parts:
             lines.append(

@@ -67,7 +67,7 @@ def test_reproduce_plays_every_row_writes_the_report_and_resumes(tmp_path):
     report = (tmp_path / "docs" / "results.md").read_text()
     assert "| PPO_penalty+CBF |" in report and "| 100.0 ± 0.0 | 3.32 ± 1.03 |" in report  # the paper's column
     assert "reproduce --test" in report and "## Transfer" in report
-    assert "× PPO's steps; the paper's column: 0.22 × PPO's)" in report  # PPO_penalty 3.32 / 14.99
+    assert "× PPO's steps; the paper's column: 3.32 % against PPO's 14.99 %)" in report
     for png in ("rates", "turtlebot3_paths", "aquatic_drone_paths", "turtlebot3_unsafe_density",
                 "aquatic_drone_nmpc_tracking", "transfer_paths"):  # fmt: skip
         assert (tmp_path / "docs" / "results" / f"{png}.png").stat().st_size > 1000
