@@ -14,6 +14,10 @@ situations, not places), every σ of the sweep is played with and without the po
 
     python -m benchmarks.enumeration_value [--episodes 50] [--workers 2]
 
+``--written`` adds a third kind of cell: the regions enumerated from the properties written by
+hand in ``safety/property_examples/<robot>.json`` (``safenav enumerate --properties``) instead of
+the policy's training pairs — what a user who writes the paper's properties himself gets.
+
 Episodes are written to ``runs/enumeration_value/episodes.jsonl`` as they finish (a rerun goes
 on where it stopped); the summary to benchmarks/results/enumeration_value.json and the plot to
 docs/figures/enumeration_value.png.
@@ -53,7 +57,27 @@ def _at_sweep_sigma(path: Path) -> str:
     return _MAPS[path]
 
 
-def _job(robot: str, scene: str, algo: str, seed: int, sigma, regions: bool, index: int, episodes: int) -> dict:
+WRITTEN = ROOT / "runs" / "enumeration_value" / "written"  # the written properties' area files
+
+
+def written_areas(robot: str, algo: str, seed: int) -> Path:
+    """Where the regions of the hand-written properties for this zoo policy are kept."""
+    return WRITTEN / f"{robot}_{algo}_seed{seed}" / "areas.json"
+
+
+def enumerate_written(robot: str, algo: str, seed: int, workers: int) -> Path:
+    """Enumerate ``safety/property_examples/<robot>.json`` on a zoo policy (once; reused after)."""
+    from safenav.unsafe_area_jobs import enumerate_policy
+
+    path = written_areas(robot, algo, seed)
+    if not path.exists():
+        properties = ROOT / "safety" / "property_examples" / f"{robot}.json"
+        enumerate_policy(f"zoo:{robot}/{algo}/seed{seed}", None, path.parent, properties=properties,
+                         workers=workers, progress=False)  # fmt: skip
+    return path
+
+
+def _job(robot: str, scene: str, algo: str, seed: int, sigma, regions, index: int, episodes: int) -> dict:
     """One episode: raw (``sigma`` None) or filtered at ``sigma``, with or without the regions."""
     import torch
 
@@ -71,7 +95,10 @@ def _job(robot: str, scene: str, algo: str, seed: int, sigma, regions: bool, ind
         if key not in _FILTERS:
             _FILTERS[key] = filter_for(env, safe_distance=hull + sigma)
         env.safety_filter = _FILTERS[key]  # run_one sets its areas and regions (or none) per episode
-    areas = _at_sweep_sigma(ROOT / "agents" / "zoo" / robot / algo / f"seed{seed}.areas.json") if regions else None
+    if regions == "written":  # the regions of the hand-written properties, enumerated in main()
+        areas = _at_sweep_sigma(written_areas(robot, algo, seed))
+    else:
+        areas = _at_sweep_sigma(ROOT / "agents" / "zoo" / robot / algo / f"seed{seed}.areas.json") if regions else None
     record = harness.run_one(f"zoo:{robot}/{algo}/seed{seed}", 0, filtered, suite, index, areas=areas)
     keep = ("success", "collided", "stuck", "steps", "collision_steps")
     return {"robot": robot, "scene": scene, "algo": algo, "seed": seed, "sigma": sigma, "regions": regions,
@@ -90,6 +117,7 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=list(ROBOTS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default=str(ROOT / "runs" / "enumeration_value"))
+    parser.add_argument("--written", action="store_true", help="also the regions of the hand-written properties")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +130,9 @@ def main() -> None:
         for scene in (train_scene, unseen):
             for algo in ALGOS:
                 for seed in args.seeds:
-                    cells = [(None, False)] + [(s, r) for s in sweep for r in (False, True)]
+                    cells = [(None, False)] + [(s, r) for s in sweep for r in _kinds(args.written)]
+                    if args.written:
+                        enumerate_written(robot, algo, seed, args.workers)
                     for sigma, regions in cells:
                         for index in range(args.episodes):
                             if (robot, scene, algo, seed, sigma, regions, index) not in done:
@@ -130,6 +160,14 @@ def main() -> None:
     print(f"wrote {path}")
 
 
+def _kinds(written: bool) -> tuple:
+    """The filters of the sweep: lidar only, the training regions, and the written ones."""
+    return (False, True, "written") if written else (False, True)
+
+
+KIND_NAMES = {False: "lidar", True: "regions", "written": "written"}
+
+
 def _rates(rows: list[dict]) -> dict:
     n = len(rows)
     return {
@@ -154,19 +192,20 @@ def summarize(records: list[dict], args) -> dict:
             if not rows:
                 continue
             cells = {}
-            for sigma, regions in [(None, False)] + [(s, g) for s in sweep for g in (False, True)]:
-                name = "raw" if sigma is None else f"{'regions' if regions else 'lidar'}@{sigma:g}"
+            written = any(r["regions"] == "written" for r in rows)
+            for sigma, regions in [(None, False)] + [(s, g) for s in sweep for g in _kinds(written)]:
+                name = "raw" if sigma is None else f"{KIND_NAMES[regions]}@{sigma:g}"
                 chosen = [r for r in rows if r["sigma"] == sigma and r["regions"] == regions]
                 cells[name] = {sc: _rates([r for r in chosen if r["scene"] == sc]) for sc in (train_scene, unseen)}
                 cells[name]["both"] = _rates(chosen)
             row: dict = {"preset_sigma": preset, "cells": cells}
-            for kind in ("lidar", "regions"):
+            for kind in ("lidar", "regions", "written") if written else ("lidar", "regions"):
                 least = None  # the smallest sigma of the sweep down to which no cell collided (from the largest)
                 for sigma in sorted(sweep, reverse=True):
                     if cells[f"{kind}@{sigma:g}"]["both"]["collision"] > 0.0:
                         break
                     least = sigma
-                tag = "areas" if kind == "regions" else "lidar"  # the issue's key names: "areas" is the enumeration's
+                tag = {"regions": "areas"}.get(kind, kind)  # the issue's key names: "areas" is the enumeration's
                 row[f"sigma_min_{tag}"] = least
                 row[f"success_at_sigma_min_{tag}"] = cells[f"{kind}@{least:g}"]["both"]["success"] if least else None
             out["robots"][robot][algo] = row
@@ -187,8 +226,9 @@ def plot(records: list[dict], path: Path) -> None:
         for j, (algo, scene) in enumerate([(a, s) for a in ALGOS for s in (train_scene, unseen)]):
             ax = axes[i][j]
             rows = [r for r in records if r["robot"] == robot and r["algo"] == algo and r["scene"] == scene]
-            for regions, colour in ((False, "tab:blue"), (True, "tab:orange")):
-                label = "lidar + regions" if regions else "lidar only"
+            kinds = [(False, "tab:blue"), (True, "tab:orange"), ("written", "tab:green")]
+            for regions, colour in [(k, c) for k, c in kinds if any(r["regions"] == k for r in rows)]:
+                label = {False: "lidar only", True: "lidar + regions", "written": "lidar + written regions"}[regions]
                 pts = [(s, _rates([r for r in rows if r["sigma"] == s and r["regions"] == regions])) for s in sweep]
                 xs = [s for s, _ in pts]
                 ax.plot(xs, [p["success"] for _, p in pts], "-o", color=colour, label=f"success, {label}")

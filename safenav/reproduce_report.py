@@ -97,7 +97,7 @@ def _collision_reasons(cbf: list[dict]) -> str:
             f"{'' if r['collision_steps'] == 1 else 's'}, least clearance "
             f"{r['min_clearance']:.2f} m{where})"
         )
-    return f"{len(hits)} colliding filtered episodes: " + "; ".join(parts)
+    return f"{len(hits)} colliding filtered episode{'' if len(hits) == 1 else 's'}: " + "; ".join(parts)
 
 
 def _out_of_reach(robot: str, goals: list) -> list[bool]:
@@ -379,9 +379,9 @@ def write_report(cfg, rows: dict, records: dict, transfer: dict, provenance: dic
     if why:
         lines += ["Where a claim does not hold, the episodes say why (seed, episode index of the suite):", "", *why, ""]
     lines += [
-        "The safety-minded algorithms cut PPO's collisions less than the paper's did; what the penalty's "
-        "weight and the training budget change, and why contacts persist (a robot pinned against an "
-        "obstacle), is measured in `docs/design.md` (PPO_penalty and PPO-Lagrangian):",
+        "How far the safety-minded algorithms cut PPO's collisions without the filter, beside the paper's "
+        "figures (what the penalty's weight and the training budget change, and why contacts persist, is "
+        "measured in `docs/design.md`, PPO_penalty and PPO-Lagrangian):",
         "",
         *penalty_effect(rows),
         "",

@@ -135,7 +135,7 @@ def test_a_claim_that_fails_is_explained_from_its_episodes():
         (*key, "cbf"): summarize_method(cbf, "aquatic_drone"),
     }
     (line,) = reasons(rows, {(*key, "raw"): raw, (*key, "cbf"): cbf})
-    assert "1 colliding filtered episodes: seed0 episode 1 (2 contact steps, least clearance -0.30 m" in line
+    assert "1 colliding filtered episode: seed0 episode 1 (2 contact steps, least clearance -0.30 m" in line
     assert "2.0 m from the goal" in line
     assert "lost 3 goals the raw policy reached in the same episodes and gained 1" in line
     assert "1 collided, 1 stuck, 1 timed out moving" in line and "corrected 80 % of their steps" in line
