@@ -368,5 +368,11 @@ def test_the_sigma_experiment_reads_the_smallest_collision_free_sigma_from_the_t
     row = summarize(records, SimpleNamespace(episodes=1, seeds=[0]))["robots"]["turtlebot3"]["ppo"]
     assert row["sigma_min_lidar"] == 0.06 and row["sigma_min_areas"] == 0.02
     assert row["success_at_sigma_min_areas"] == 100.0 and row["cells"]["raw"]["both"]["collision"] == 100.0
+    assert "sigma_min_written" not in row  # no written-property cells: no such key
+    # the written properties' regions (--written) are a third kind, read the same way
+    records += [episode(0.06, "written", False), episode(0.04, "written", False), episode(0.02, "written", True),
+                episode(0.01, "written", False)]  # fmt: skip
+    row = summarize(records, SimpleNamespace(episodes=1, seeds=[0]))["robots"]["turtlebot3"]["ppo"]
+    assert row["sigma_min_written"] == 0.04 and row["sigma_min_areas"] == 0.02 and "written@0.04" in row["cells"]
     played = _job("turtlebot3", "cluttered_room", "ppo", 0, 0.02, True, 0, 1)
     assert played["sigma"] == 0.02 and played["regions"] and played["steps"] > 0
