@@ -176,8 +176,9 @@ def _library():
         if _hydro.header_version() != mujoco.mj_version():
             raise RuntimeError(
                 f"safenav's compiled hydrodynamics were built against MuJoCo headers {_hydro.header_version()}, "
-                f"but MuJoCo {mujoco.mj_version()} is installed: rebuild them with "
-                "'pip install --force-reinstall --no-deps -e .'"
+                f"but MuJoCo {mujoco.mj_version()} is installed: install the MuJoCo pyproject.toml names "
+                "('pip install -e .'), or rebuild against the installed one with "
+                "'pip install --no-build-isolation --force-reinstall --no-deps -e .'"
             )
         lib = ctypes.CDLL(_hydro.__file__)
         lib.safenav_set_previous.argtypes = [ctypes.c_void_p]
