@@ -199,7 +199,7 @@ def summarize(records: list[dict], args) -> dict:
                 cells[name] = {sc: _rates([r for r in chosen if r["scene"] == sc]) for sc in (train_scene, unseen)}
                 cells[name]["both"] = _rates(chosen)
             row: dict = {"preset_sigma": preset, "cells": cells}
-            for kind in ("lidar", "regions", "written") if written else ("lidar", "regions"):
+            for kind in (KIND_NAMES[k] for k in _kinds(written)):
                 least = None  # the smallest sigma of the sweep down to which no cell collided (from the largest)
                 for sigma in sorted(sweep, reverse=True):
                     if cells[f"{kind}@{sigma:g}"]["both"]["collision"] > 0.0:
