@@ -58,7 +58,9 @@ class RunConfig:
             raise ValueError(f"low_level={self.low_level!r}: expected one of {LOW_LEVELS}")
 
     def as_dict(self) -> dict:
-        """JSON form (the results header); an area file is named with its checksum."""
+        """JSON form (the results header); an area file by its checksum (``areas``, what the
+        configuration's key hashes) and, for the reader, where it was (``area_files``, left out
+        of the key: the same run resumes from another checkout or worktree)."""
         record = {
             "policies": [policy_name(p) for p in self.policies],
             "policy_seeds": list(self.policy_seeds),
@@ -67,7 +69,8 @@ class RunConfig:
             "low_level": self.low_level,
         }
         if self.areas:
-            record["areas"] = {policy: [path, _file_sha256(path)] for policy, path in self.areas}
+            record["areas"] = {policy: _file_sha256(path) for policy, path in self.areas}
+            record["area_files"] = {policy: path for policy, path in self.areas}
         return record
 
     def areas_for(self, policy: str) -> str | None:

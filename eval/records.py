@@ -84,9 +84,13 @@ def episode_key(record: dict) -> tuple:
     return (record["policy"], record["policy_seed"], record["filtered"], record["suite_key"], record["index"])
 
 
+UNKEYED = ("area_files",)  # configuration entries that do not change what a run plays
+
+
 def config_key(config: dict) -> str:
-    """A stable hash of a run configuration."""
-    return hashlib.sha1(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    """A stable hash of a run configuration (without its ``UNKEYED`` entries)."""
+    keyed = {k: v for k, v in config.items() if k not in UNKEYED}
+    return hashlib.sha1(json.dumps(keyed, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def read_results(path: Path | str) -> tuple[dict | None, list[dict], list[int]]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ import pytest
 from safenav import tasks
 from safenav.eval.harness import PolicyError, RunConfig, execute
 from safenav.eval.metrics import aggregate, wilson_interval
-from safenav.eval.records import ResultsLockedError, ResultsMismatchError, ResultsStore, read_results
+from safenav.eval.records import ResultsLockedError, ResultsMismatchError, ResultsStore, config_key, read_results
 from safenav.eval.regression import CollisionRateError, assert_collision_rate
 from safenav.eval.report import format_table, report_from_file, summarize
 from safenav.eval.suites import Suite
@@ -57,6 +58,26 @@ def test_a_run_writes_records_and_the_paper_table(tmp_path):
     table = format_table(summarize(records))
     assert "| goal_seeker |" in table and "| goal_seeker+CBF |" in table
     assert table.index("| goal_seeker |") < table.index("| goal_seeker+CBF |")
+
+
+def test_an_area_file_is_keyed_by_its_content_not_where_it_lies(tmp_path):
+    # a run in a worktree resumes from another checkout: the key holds the file's checksum only
+    shipped = Path(__file__).resolve().parents[1] / "agents" / "zoo" / "turtlebot3" / "ppo" / "seed0.areas.json"
+    here, there = tmp_path / "a" / "areas.json", tmp_path / "b" / "areas.json"
+    for path in (here, there):
+        path.parent.mkdir()
+        path.write_bytes(shipped.read_bytes())
+    policy = "zoo:turtlebot3/ppo/seed0"
+
+    def key(path):
+        return config_key(RunConfig((policy,), (0,), (True,), (OPEN,), ((policy, str(path)),)).as_dict())
+
+    assert key(here) == key(there)
+    assert RunConfig((policy,), (0,), (True,), (OPEN,), ((policy, str(here)),)).as_dict()["area_files"] == {
+        policy: str(here)
+    }
+    there.write_bytes(shipped.read_bytes() + b"\n")  # another file: another run
+    assert key(here) != key(there)
 
 
 def full_ahead(observation):
