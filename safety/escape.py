@@ -115,6 +115,10 @@ class EscapeConfig:
     # layer drives through it (0: never)
     gap_range: float = 0.0
     gap_angle: float = math.radians(60.0)  # rad
+    # m along the boundary, either way from a stall: an opening (as gap_range's) found from a point
+    # this near, reachable straight along the boundary, picks the side to follow (toward it) over
+    # the tangent nearer the goal (a robot stalled beside a door; 0: only the tangent rule)
+    gap_search: float = 0.0
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -138,7 +142,15 @@ class EscapeConfig:
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
         number("EscapeConfig.gap_angle", self.gap_angle, low=0.0, high=math.pi)
-        for name in ("open_range", "flip_distance", "stuck_distance", "pass_horizon", "home_distance", "gap_range"):
+        for name in (
+            "open_range",
+            "flip_distance",
+            "stuck_distance",
+            "pass_horizon",
+            "home_distance",
+            "gap_range",
+            "gap_search",
+        ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
@@ -152,6 +164,8 @@ HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
 GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
+GAP_SEARCH_STEP = 0.05  # m between the points along the boundary an opening is looked for from
+SWEEP_MARGIN = math.radians(15.0)  # a return this far inside a turn on the spot: turn the other way
 
 
 class BoundaryFollower:
@@ -245,7 +259,9 @@ class BoundaryFollower:
             if not len(points):
                 return None  # nothing in sight: no boundary to follow, no takeover
             if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
-                self._enter(x, y, yaw, goal_distance, goal_bearing, points)
+                # at the boundary (stalled, or idle beside it): an opening along it picks the side
+                at = stalled or nearest < cfg.engage_distance
+                self._enter(x, y, yaw, goal_distance, goal_bearing, points, look_along=at)
                 self._from_homing = 0  # the policy's takeover, not homing's
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
@@ -326,20 +342,22 @@ class BoundaryFollower:
         return self._steer(yaw, yaw + goal_bearing)
 
     # --- passing: through an opening in the boundary being followed --------------------------
-    def _gap(self, x, y, yaw, goal_distance, goal_bearing, points) -> float | None:
+    def _gap(self, x, y, yaw, goal_distance, goal_bearing, points, side: float | None = None) -> float | None:
         """An opening in the boundary being followed, as the heading to drive through it (None:
         none). Of the headings within ``gap_angle`` of the goal's, one whose corridor (``corridor``
         half-wide, ``gap_range`` long) is free of returns, has returns ahead on both sides within
         twice that (jambs: an opening, not open water), points within 45 deg of square into the
         boundary's side (a way *along* the boundary is the following's own business) and ends
         ``leave_margin`` closer to the goal than the hit (Bug's guard against cycling); of those,
-        the squarest through the boundary, the widest way through a door."""
+        the squarest through the boundary, the widest way through a door. ``side``: the followed
+        side (default the follower's)."""
         cfg = self.config
+        side = self.side if side is None else side
         if not len(points):
             return None
         if self.compiled:
             return _follower.gap(
-                points, x, y, yaw, goal_distance, goal_bearing, self.side, self.hit_distance, self._gap_offsets,
+                points, x, y, yaw, goal_distance, goal_bearing, side, self.hit_distance, self._gap_offsets,
                 cfg.corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS,
             )  # fmt: skip
         offsets = self._gap_offsets
@@ -348,7 +366,7 @@ class BoundaryFollower:
         ey = -cfg.gap_range * np.sin(offsets)
         useful = np.hypot(ex, ey) <= self.hit_distance - cfg.leave_margin
         headings = yaw + goal_bearing + offsets
-        into = yaw + self.side * math.pi / 2  # the followed boundary's side of the robot
+        into = yaw + side * math.pi / 2  # the followed boundary's side of the robot
         square = np.cos(headings - into)
         useful &= square >= GAP_CROSS
         tried = np.flatnonzero(useful)
@@ -438,7 +456,7 @@ class BoundaryFollower:
         return np.array([v, cfg.heading_gain * error])
 
     # --- the three parts ----------------------------------------------------------------------
-    def _enter(self, x, y, yaw, goal_distance, goal_bearing, points) -> None:
+    def _enter(self, x, y, yaw, goal_distance, goal_bearing, points, look_along: bool = False) -> None:
         self.following = True
         self.entries += 1
         self.hit_distance = goal_distance
@@ -451,6 +469,36 @@ class BoundaryFollower:
         left = math.atan2(normal[0], -normal[1])
         right = math.atan2(-normal[0], normal[1])
         self.side = 1.0 if abs(wrap_angle(left - goal_heading)) <= abs(wrap_angle(right - goal_heading)) else -1.0
+        if look_along and self.config.gap_range > 0 and self.config.gap_search > 0:
+            toward = self._opening_side(x, y, goal_distance, goal_heading, points, math.hypot(*normal), left, right)
+            if toward:
+                self.side = toward
+
+    def _opening_side(self, x, y, goal_distance, goal_heading, points, nearest, left, right) -> float:
+        """The side (+1: the boundary on the left) along which an opening lies within
+        ``gap_search`` (0: none either way): from points every ``GAP_SEARCH_STEP`` along each
+        tangent, as far as the straight way along it is free, ``_gap`` as the follower would run
+        it there; the nearer opening's side. A robot stalled beside a door, with the goal's
+        tangent pointing away from it, would otherwise follow the wall away from the door."""
+        cfg = self.config
+        gx, gy = x + goal_distance * math.cos(goal_heading), y + goal_distance * math.sin(goal_heading)
+        # the straight way along the boundary: clear of returns nearer its line than the robot
+        # stands from the boundary now (a wall turning across it ends the search on that side)
+        half = min(cfg.corridor, 0.75 * nearest)
+        found, best = 0.0, math.inf
+        for side, tangent in ((1.0, left), (-1.0, right)):
+            c, s = math.cos(tangent), math.sin(tangent)
+            for k in range(1, int(cfg.gap_search / GAP_SEARCH_STEP + 1e-9) + 1):
+                step = k * GAP_SEARCH_STEP
+                if step >= best or not self._clear(x, y, tangent, step, half, points):
+                    break
+                qx, qy = x + step * c, y + step * s
+                distance = math.hypot(gx - qx, gy - qy)
+                bearing = math.atan2(gy - qy, gx - qx) - tangent
+                if self._gap(qx, qy, tangent, distance, bearing, points, side) is not None:
+                    found, best = side, step
+                    break
+        return found
 
     def _exit(self) -> None:
         self.following = False
@@ -486,9 +534,16 @@ class BoundaryFollower:
         correction = cfg.distance_gain * (distance - cfg.follow_distance)
         correction = min(max(correction, -cfg.max_correction), cfg.max_correction)
         error = wrap_angle(tangent + s * correction - yaw)
-        omega = cfg.heading_gain * error
-        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
-        return np.array([v, omega])
+        if abs(error) > cfg.turn_in_place:
+            # turning on the spot at the boundary: the short way round would sweep the heading
+            # (and the filter's look-ahead point with it) across the nearest return, which the
+            # barrier stops, the robot then balanced between its turn and the wall; the long way
+            # turns away from it
+            inside = math.copysign(1.0, error) * wrap_angle(math.atan2(-normal[1], -normal[0]) - yaw)
+            if distance < cfg.engage_distance and SWEEP_MARGIN < inside < abs(error):
+                error -= math.copysign(2.0 * math.pi, error)
+            return np.array([0.0, cfg.heading_gain * error])
+        return np.array([cfg.follow_speed * math.cos(error), cfg.heading_gain * error])
 
     def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points, nominal=None) -> bool:
         cfg = self.config
@@ -531,16 +586,19 @@ class BoundaryFollower:
 
     def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach) -> bool:
         """No return in the corridor toward the goal, up to ``reach`` (or the goal)."""
+        return self._clear(x, y, yaw + goal_bearing, min(goal_distance, reach), self.config.corridor, points)
+
+    def _clear(self, x, y, heading, length, half, points) -> bool:
+        """No return ahead along ``heading`` (0 < along < ``length``) within ``half`` of its line."""
         if not len(points):
             return True
-        heading = yaw + goal_bearing
         if self.compiled:
-            return _follower.clear(points, x, y, heading, min(goal_distance, reach), self.config.corridor)
+            return _follower.clear(points, x, y, heading, length, half)
         direction = np.array([math.cos(heading), math.sin(heading)])
         rel = points - np.array([x, y])
         along = rel @ direction
         across = np.abs(rel @ np.array([-direction[1], direction[0]]))
-        blocking = (along > 0) & (along < min(goal_distance, reach)) & (across < self.config.corridor)
+        blocking = (along > 0) & (along < length) & (across < half)
         return not bool(np.any(blocking))
 
     def _still(self) -> bool:
