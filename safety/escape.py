@@ -165,7 +165,6 @@ GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
 GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
 GAP_SEARCH_STEP = 0.05  # m between the points along the boundary an opening is looked for from
-SWEEP_MARGIN = math.radians(15.0)  # a return this far inside a turn on the spot: turn the other way
 
 
 class BoundaryFollower:
@@ -196,6 +195,7 @@ class BoundaryFollower:
         self._approach = False
         self._approach_limit = self.config.open_range
         self._trust_policy = False
+        self._may_pass = False  # openings are passed (gap_range) only after an entry at the boundary
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
@@ -266,6 +266,10 @@ class BoundaryFollower:
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
                 self._trust_policy = stalled
+                # openings are passed from the boundary only: a robot taken over idling out in
+                # the open was hit where it idled, inside a trap as often as not, with
+                # "openings" all round it; one idling at a wall is a policy creeping up to it
+                self._may_pass = at
                 self._approach = nearest > cfg.engage_distance  # idle in the open: go to the boundary
                 # lost only when the boundary it drives to gets farther than it was
                 self._approach_limit = max(cfg.open_range, nearest + cfg.lost_distance)
@@ -277,10 +281,9 @@ class BoundaryFollower:
             self._exit()
             return None
         self._steps += 1
-        if cfg.gap_range > 0 and self._trust_policy:
-            # after a stall only: the hit is then where the boundary blocked the way, and an end
-            # closer than it is past that boundary; a robot taken over for idling was hit where it
-            # idled, inside a trap as often as not, with "openings" all round it
+        if cfg.gap_range > 0 and self._may_pass:
+            # after an entry at the boundary only: the hit is then where the boundary blocked the
+            # way, and an end closer than it is past that boundary
             heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
             if heading is not None:
                 return self._start_passing(x, y, yaw, heading)
@@ -337,6 +340,7 @@ class BoundaryFollower:
                 return None
             self._enter(x, y, yaw, goal_distance, goal_bearing, points)  # leaving it goes back to homing
             self._trust_policy = False  # the policy is what circled: it gets control back only far on
+            self._may_pass = False
             self._approach = False
             return self._follow(x, y, yaw, points)
         return self._steer(yaw, yaw + goal_bearing)
@@ -534,16 +538,9 @@ class BoundaryFollower:
         correction = cfg.distance_gain * (distance - cfg.follow_distance)
         correction = min(max(correction, -cfg.max_correction), cfg.max_correction)
         error = wrap_angle(tangent + s * correction - yaw)
-        if abs(error) > cfg.turn_in_place:
-            # turning on the spot at the boundary: the short way round would sweep the heading
-            # (and the filter's look-ahead point with it) across the nearest return, which the
-            # barrier stops, the robot then balanced between its turn and the wall; the long way
-            # turns away from it
-            inside = math.copysign(1.0, error) * wrap_angle(math.atan2(-normal[1], -normal[0]) - yaw)
-            if distance < cfg.engage_distance and SWEEP_MARGIN < inside < abs(error):
-                error -= math.copysign(2.0 * math.pi, error)
-            return np.array([0.0, cfg.heading_gain * error])
-        return np.array([cfg.follow_speed * math.cos(error), cfg.heading_gain * error])
+        omega = cfg.heading_gain * error
+        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
+        return np.array([v, omega])
 
     def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points, nominal=None) -> bool:
         cfg = self.config

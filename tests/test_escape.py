@@ -221,6 +221,68 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
     assert not any(p for _, p, _ in walk(replace(turtlebot3_config().escape, gap_range=0.0)))
 
 
+def test_a_robot_stalled_beside_a_door_follows_the_wall_toward_it():
+    """Stalled just east of a 0.35 m door (its centre 2 cm inside the door's east edge), the goal
+    north-east: the tangent nearer the goal points east, away from the door; the opening found
+    along the wall within gap_search picks west instead, in C and in numpy. gap_search 0: east."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    wall, goal = _door_wall(), np.array([0.6, 1.0])
+    stall = (0.155, -0.145, np.pi / 2)
+    dx, dy = goal - stall[:2]
+    polar = (float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - stall[2]))
+
+    def side(escape, compiled=True):
+        follower = BoundaryFollower(escape, compiled=compiled)
+        for _ in range(escape.stall_window):
+            follower.note(0.2, 0.0)
+            follower.update(*stall, *polar, wall, np.array([0.2, 0.0]))
+        assert follower.following
+        return follower.side
+
+    escape = turtlebot3_config().escape
+    assert side(escape) == side(escape, compiled=False) == -1.0  # west, the wall on its right
+    assert side(replace(escape, gap_search=0.0)) == 1.0
+    assert side(replace(escape, gap_search=0.05)) == 1.0  # no opening from 0.105 m east
+
+
+def _north_then_goal(observation) -> np.ndarray:
+    """Drives due north until past y = 0.2, then at the goal: a policy that meets the wall beside
+    the door, not in it."""
+    x, y, yaw = (float(v) for v in observation["odometry"][:3])
+    heading = np.pi / 2 if y < 0.2 else yaw + float(observation["goal"][1])
+    return np.array([0.2, 2.0 * float(np.arctan2(np.sin(heading - yaw), np.cos(heading - yaw)))])
+
+
+def test_a_policy_that_stalls_beside_the_door_is_taken_through_it():
+    """The doorway scene, a policy driving north into the wall just east of the door (inside
+    the keep-out of its east jamb), the goal beyond to the north-east: the follower goes west
+    along the wall straight to the door and through it, no contact. Without the search along
+    the wall it first follows the wall east, away from the door (the tangent nearer the goal),
+    and gets through only on a second takeover, later. Zoo policies caught like this used to
+    follow the room round until the time limit."""
+    from dataclasses import replace
+
+    from safenav.safety.presets import turtlebot3_config
+
+    runs = []
+    for search in (None, 0.0):
+        escape = turtlebot3_config().escape
+        escape = escape if search is None else replace(escape, gap_search=search)
+        env = make_safe_env("turtlebot3", "goal", {"scene": "doorway"}, escape=escape)
+        spec = EpisodeSpec((0.21, -0.9, np.pi / 2), (0.6, 1.0), env.task.scene.nominal_layout, noise_seed=3)
+        traj = run_episode(env, _north_then_goal, spec)
+        assert traj.success and not any(traj.collisions)
+        east = max(x for x, y in traj.positions if y < -0.1) - 0.21  # how far east it went below the wall
+        runs.append((east, len(traj.actions), env.safety_filter.stats.escapes))
+    (east, steps, escapes), (east_off, steps_off, escapes_off) = runs
+    assert east < 0.01 and escapes == 1
+    assert east_off > 0.03 and escapes_off > 1 and steps_off > steps + 50
+
+
 def test_a_robot_standing_still_with_nothing_in_sight_is_left_alone():
     """Idle and still for longer than the idle window, no return within the lidar's range (open
     water): nothing to follow, so no takeover, and no error."""
