@@ -18,7 +18,8 @@ straight way to the goal is free, then hand control back.
   distance (a policy caught in a local minimum of its own, or frozen short of an obstacle: the
   follower first drives to the nearest boundary); the
   *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
-  points nearer the goal;
+  points nearer the goal, or, entered at the boundary, the one toward an opening (see *pass*)
+  found from a point up to ``gap_search`` along the boundary (a robot stalled beside a door);
 * **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
   (turning on the spot when the tangent is far off the heading); the filter still certifies
   every action, so following is as safe as anything else the robot does; when no return is
@@ -34,7 +35,8 @@ straight way to the goal is free, then hand control back.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
-* **pass** an opening found while following after a stall (``gap_range``): a corridor toward
+* **pass** an opening found while following after an entry at the boundary (a stall, or an
+  idle within ``engage_distance`` of a return; ``gap_range``): a corridor toward
   the goal's side, square into the followed boundary, free of returns between returns on both
   sides (a door in the wall) and ending closer to the goal than the hit: the layer drives
   through it, down its middle, then hands back;
