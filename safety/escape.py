@@ -38,8 +38,8 @@ straight way to the goal is free, then hand control back.
 * **pass** an opening found while following after an entry at the boundary (a stall, or an
   idle within ``engage_distance`` of a return; ``gap_range``): a corridor toward
   the goal's side, square into the followed boundary, free of returns between returns on both
-  sides (a door in the wall) and ending closer to the goal than the hit: the layer drives
-  through it, down its middle, then hands back;
+  sides (a door in the wall) and ending closer to the goal than the hit or the robot now: the
+  layer drives through it, down its middle, then hands back;
 * **home** instead of following when the policy idles within ``home_distance`` of its goal:
   the layer drives at the goal itself (a follower keeps ``follow_distance`` from the boundary and
   would circle a goal that lies nearer to an obstacle than that; a learned policy deflected on
@@ -113,8 +113,8 @@ class EscapeConfig:
     # m: while following after a stall, a corridor `corridor` wide and this long into the
     # boundary's side (within 45 deg of square), free of returns but with returns ahead on both
     # sides within a corridor's width (jambs), within gap_angle of the goal's heading and ending
-    # closer to the goal than the hit, is an opening (a door in the wall being followed): the
-    # layer drives through it (0: never)
+    # closer to the goal than the hit (or than the robot now), is an opening (a door in the wall
+    # being followed): the layer drives through it (0: never)
     gap_range: float = 0.0
     gap_angle: float = math.radians(60.0)  # rad
     # m along the boundary, either way from a stall: an opening (as gap_range's) found from a point
@@ -354,23 +354,27 @@ class BoundaryFollower:
         half-wide, ``gap_range`` long) is free of returns, has returns ahead on both sides within
         twice that (jambs: an opening, not open water), points within 45 deg of square into the
         boundary's side (a way *along* the boundary is the following's own business) and ends
-        ``leave_margin`` closer to the goal than the hit (Bug's guard against cycling); of those,
+        ``leave_margin`` closer to the goal than the farther of the hit and here; of those,
         the squarest through the boundary, the widest way through a door. ``side``: the followed
         side (default the follower's)."""
         cfg = self.config
         side = self.side if side is None else side
+        # Bug's guard against cycling, loosened to here: a door whose far side is farther from the
+        # goal than the hit, but nearer than the robot now, is passed (the hit is often the
+        # wall's point nearest the goal, the door elsewhere along it)
+        guard = max(self.hit_distance, goal_distance)
         if not len(points):
             return None
         if self.compiled:
             return _follower.gap(
-                points, x, y, yaw, goal_distance, goal_bearing, side, self.hit_distance, self._gap_offsets,
+                points, x, y, yaw, goal_distance, goal_bearing, side, guard, self._gap_offsets,
                 cfg.corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS,
             )  # fmt: skip
         offsets = self._gap_offsets
         # the goal relative to each corridor's end, in the frame of the goal's heading
         ex = goal_distance - cfg.gap_range * np.cos(offsets)
         ey = -cfg.gap_range * np.sin(offsets)
-        useful = np.hypot(ex, ey) <= self.hit_distance - cfg.leave_margin
+        useful = np.hypot(ex, ey) <= guard - cfg.leave_margin
         headings = yaw + goal_bearing + offsets
         into = yaw + side * math.pi / 2  # the followed boundary's side of the robot
         square = np.cos(headings - into)
