@@ -221,6 +221,35 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
     assert not any(p for _, p, _ in walk(replace(turtlebot3_config().escape, gap_range=0.0)))
 
 
+def test_a_door_whose_far_side_is_farther_from_the_goal_than_the_hit_is_passed():
+    """Stalled below a goal 0.77 m beyond the wall, the door 1 m east: the door's far
+    side is farther from the goal than the hit (Bug's guard would walk on past it) but closer than
+    the robot at the door, and the follower passes it there."""
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    wall, goal = _door_wall(), np.array([-1.0, 0.6])
+
+    def polar(x, y, yaw):
+        dx, dy = goal - (x, y)
+        return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
+
+    escape = turtlebot3_config().escape
+    follower = BoundaryFollower(escape)
+    stall = (-1.05, -0.17, np.pi / 2)  # the goal a little east of north: the tangent east
+    for _ in range(escape.stall_window):
+        follower.note(0.2, 0.0)
+        follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
+    assert follower.following and follower.side == 1.0
+    for x in np.arange(-0.95, 0.4, 0.01):
+        pose = (float(x), -0.17, 0.0)
+        follower.update(*pose, *polar(*pose), wall)
+        if follower.passing:
+            break
+    assert follower.passing and abs(x) < 0.175
+    assert np.hypot(*(goal - (0.0, escape.gap_range - 0.17))) > follower.hit_distance  # past the hit's guard
+
+
 def test_a_robot_stalled_beside_a_door_follows_the_wall_toward_it():
     """Stalled just east of a 0.35 m door (its centre 2 cm inside the door's east edge), the goal
     north-east: the tangent nearer the goal points east, away from the door; the opening found
