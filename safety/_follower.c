@@ -64,18 +64,19 @@ static PyObject *py_clear(PyObject *self, PyObject *args) {
   return result;
 }
 
-/* gap(points, x, y, yaw, goal_distance, goal_bearing, side, hit_distance, offsets, corridor,
+/* gap(points, x, y, yaw, goal_distance, goal_bearing, side, guard, offsets, corridor,
  *     gap_range, leave_margin, cross) -> the heading through an opening, or None
  * escape.py's BoundaryFollower._gap: of the headings goal heading + offsets[j] whose corridor
- * end is leave_margin closer to the goal than the hit and that lie within acos(cross) of square
+ * end is leave_margin closer to the goal than guard (the caller's: the farther of the hit and
+ * the robot's own distance) and that lie within acos(cross) of square
  * into the followed side, one whose corridor (corridor half-wide, from -corridor to
  * gap_range + corridor along it) holds no return and has returns ahead on both sides within
  * 2 corridor; of those the squarest (the first of equals, in the offsets' order). */
 static PyObject *py_gap(PyObject *self, PyObject *args) {
   Py_buffer points, offsets;
-  double x, y, yaw, goal_distance, goal_bearing, side, hit, corridor, range, margin, cross;
+  double x, y, yaw, goal_distance, goal_bearing, side, guard, corridor, range, margin, cross;
   if (!PyArg_ParseTuple(args, "y*dddddddy*dddd", &points, &x, &y, &yaw, &goal_distance, &goal_bearing, &side,
-                        &hit, &offsets, &corridor, &range, &margin, &cross))
+                        &guard, &offsets, &corridor, &range, &margin, &cross))
     return NULL;
   Py_ssize_t n = point_count(&points), m = offsets.len / (Py_ssize_t)sizeof(double);
   PyObject *result = NULL;
@@ -85,7 +86,7 @@ static PyObject *py_gap(PyObject *self, PyObject *args) {
     double best_square = -INFINITY, best_heading = NAN;
     for (Py_ssize_t j = 0; j < m; j++) {
       double ex = goal_distance - range * cos(off[j]), ey = -range * sin(off[j]);
-      if (!(hypot(ex, ey) <= hit - margin)) continue;
+      if (!(hypot(ex, ey) <= guard - margin)) continue;
       double heading = yaw + goal_bearing + off[j], square = cos(heading - into);
       if (!(square >= cross) || !(square > best_square)) continue; /* not square, or no squarer */
       double c = cos(heading), s = sin(heading);
@@ -148,7 +149,7 @@ static PyMethodDef methods[] = {
     {"nearest", py_nearest, METH_VARARGS, "nearest(points, x, y) -> (index, squared distance)"},
     {"clear", py_clear, METH_VARARGS, "clear(points, x, y, heading, length, half_width) -> bool"},
     {"gap", py_gap, METH_VARARGS,
-     "gap(points, x, y, yaw, goal_distance, goal_bearing, side, hit_distance, offsets, corridor, gap_range, "
+     "gap(points, x, y, yaw, goal_distance, goal_bearing, side, guard, offsets, corridor, gap_range, "
      "leave_margin, cross) -> heading or None"},
     {"arc_clear", py_arc_clear, METH_VARARGS, "arc_clear(points, x, y, yaw, v, omega, steps, dt, corridor) -> bool"},
     {NULL, NULL, 0, NULL},

@@ -110,14 +110,14 @@ class EscapeConfig:
     # boundary, which at follow_distance circles a goal beside an obstacle (default: lost_distance;
     # 0: never)
     home_distance: float | None = None
-    # m: while following after a stall, a corridor `corridor` wide and this long into the
+    # m: while following after an entry at the boundary, a corridor `corridor` wide and this long into the
     # boundary's side (within 45 deg of square), free of returns but with returns ahead on both
     # sides within a corridor's width (jambs), within gap_angle of the goal's heading and ending
     # closer to the goal than the hit (or than the robot now), is an opening (a door in the wall
     # being followed): the layer drives through it (0: never)
     gap_range: float = 0.0
     gap_angle: float = math.radians(60.0)  # rad
-    # m along the boundary, either way from a stall: an opening (as gap_range's) found from a point
+    # m along the boundary, either way from an entry at it: an opening (as gap_range's) found from a point
     # this near, reachable straight along the boundary, picks the side to follow (toward it) over
     # the tangent nearer the goal (a robot stalled beside a door; 0: only the tangent rule)
     gap_search: float = 0.0
@@ -285,7 +285,7 @@ class BoundaryFollower:
         self._steps += 1
         if cfg.gap_range > 0 and self._may_pass:
             # after an entry at the boundary only: the hit is then where the boundary blocked the
-            # way, and an end closer than it is past that boundary
+            # way, and an end closer than it (or than here, farther along the boundary) is past it
             heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
             if heading is not None:
                 return self._start_passing(x, y, yaw, heading)

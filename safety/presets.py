@@ -37,7 +37,7 @@ def turtlebot3_config(**overrides) -> FilterConfig:
             leave_margin=0.05,
             leave_check_range=0.6,
             gap_range=0.6,  # a door in the wall being followed: driven through
-            gap_search=0.5,  # ... and looked for either way along the wall from a stall
+            gap_search=0.5,  # ... and looked for either way along the wall where the robot meets it
             open_range=1.5,
             idle_reach=0.75,
             flip_distance=1.5,
