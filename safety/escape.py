@@ -40,12 +40,16 @@ straight way to the goal is free, then hand control back.
   the goal's side, square into the followed boundary, free of returns between returns on both
   sides (a door in the wall) and ending closer to the goal than the hit or the robot now: the
   layer drives through it, down its middle, then hands back;
-* **home** instead of following when the policy idles within ``home_distance`` of its goal:
-  the layer drives at the goal itself (a follower keeps ``follow_distance`` from the boundary and
-  would circle a goal that lies nearer to an obstacle than that; a learned policy deflected on
-  its approach orbits such a goal at full speed, wider than it can turn); stalled by the
-  barriers it follows the boundary, and leaving it goes back to homing (Bug's motion to the goal
-  and boundary following, ``HOMING_ROUNDS`` rounds), not to the policy;
+* **home** instead of following when the policy idles within ``home_distance`` of its goal,
+  or stays within it for ``idle_window`` steps without arriving (an orbit, whose distance to the
+  goal swings too much to look idle): the layer drives at the goal itself (a follower keeps
+  ``follow_distance`` from the boundary and would circle a goal that lies nearer to an obstacle
+  than that; a learned policy deflected on its approach orbits such a goal at full speed, wider
+  than it can turn) — with the task's success radius, at a point ``HOME_AIM`` of it off the
+  centre, away from the return nearest the goal (the goal's open side); stalled by the barriers
+  it first backs off (``reverse_speed``, ``HOMING_BACKOFFS`` times: a bow nosed up to a buoy
+  cannot swing round in place), then follows the boundary, and leaving it goes back to homing
+  (Bug's motion to the goal and boundary following, ``HOMING_ROUNDS`` rounds), not to the policy;
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
@@ -121,6 +125,11 @@ class EscapeConfig:
     # this near, reachable straight along the boundary, picks the side to follow (toward it) over
     # the tangent nearer the goal (a robot stalled beside a door; 0: only the tangent rule)
     gap_search: float = 0.0
+    # m/s: homing stalled by the barriers first backs off at this speed for stall_window steps,
+    # turning toward its aim, up to HOMING_BACKOFFS times, before following the boundary (a
+    # boat nosed up to a buoy beside its goal, whose bow cannot swing round in place; 0: never;
+    # the robot's action bounds must allow reversing)
+    reverse_speed: float = 0.0
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -152,6 +161,7 @@ class EscapeConfig:
             "home_distance",
             "gap_range",
             "gap_search",
+            "reverse_speed",
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
@@ -163,6 +173,11 @@ class EscapeConfig:
 
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
+# homing aims this share of the goal's success radius off its centre, away from the return
+# nearest to it: a goal beside an obstacle is reached on its open side (the keep-out round the
+# obstacle can cover the centre's approach), and the share left over is margin for drift
+HOME_AIM = 0.6
+HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
 GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
@@ -172,11 +187,13 @@ GAP_SEARCH_STEP = 0.05  # m between the points along the boundary an opening is 
 class BoundaryFollower:
     """State machine policy -> follow -> policy; :meth:`update` once per control step."""
 
-    def __init__(self, config: EscapeConfig, compiled: bool = True):
+    def __init__(self, config: EscapeConfig, compiled: bool = True, goal_radius: float = 0.0):
         """``compiled``: the geometry over the returns in C (safety/_follower.c); ``False``, the
-        numpy methods here, the reference the tests hold C to."""
+        numpy methods here, the reference the tests hold C to. ``goal_radius``: the task's success
+        radius, where homing may aim off the goal's centre (0: at the centre)."""
         self.config = config
         self.compiled = bool(compiled)
+        self.goal_radius = number("BoundaryFollower goal_radius", goal_radius, low=0.0)
         # candidate headings for an opening, relative to the goal's: nearest first, then either side
         steps = int(config.gap_angle // GAP_STEP)
         self._gap_offsets = np.array([0.0] + [sign * k * GAP_STEP for k in range(1, steps + 1) for sign in (1, -1)])
@@ -203,6 +220,9 @@ class BoundaryFollower:
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
         self._idle_path: deque[tuple[float, float]] = deque(maxlen=self.config.idle_window)
         self._positions: deque[tuple[float, float]] = deque(maxlen=3 * self.config.stall_window)
+        self._near_goal = 0  # consecutive steps within home_distance of the goal
+        self._backing = 0  # steps left of homing's backing off
+        self._backoffs = 0  # times this takeover's homing backed off
         self.entries = 0
 
     def note(self, nominal_v: float, safe_v: float) -> None:
@@ -232,6 +252,7 @@ class BoundaryFollower:
         self._recent.append(here)
         self._goal.append(goal_distance)
         self._idle_path.append(here)
+        self._near_goal = self._near_goal + 1 if goal_distance < cfg.home_distance else 0
         if self.passing:
             return self._pass(x, y, yaw, goal_distance, goal_bearing, points)
         if self.homing:
@@ -247,13 +268,16 @@ class BoundaryFollower:
                 and self._goal[0] - goal_distance < cfg.idle_progress
                 and self._goal[0] - min(self._goal) < cfg.idle_progress
             )
-            if not (blocked or idle):  # the common case: no need to look at the returns
+            # within home_distance of the goal for a whole idle window and not there: a policy
+            # orbiting its goal, whose distance swings too much from step to step to look idle
+            loiter = self._near_goal >= cfg.idle_window
+            if not (blocked or idle or loiter):  # the common case: no need to look at the returns
                 return None
         points = _resolve(points)
         nearest = math.sqrt(self._nearest(x, y, points)[1])
         if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
-            if not stalled and idle and goal_distance < cfg.home_distance:
+            if not stalled and (idle or loiter) and goal_distance < cfg.home_distance:
                 # a goal this near the boundary is one following at follow_distance circles and
                 # never reaches: the layer drives to it itself, the filter still certifying
                 self._start_homing()
@@ -318,7 +342,10 @@ class BoundaryFollower:
         if entry:  # a takeover; a return to homing after following is part of the same one
             self.entries += 1
             self._from_homing = HOMING_ROUNDS
+            self._backoffs = 0
         self._steps = 0
+        self._backing = 0
+        self._near_goal = 0
         self._blocked.clear()
         self._recent.clear()
 
@@ -332,9 +359,21 @@ class BoundaryFollower:
             self.homing = False
             self._exit()
             return None
+        if self._backing:
+            self._backing -= 1
+            if not self._backing:  # forward again, the stall judged afresh
+                self._blocked.clear()
+                self._recent.clear()
+            error = wrap_angle(self._home_heading(x, y, yaw, goal_distance, goal_bearing, _resolve(points)) - yaw)
+            return np.array([-cfg.reverse_speed, cfg.heading_gain * error])
         full = len(self._recent) == self._recent.maxlen
         moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
         if moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps:
+            if cfg.reverse_speed > 0 and self._backoffs < HOMING_BACKOFFS:
+                # nosed up to the barrier: back off turning toward the aim, then drive at it again
+                self._backoffs += 1
+                self._backing = cfg.stall_window
+                return self._home(x, y, yaw, goal_distance, goal_bearing, points)
             self.homing = False
             points = _resolve(points)
             if not len(points):
@@ -345,7 +384,22 @@ class BoundaryFollower:
             self._may_pass = False
             self._approach = False
             return self._follow(x, y, yaw, points)
-        return self._steer(yaw, yaw + goal_bearing)
+        return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, _resolve(points)))
+
+    def _home_heading(self, x, y, yaw, goal_distance, goal_bearing, points) -> float:
+        """The heading homing drives: at the goal, or, with a success radius, at the point
+        ``HOME_AIM`` of it off the centre away from the return nearest the goal."""
+        heading = yaw + goal_bearing
+        if self.goal_radius <= 0 or not len(points):
+            return heading
+        gx, gy = x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading)
+        index, d2 = self._nearest(gx, gy, points)
+        if d2 <= 0:
+            return heading
+        d = math.sqrt(d2)
+        shift = HOME_AIM * self.goal_radius / d
+        ax, ay = gx + shift * (gx - points[index, 0]), gy + shift * (gy - points[index, 1])
+        return math.atan2(ay - y, ax - x)
 
     # --- passing: through an opening in the boundary being followed --------------------------
     def _gap(self, x, y, yaw, goal_distance, goal_bearing, points, side: float | None = None) -> float | None:
@@ -512,6 +566,7 @@ class BoundaryFollower:
 
     def _exit(self) -> None:
         self.following = False
+        self._near_goal = 0
         self._blocked.clear()
         self._recent.clear()
         self._goal.clear()

@@ -241,7 +241,9 @@ class CBFSafetyFilter:
         self.rows = 2 * config.sectors + config.max_areas
         self._c_rows = self.rows <= _cbfqp.MAX_ROWS and config.sectors <= _cbfqp.MAX_ROWS  # the C step holds them
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
-        self.escape = BoundaryFollower(config.escape, compiled) if config.escape is not None else None
+        self.escape = (
+            BoundaryFollower(config.escape, compiled, config.goal_radius) if config.escape is not None else None
+        )
         self.compiled = compiled
         self._preset_safe_distance = config.safe_distance
         # the C step's parameters; the per-step ones are filled in by _solve_compiled
@@ -321,7 +323,13 @@ class CBFSafetyFilter:
         self.regions = regions if regions is not None and len(regions) else None
 
     def region_keepouts(
-        self, observation_vector, points: np.ndarray, distance: np.ndarray, look: np.ndarray, goal_xy
+        self,
+        observation_vector,
+        points: np.ndarray,
+        distance: np.ndarray,
+        look: np.ndarray,
+        goal_xy,
+        robot: tuple[float, float] = (0.0, 0.0),
     ) -> np.ndarray:
         """Rows ``(cx, cy, radius)`` for the returns whose situation an unsafe region holds."""
         cfg = self.config
@@ -330,11 +338,13 @@ class CBFSafetyFilter:
             return self._no_areas
         self.stats.region_steps += 1
         sectors = sectors[distance[sectors] < cfg.horizon]
-        keep = max(cfg.lookahead_radius, cfg.lookahead_keepout or 0.0)
+        centres = points[sectors]
+        # the look-ahead keep-out each return has anyway, given way on the final approach as
+        # that one is (goal_relief): a region's wider berth near the goal would undo the relief
+        keep = cfg.lookahead_radii(centres, None if goal_xy is None else np.asarray(goal_xy), robot)
         # wider by the margin, but never wider than the look-ahead point is from the return now:
         # a keep-out it is already inside could not be met and would be dropped; at most it asks
         # for no further approach while the situation lasts
-        centres = points[sectors]
         now = np.hypot(centres[:, 0] - look[0], centres[:, 1] - look[1])
         radii = np.maximum(keep, np.minimum(keep + cfg.region_margin, now))
         rows = np.column_stack([centres, radii])
@@ -583,7 +593,9 @@ class CBFSafetyFilter:
                 self.stats.escapes = self.escape.entries
                 self.stats.passes = self.escape.passes
         if self.regions is not None and goal_ok:
-            extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
+            extra = self.region_keepouts(
+                np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy, (x, y)
+            )
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra
         damping = cfg.infeasible_damping

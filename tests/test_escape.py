@@ -378,3 +378,82 @@ def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
     assert stats.follow_steps > 20 and stats.escapes >= 1 and stats.passes == env.safety_filter.escape.passes >= 1
     np.testing.assert_array_equal(p, q)
     np.testing.assert_array_equal(a, b)
+
+
+def _homing_follower(goal_radius: float = 0.0, **overrides):
+    """A boat's follower taken over by an orbit of its goal: 2 m out, the goal's distance
+    swinging 1-3 m from step to step, a return 5 m off (no idle, no stall: only the loiter)."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    escape = replace(aquatic_config().escape, **overrides)
+    follower = BoundaryFollower(escape, goal_radius=goal_radius)
+    far = np.array([[0.0, 5.0]])
+    for k in range(escape.idle_window):
+        angle = 0.3 * k
+        follower.update(2.0 * np.cos(angle), 2.0 * np.sin(angle), angle + np.pi / 2, 2.0 + np.sin(0.7 * k), 0.5, far)
+    return follower, escape
+
+
+def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
+    """The goal's distance never came near enough to look idle, but the robot stayed within
+    home_distance of its goal for a whole idle window: homing takes over; an orbit farther out
+    than home_distance is the policy's own."""
+    follower, escape = _homing_follower()
+    assert follower.homing and follower.entries == 1
+    from safenav.safety.escape import BoundaryFollower
+
+    wide = BoundaryFollower(escape)
+    far = np.array([[0.0, 9.0]])
+    for k in range(2 * escape.idle_window):
+        angle = 0.3 * k
+        distance = escape.home_distance + 1.0 + np.sin(0.7 * k)
+        wide.update(2.0 * np.cos(angle), 2.0 * np.sin(angle), angle + np.pi / 2, distance, 0.5, far)
+    assert not wide.homing and wide.entries == 0
+
+
+def test_homing_aims_at_the_open_side_of_a_goal_beside_an_obstacle():
+    """The goal 3 m ahead, a return 0.6 m to its north: with the task's success radius the layer
+    steers for the goal's south side (a right turn), without it straight at the centre."""
+    returns = np.array([[3.0, 0.6]])
+    turns = []
+    for radius in (0.5, 0.0):
+        follower, _ = _homing_follower(goal_radius=radius)
+        action = follower.update(0.0, 0.0, 0.0, 3.0, 0.0, returns)
+        assert follower.homing
+        turns.append(float(action[1]))
+    assert turns[0] < -0.03 and turns[1] == pytest.approx(0.0)
+
+
+def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary():
+    """Stalled while homing (the barriers holding it, the robot not moving): reverse_speed backs
+    the robot off for stall_window steps, turning toward the goal, then drives at it again; after
+    HOMING_BACKOFFS back-offs, or with reverse_speed 0, the boundary is followed."""
+    from safenav.safety.escape import HOMING_BACKOFFS
+
+    returns = np.array([[1.2, 0.0]])
+
+    def stall(follower, escape):
+        """Hold the robot in place under a blocked drive; the first action that is not forward."""
+        for _ in range(escape.stall_window):
+            action = follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns)
+            if action is None or action[0] <= 0 or not follower.homing:
+                return action
+            follower.note(float(action[0]), 0.0)
+        return action
+
+    follower, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400)  # three stalls' time
+    assert escape.reverse_speed > 0
+    for _ in range(HOMING_BACKOFFS):
+        action = stall(follower, escape)
+        assert action[0] == pytest.approx(-escape.reverse_speed) and action[1] > 0  # turning toward the goal
+        back = [follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns) for _ in range(escape.stall_window - 1)]
+        assert all(a[0] == pytest.approx(-escape.reverse_speed) for a in back) and follower.homing
+        assert follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns)[0] > 0  # forward again
+    stall(follower, escape)
+    assert follower.following and not follower.homing
+    never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, reverse_speed=0.0)
+    stall(never, escape)
+    assert never.following and not never.homing
