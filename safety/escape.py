@@ -41,15 +41,17 @@ straight way to the goal is free, then hand control back.
   sides (a door in the wall) and ending closer to the goal than the hit or the robot now: the
   layer drives through it, down its middle, then hands back;
 * **home** instead of following when the policy idles within ``home_distance`` of its goal,
-  or stays within it for ``idle_window`` steps without arriving (an orbit, whose distance to the
-  goal swings too much to look idle): the layer drives at the goal itself (a follower keeps
-  ``follow_distance`` from the boundary and would circle a goal that lies nearer to an obstacle
-  than that; a learned policy deflected on its approach orbits such a goal at full speed, wider
-  than it can turn) — with the task's success radius, at a point ``HOME_AIM`` of it off the
-  centre, away from the return nearest the goal (the goal's open side); stalled by the barriers
-  it first backs off (``reverse_speed``, ``HOMING_BACKOFFS`` times: a bow nosed up to a buoy
-  cannot swing round in place), then follows the boundary, and leaving it goes back to homing
-  (Bug's motion to the goal and boundary following, ``HOMING_ROUNDS`` rounds), not to the policy;
+  or (``orbit_window``, off by default) stays within it that many steps without arriving (an
+  orbit, whose distance to the goal swings too much to look idle): the layer drives at the goal
+  itself (a follower keeps ``follow_distance`` from the boundary and would circle a goal that
+  lies nearer to an obstacle than that; a learned policy deflected on its approach orbits such a
+  goal at full speed, wider than it can turn) — or, with ``home_aim``, at a point that share of
+  the task's success radius off the centre, away from the return nearest the goal (the goal's
+  open side); stalled by the barriers it first backs off if ``reverse_speed`` allows
+  (``HOMING_BACKOFFS`` times: a bow nosed up to a buoy cannot swing round in place), then follows
+  the boundary, and leaving it goes back to homing (Bug's motion to the goal and boundary
+  following, ``HOMING_ROUNDS`` rounds), not to the policy. The three options trade the boat's
+  collisions for its successes (docs/design.md, "Leaving deadlocks"): the presets leave them off;
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
@@ -125,10 +127,16 @@ class EscapeConfig:
     # this near, reachable straight along the boundary, picks the side to follow (toward it) over
     # the tangent nearer the goal (a robot stalled beside a door; 0: only the tangent rule)
     gap_search: float = 0.0
+    # steps: a robot within home_distance of its goal this long without arriving is homed too
+    # (a policy orbiting its goal, whose distance swings too much to look idle; 0: off)
+    orbit_window: int = 0
+    # share of the task's success radius homing aims off the goal's centre, away from the return
+    # nearest the goal (the goal's open side; 0: at the centre)
+    home_aim: float = 0.0
     # m/s: homing stalled by the barriers first backs off at this speed for stall_window steps,
     # turning toward its aim, up to HOMING_BACKOFFS times, before following the boundary (a
-    # boat nosed up to a buoy beside its goal, whose bow cannot swing round in place; 0: never;
-    # the robot's action bounds must allow reversing)
+    # bow nosed up to a buoy beside its goal cannot swing round in place; 0: never; the robot's
+    # action bounds must allow reversing)
     reverse_speed: float = 0.0
 
     def __post_init__(self):
@@ -169,14 +177,12 @@ class EscapeConfig:
         number("EscapeConfig.stall_steps", self.stall_steps, low=1, high=self.stall_window, integer=True)
         number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
         number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
+        number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
+        number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
 
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
-# homing aims this share of the goal's success radius off its centre, away from the return
-# nearest to it: a goal beside an obstacle is reached on its open side (the keep-out round the
-# obstacle can cover the centre's approach), and the share left over is margin for drift
-HOME_AIM = 0.6
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
@@ -268,16 +274,16 @@ class BoundaryFollower:
                 and self._goal[0] - goal_distance < cfg.idle_progress
                 and self._goal[0] - min(self._goal) < cfg.idle_progress
             )
-            # within home_distance of the goal for a whole idle window and not there: a policy
+            # within home_distance of the goal for orbit_window steps and not there: a policy
             # orbiting its goal, whose distance swings too much from step to step to look idle
-            loiter = self._near_goal >= cfg.idle_window
-            if not (blocked or idle or loiter):  # the common case: no need to look at the returns
+            orbit = 0 < cfg.orbit_window <= self._near_goal
+            if not (blocked or idle or orbit):  # the common case: no need to look at the returns
                 return None
         points = _resolve(points)
         nearest = math.sqrt(self._nearest(x, y, points)[1])
         if not self.following:
             stalled = blocked and nearest < cfg.engage_distance
-            if not stalled and (idle or loiter) and goal_distance < cfg.home_distance:
+            if not stalled and (idle or orbit) and goal_distance < cfg.home_distance:
                 # a goal this near the boundary is one following at follow_distance circles and
                 # never reaches: the layer drives to it itself, the filter still certifying
                 self._start_homing()
@@ -364,7 +370,7 @@ class BoundaryFollower:
             if not self._backing:  # forward again, the stall judged afresh
                 self._blocked.clear()
                 self._recent.clear()
-            error = wrap_angle(self._home_heading(x, y, yaw, goal_distance, goal_bearing, _resolve(points)) - yaw)
+            error = wrap_angle(self._home_heading(x, y, yaw, goal_distance, goal_bearing, points) - yaw)
             return np.array([-cfg.reverse_speed, cfg.heading_gain * error])
         full = len(self._recent) == self._recent.maxlen
         moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
@@ -384,20 +390,23 @@ class BoundaryFollower:
             self._may_pass = False
             self._approach = False
             return self._follow(x, y, yaw, points)
-        return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, _resolve(points)))
+        return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, points))
 
     def _home_heading(self, x, y, yaw, goal_distance, goal_bearing, points) -> float:
-        """The heading homing drives: at the goal, or, with a success radius, at the point
-        ``HOME_AIM`` of it off the centre away from the return nearest the goal."""
+        """The heading homing drives: at the goal, or at the point ``home_aim`` of the success
+        radius off its centre, away from the return nearest the goal."""
         heading = yaw + goal_bearing
-        if self.goal_radius <= 0 or not len(points):
+        if self.goal_radius * self.config.home_aim <= 0:
+            return heading
+        points = _resolve(points)  # only here: the returns are built on the steps that need them
+        if not len(points):
             return heading
         gx, gy = x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading)
         index, d2 = self._nearest(gx, gy, points)
         if d2 <= 0:
             return heading
         d = math.sqrt(d2)
-        shift = HOME_AIM * self.goal_radius / d
+        shift = self.config.home_aim * self.goal_radius / d
         ax, ay = gx + shift * (gx - points[index, 0]), gy + shift * (gy - points[index, 1])
         return math.atan2(ay - y, ax - x)
 

@@ -323,13 +323,7 @@ class CBFSafetyFilter:
         self.regions = regions if regions is not None and len(regions) else None
 
     def region_keepouts(
-        self,
-        observation_vector,
-        points: np.ndarray,
-        distance: np.ndarray,
-        look: np.ndarray,
-        goal_xy,
-        robot: tuple[float, float] = (0.0, 0.0),
+        self, observation_vector, points: np.ndarray, distance: np.ndarray, look: np.ndarray, goal_xy
     ) -> np.ndarray:
         """Rows ``(cx, cy, radius)`` for the returns whose situation an unsafe region holds."""
         cfg = self.config
@@ -338,13 +332,11 @@ class CBFSafetyFilter:
             return self._no_areas
         self.stats.region_steps += 1
         sectors = sectors[distance[sectors] < cfg.horizon]
-        centres = points[sectors]
-        # the look-ahead keep-out each return has anyway, given way on the final approach as
-        # that one is (goal_relief): a region's wider berth near the goal would undo the relief
-        keep = cfg.lookahead_radii(centres, None if goal_xy is None else np.asarray(goal_xy), robot)
+        keep = max(cfg.lookahead_radius, cfg.lookahead_keepout or 0.0)
         # wider by the margin, but never wider than the look-ahead point is from the return now:
         # a keep-out it is already inside could not be met and would be dropped; at most it asks
         # for no further approach while the situation lasts
+        centres = points[sectors]
         now = np.hypot(centres[:, 0] - look[0], centres[:, 1] - look[1])
         radii = np.maximum(keep, np.minimum(keep + cfg.region_margin, now))
         rows = np.column_stack([centres, radii])
@@ -593,9 +585,7 @@ class CBFSafetyFilter:
                 self.stats.escapes = self.escape.entries
                 self.stats.passes = self.escape.passes
         if self.regions is not None and goal_ok:
-            extra = self.region_keepouts(
-                np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy, (x, y)
-            )
+            extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra
         damping = cfg.infeasible_damping

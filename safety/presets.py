@@ -93,7 +93,6 @@ def aquatic_config(**overrides) -> FilterConfig:
             flip_distance=4.0,
             max_follow_steps=150,
             stuck_distance=0.3,
-            reverse_speed=0.3,  # homing backs off from a buoy beside the goal before going round it
         ),
     )
     return replace(cfg, **overrides)

@@ -55,6 +55,9 @@ def test_escape_config_refuses_nonsense():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
     with pytest.raises(ValueError, match="stall_fraction"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
+    for name, value in (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1)):
+        with pytest.raises(ValueError, match=name):
+            EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
 
 
 def test_a_policy_circling_in_its_own_local_minimum_is_taken_to_the_goal():
@@ -380,18 +383,22 @@ def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
     np.testing.assert_array_equal(a, b)
 
 
+ORBIT = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}  # the options measured in docs/design.md
+
+
 def _homing_follower(goal_radius: float = 0.0, **overrides):
-    """A boat's follower taken over by an orbit of its goal: 2 m out, the goal's distance
-    swinging 1-3 m from step to step, a return 5 m off (no idle, no stall: only the loiter)."""
+    """A boat's follower (with the homing options on) taken over by an orbit of its goal: 2 m
+    out, the goal's distance swinging 1-3 m from step to step, a return 5 m off (no idle, no
+    stall: only the orbit)."""
     from dataclasses import replace
 
     from safenav.safety.escape import BoundaryFollower
     from safenav.safety.presets import aquatic_config
 
-    escape = replace(aquatic_config().escape, **overrides)
+    escape = replace(aquatic_config().escape, **{**ORBIT, **overrides})
     follower = BoundaryFollower(escape, goal_radius=goal_radius)
     far = np.array([[0.0, 5.0]])
-    for k in range(escape.idle_window):
+    for k in range(max(escape.idle_window, escape.orbit_window)):
         angle = 0.3 * k
         follower.update(2.0 * np.cos(angle), 2.0 * np.sin(angle), angle + np.pi / 2, 2.0 + np.sin(0.7 * k), 0.5, far)
     return follower, escape
@@ -399,10 +406,12 @@ def _homing_follower(goal_radius: float = 0.0, **overrides):
 
 def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
     """The goal's distance never came near enough to look idle, but the robot stayed within
-    home_distance of its goal for a whole idle window: homing takes over; an orbit farther out
-    than home_distance is the policy's own."""
+    home_distance of its goal for orbit_window steps: homing takes over; with the option off (the
+    presets), or an orbit farther out than home_distance, the orbit is the policy's own."""
     follower, escape = _homing_follower()
     assert follower.homing and follower.entries == 1
+    off, _ = _homing_follower(orbit_window=0)
+    assert not off.homing and off.entries == 0
     from safenav.safety.escape import BoundaryFollower
 
     wide = BoundaryFollower(escape)
@@ -415,16 +424,17 @@ def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
 
 
 def test_homing_aims_at_the_open_side_of_a_goal_beside_an_obstacle():
-    """The goal 3 m ahead, a return 0.6 m to its north: with the task's success radius the layer
-    steers for the goal's south side (a right turn), without it straight at the centre."""
+    """The goal 3 m ahead, a return 0.6 m to its north: with home_aim and the task's success
+    radius the layer steers for the goal's south side (a right turn); without either, straight
+    at the centre."""
     returns = np.array([[3.0, 0.6]])
     turns = []
-    for radius in (0.5, 0.0):
-        follower, _ = _homing_follower(goal_radius=radius)
+    for radius, aim in ((0.5, 0.6), (0.0, 0.6), (0.5, 0.0)):
+        follower, _ = _homing_follower(goal_radius=radius, home_aim=aim)
         action = follower.update(0.0, 0.0, 0.0, 3.0, 0.0, returns)
         assert follower.homing
         turns.append(float(action[1]))
-    assert turns[0] < -0.03 and turns[1] == pytest.approx(0.0)
+    assert turns[0] < -0.03 and turns[1:] == pytest.approx([0.0, 0.0])
 
 
 def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary():

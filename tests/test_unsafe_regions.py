@@ -123,26 +123,6 @@ def test_the_filter_widens_the_keep_out_of_the_return_in_the_matched_situation()
         with_regions.set_regions(UnsafeRegions(21, [0], [[0]], [[[0.0]]], [[[1.0]]]))
 
 
-def test_a_region_s_wider_berth_gives_way_near_the_goal_as_the_look_ahead_one_does():
-    """With goal_relief, a return's look-ahead berth shrinks on the final approach (what lets the
-    robot onto a goal beside an obstacle); a matched region widens that relieved berth, not the
-    full one, or the region would undo the relief wherever the policy was found unsafe."""
-    cfg = turtlebot3_config(lookahead_keepout=0.5, goal_relief=0.0, goal_radius=0.2)
-    filt = CBFSafetyFilter(cfg)
-    filt.set_regions(one_region(pair_observation()))
-    points = np.full((SECTORS, 2), 9.0)
-    points[0] = (1.35, 0.0)  # the matched sector's return, 0.35 m beyond the goal
-    distance = np.full(SECTORS, 9.0)
-    distance[0] = 0.75
-    robot, look = (0.6, 0.0), np.array([0.68, 0.0])
-    relieved = cfg.lookahead_radii(points[:1], np.array([1.0, 0.0]), robot)[0]
-    assert relieved == pytest.approx(0.2)  # max(0.35, 0.4) - 0.2: the room the goal leaves
-    near = filt.region_keepouts(pair_observation(), points, distance, look, (1.0, 0.0), robot)
-    assert near.shape == (1, 3) and near[0, 2] == pytest.approx(relieved + cfg.region_margin)
-    far = filt.region_keepouts(pair_observation(), points, distance, look, (6.0, 0.0), robot)
-    assert far[0, 2] == pytest.approx(0.5 + cfg.region_margin)  # the full berth, away from the goal
-
-
 def test_the_map_format_is_versioned_and_applies_its_translation(tmp_path):
     obs = pair_observation()
     regions = one_region(obs)
