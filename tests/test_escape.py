@@ -383,7 +383,7 @@ def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
     np.testing.assert_array_equal(a, b)
 
 
-ORBIT = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}  # the options measured in docs/design.md
+ORBIT = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}  # as benchmarks/homing_options.py sets them
 
 
 def _homing_follower(goal_radius: float = 0.0, **overrides):
