@@ -291,6 +291,8 @@ def run_one(
             follow_steps=st.follow_steps,
             escapes=st.escapes,
             passes=st.passes,
+            recovery_steps=st.recovery_steps,
+            unrecoverable=st.unrecoverable,
             interventions_per_step=st.interventions / max(st.calls, 1),
             correction_v_mean=st.correction_v / max(st.calls, 1),
             correction_omega_mean=st.correction_omega / max(st.calls, 1),

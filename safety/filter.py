@@ -53,6 +53,7 @@ from safenav.safety import _cbfqp
 from safenav.safety.barriers import body_rows, footprint_distance, lookahead_point, sector_points
 from safenav.safety.cbf_qp import CBFQP, EXACT_STATUS, QPSolution
 from safenav.safety.escape import BoundaryFollower, EscapeConfig
+from safenav.safety.recovery import RecoveryCheck, RecoveryConfig
 from safenav.tasks.lidar import LidarConfig
 
 # the C step's answers (safety/_cbfqp.c): the exact QP's, and 4, the nominal action already safe;
@@ -91,6 +92,9 @@ class FilterConfig:
     # way from the policy's action to that step's safe action (0: off, the default; measured
     # both ways in docs/design.md, "What the filter guarantees")
     infeasible_damping: float = 0.0
+    # a check on the robot's dynamics that a way out remains after each action (needs the
+    # measured body velocity; safety/recovery.py): None, off
+    recovery: RecoveryConfig | None = None
 
     def __post_init__(self):
         # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
@@ -138,6 +142,9 @@ class FilterConfig:
                 number(name, getattr(self, name), strict=False)
         if self.escape is not None and not isinstance(self.escape, EscapeConfig):
             raise ValueError(f"FilterConfig.escape must be an EscapeConfig or None, got {type(self.escape).__name__}")
+        if self.recovery is not None and not isinstance(self.recovery, RecoveryConfig):
+            kind = type(self.recovery).__name__
+            raise ValueError(f"FilterConfig.recovery must be a RecoveryConfig or None, got {kind}")
 
     @property
     def lookahead_radius(self) -> float:
@@ -195,6 +202,8 @@ class FilterStats:
     follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
     escapes: int = 0  # times it took over
     passes: int = 0  # openings it drove through (EscapeConfig.gap_range: a door in the wall it followed)
+    recovery_steps: int = 0  # steps whose action the recovery check replaced by a manoeuvre
+    unrecoverable: int = 0  # ... of which no manoeuvre kept the check's clearance
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
     correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
@@ -243,6 +252,9 @@ class CBFSafetyFilter:
         self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
         self.escape = (
             BoundaryFollower(config.escape, compiled, config.goal_radius) if config.escape is not None else None
+        )
+        self.recovery = (
+            RecoveryCheck(config.recovery, config.footprint, config.weights) if config.recovery is not None else None
         )
         self.compiled = compiled
         self._preset_safe_distance = config.safe_distance
@@ -514,8 +526,9 @@ class CBFSafetyFilter:
             velocity = np.asarray(body_velocity, dtype=float).ravel()
             if velocity.shape != (3,):
                 raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
-        elif cfg.velocity_lag is not None:
-            raise ValueError("FilterConfig.velocity_lag needs body_velocity (surge, sway, yaw rate) on every call")
+        elif cfg.velocity_lag is not None or cfg.recovery is not None:
+            what = "velocity_lag" if cfg.velocity_lag is not None else "recovery"
+            raise ValueError(f"FilterConfig.{what} needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
         # one call, which also leaves them in the step's parameters
@@ -618,6 +631,14 @@ class CBFSafetyFilter:
             safe = self.fallback_action(ranges)
             safe_v, safe_w = safe.tolist()
             info["fallback"] = True
+        if self.recovery is not None:
+            seen = every[every_range < cfg.recovery.range]  # rays that hit something
+            safe, report = self.recovery.check((x, y, yaw), velocity, seen, safe)
+            info.update(report)
+            if report["recovery_replaced"]:
+                stats.recovery_steps += 1
+                stats.unrecoverable += report["recovery_unrecoverable"]
+                safe_v, safe_w = safe.tolist()
         if nominal_ok:
             asked_v, asked_w = info["nominal"].tolist()  # as the policy gave it, before clipping to the bounds
             dv, dw = abs(safe_v - asked_v), abs(safe_w - asked_w)

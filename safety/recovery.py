@@ -1,0 +1,220 @@
+"""A recovery check on the robot's own dynamics: after this action, is there still a way out?
+
+The filter's barrier rows are first order in the velocity: they hold a robot whose velocity
+follows the action. A boat's does not at once: it keeps its surge for a few tenths of a second,
+slides sideways after a turn (the centripetal term of the sway equation) and is set on by the
+current, and a hull sliding sideways onto a bank has no action left that a first-order row
+could pick. The check looks ahead instead, on a planar model of the robot's closed loop (the
+low-level controller tracking the reference ``[v, omega]``):
+
+    du/dt = clip((v - u) / tau_v, -brake, accel)          surge
+    dr/dt = clip((omega - r) / tau_omega, -alpha, alpha)  yaw rate
+    dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
+    dp/dt = R(psi) [u, w]
+
+from the measured body velocity ``(u, w, r)``. Each manoeuvre of a small set (a constant
+reference: astern, stopped, slow or half ahead, turning either way or not) is a way out; a path
+keeps ``clearance + drift_speed t`` between the hull's rectangle and every return the lidar
+sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
+is kept when, after one control step of it, some manoeuvre still keeps that clearance: the
+filter stays a filter wherever a way out remains. Otherwise the manoeuvre held from now that
+keeps it, nearest the action, replaces it; where none does, the manoeuvre whose path lacks least
+of it, summed over its steps (counted: ``stats.unrecoverable``). A path that starts inside the clearance (the
+boat already nearer a return than it) only has to come no nearer.
+
+It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
+good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+
+from safenav.tasks.aquatic_model import COEFFICIENTS, BoatModelParams, planar_coefficients
+from safenav.tasks.hydrodynamics import HydroParams
+from safenav.tasks.low_level import THRUST_MAX, THRUST_MIN
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """The closed-loop model, the manoeuvres and the clearance of a :class:`RecoveryCheck`."""
+
+    lag: tuple[float, float] = (0.3, 0.25)  # (tau_v, tau_omega) s: how the velocity follows the reference
+    accel: tuple[float, float] = (2.0, 1.5)  # m/s^2 the surge can gain / lose
+    yaw_accel: float = 3.0  # rad/s^2
+    sway_drag: float = 4.8  # 1/m: k_w of dw/dt = -k_w w|w| (1/2 rho C_y A_y / m)
+    horizon: float = 2.0  # s a manoeuvre is held on a path
+    dt: float = 0.1  # s: the control step (the action is held this long)
+    substeps: int = 2
+    clearance: float = 0.15  # m kept between the hull and every return along a path
+    drift_speed: float = 0.1  # m/s: the clearance grows by this per second ahead (unmodelled drift)
+    range: float = 5.0  # m: returns farther from the robot are left out
+    speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
+    turns: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)  # rad/s: ... and yaw-rate references
+
+    def __post_init__(self):
+        def positive(name, value, strict=True):
+            ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok or (value <= 0 if strict else value < 0):
+                sign = ">" if strict else ">="
+                raise ValueError(f"RecoveryConfig.{name} must be a finite number {sign} 0, got {value!r}")
+
+        for name in ("lag", "accel"):
+            values = getattr(self, name)
+            if not isinstance(values, tuple) or len(values) != 2:
+                raise ValueError(f"RecoveryConfig.{name} must be two numbers, got {values!r}")
+            for value in values:
+                positive(name, value)
+        for name in ("yaw_accel", "horizon", "dt", "range"):
+            positive(name, getattr(self, name))
+        for name in ("sway_drag", "clearance", "drift_speed"):
+            positive(name, getattr(self, name), strict=False)
+        if not isinstance(self.substeps, int) or isinstance(self.substeps, bool) or self.substeps < 1:
+            raise ValueError(f"RecoveryConfig.substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.horizon < self.dt:
+            raise ValueError(f"RecoveryConfig.horizon {self.horizon!r} must be at least one step dt {self.dt!r}")
+        for name in ("speeds", "turns"):
+            values = getattr(self, name)
+            if not isinstance(values, tuple) or not values:
+                raise ValueError(f"RecoveryConfig.{name} must be a non-empty tuple of numbers, got {values!r}")
+            for value in values:
+                if not isinstance(value, Real) or isinstance(value, bool) or not math.isfinite(value):
+                    raise ValueError(f"RecoveryConfig.{name} must hold finite numbers, got {values!r}")
+
+    @classmethod
+    def for_boat(cls, hydro: HydroParams, boat: BoatModelParams = BoatModelParams(), **overrides) -> RecoveryConfig:
+        """The model's constants from a boat's hydrodynamics and thrusters: the sway drag
+        ``1/2 rho C_y A_y / m``, the surge gained (lost) at full thrust ahead (astern) from rest,
+        the yaw acceleration at full differential thrust; ``overrides`` for the rest."""
+        theta = dict(zip(COEFFICIENTS, planar_coefficients(hydro, boat), strict=True))
+        derived = dict(
+            sway_drag=float(theta["k_y"] / theta["mass"]),
+            accel=(2.0 * THRUST_MAX / boat.mass, -2.0 * THRUST_MIN / boat.mass),
+            yaw_accel=float((THRUST_MAX - THRUST_MIN) * theta["half_motor_distance"] / boat.inertia_z),
+        )
+        return cls(**{**derived, **overrides})
+
+    @property
+    def steps(self) -> int:
+        """Control steps on a path after the first."""
+        return max(1, int(round(self.horizon / self.dt)))
+
+
+@dataclass
+class RecoveryStats:
+    """What the check did, summed over the steps it saw."""
+
+    checks: int = 0  # steps checked
+    replaced: int = 0  # actions replaced by a manoeuvre
+    unrecoverable: int = 0  # steps on which no manoeuvre kept the clearance
+
+
+def predict(
+    config: RecoveryConfig, pose: np.ndarray, velocity: np.ndarray, first: np.ndarray, then: np.ndarray
+) -> np.ndarray:
+    """Poses ``(B, steps + 2, 3)`` of ``B`` paths: reference ``first[b]`` for one step, then ``then[b]``.
+
+    ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)`` are where every path starts.
+    """
+    lo = -np.asarray([config.accel[1], config.yaw_accel])
+    hi = np.asarray([config.accel[0], config.yaw_accel])
+    tau = np.asarray(config.lag)
+    count = len(first)
+    x = np.full(count, float(pose[0]))
+    y = np.full(count, float(pose[1]))
+    psi = np.full(count, float(pose[2]))
+    u = np.full(count, float(velocity[0]))
+    w = np.full(count, float(velocity[1]))
+    r = np.full(count, float(velocity[2]))
+    h = config.dt / config.substeps
+    poses = np.empty((count, config.steps + 2, 3))
+    poses[:, 0] = x[0], y[0], psi[0]
+    for k in range(config.steps + 1):
+        ref = first if k == 0 else then
+        for _ in range(config.substeps):
+            du = np.clip((ref[:, 0] - u) / tau[0], lo[0], hi[0])
+            dr = np.clip((ref[:, 1] - r) / tau[1], lo[1], hi[1])
+            dw = -config.sway_drag * w * np.abs(w) - u * r
+            c, s = np.cos(psi), np.sin(psi)
+            x = x + h * (c * u - s * w)
+            y = y + h * (s * u + c * w)
+            psi = psi + h * r
+            u, w, r = u + h * du, w + h * dw, r + h * dr
+        poses[:, k + 1, 0], poses[:, k + 1, 1], poses[:, k + 1, 2] = x, y, psi
+    return poses
+
+
+def hull_distances(poses: np.ndarray, half_extents: tuple[float, float], points: np.ndarray) -> np.ndarray:
+    """Distance ``(..., N)`` from the hull rectangle at each pose ``(..., 3)`` to each point ``(N, 2)``."""
+    c, s = np.cos(poses[..., 2:3]), np.sin(poses[..., 2:3])
+    rx = points[:, 0] - poses[..., 0:1]
+    ry = points[:, 1] - poses[..., 1:2]
+    ex = np.maximum(np.abs(c * rx + s * ry) - half_extents[0], 0.0)
+    ey = np.maximum(np.abs(-s * rx + c * ry) - half_extents[1], 0.0)
+    return np.hypot(ex, ey)
+
+
+class RecoveryCheck:
+    """Keeps the filter's action where a way out remains after it (module docstring)."""
+
+    def __init__(self, config: RecoveryConfig, half_extents: tuple[float, float], weights=(1.0, 1.0)):
+        self.config = config
+        self.half_extents = (float(half_extents[0]), float(half_extents[1]))
+        self.weights = np.asarray(weights, dtype=float)
+        speeds, turns = np.meshgrid(np.asarray(config.speeds, float), np.asarray(config.turns, float), indexing="ij")
+        self.manoeuvres = np.column_stack([speeds.ravel(), turns.ravel()])
+        # the clearance each step of a path keeps: it grows with the time ahead
+        times = np.arange(config.steps + 2) * config.dt
+        self._required = config.clearance + config.drift_speed * times
+        self.stats = RecoveryStats()
+
+    def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each path's least margin over its steps after the start (m; >= 0: the clearance kept),
+        and its shortfall: the margin it lacks, summed over its steps (m)."""
+        poses = predict(self.config, pose, velocity, first, then)
+        if not len(points):
+            return np.full(len(first), np.inf), np.zeros(len(first))
+        closest = hull_distances(poses, self.half_extents, points).min(axis=2)
+        # a path that starts inside the clearance (the same pose for every path) has only to come no nearer
+        allowance = min(closest[0, 0] - self._required[0], 0.0)
+        ahead = closest[:, 1:] - self._required[1:] - allowance
+        # the shortfall reads the closest approach so far: a hull the model drives through a
+        # thin line of returns has not got away from it
+        behind = np.minimum.accumulate(closest, axis=1)[:, 1:] - self._required[1:] - allowance
+        return ahead.min(axis=1), np.maximum(-behind, 0.0).sum(axis=1)
+
+    def check(self, pose, velocity, points: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``(action or a manoeuvre, info)`` for the action about to go to the robot."""
+        cfg = self.config
+        self.stats.checks += 1
+        pose = np.asarray(pose, dtype=float)
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(points):
+            near = np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]) < cfg.range
+            points = points[near]
+        action = np.asarray(action, dtype=float)
+        m = self.manoeuvres
+        k = len(m)
+        first = np.vstack([np.repeat(action[None], k, axis=0), m])
+        margins, shortfall = self.margins(pose, velocity, points, first, np.vstack([m, m]))
+        after, held = margins[:k], margins[k:]
+        info = {"recovery_margin": float(after.max()), "recovery_replaced": False, "recovery_unrecoverable": False}
+        if after.max() >= 0.0:
+            return action, info
+        self.stats.replaced += 1
+        info["recovery_replaced"] = True
+        ok = held >= 0.0
+        if ok.any():
+            cost = np.where(ok, ((m - action) ** 2 * self.weights).sum(axis=1), np.inf)
+            pick = int(np.argmin(cost))
+        else:
+            self.stats.unrecoverable += 1
+            info["recovery_unrecoverable"] = True
+            # the path that comes least close for least long
+            pick = int(np.argmin(shortfall[k:]))
+        info["recovery_margin"] = float(held[pick])
+        return m[pick].copy(), info

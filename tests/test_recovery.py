@@ -1,0 +1,159 @@
+"""The recovery check on the boat's dynamics (safety/recovery.py): its model and its decisions."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from safenav.safety.filter import CBFSafetyFilter
+from safenav.safety.presets import aquatic_config
+from safenav.safety.recovery import RecoveryCheck, RecoveryConfig, hull_distances, predict
+from safenav.tasks import aquatic_drone
+from safenav.tasks.aquatic_model import BoatModelParams, discrete_dynamics, simulate
+from safenav.tasks.hydrodynamics import HydroParams
+
+HULL = aquatic_drone.HULL_HALF_EXTENTS
+CONFIG = RecoveryConfig.for_boat(HydroParams(), BoatModelParams())
+
+
+def wall(x0: float, y_range=(-4.0, 4.0), step: float = 0.1) -> np.ndarray:
+    """Returns along the line ``x = x0``."""
+    ys = np.arange(y_range[0], y_range[1] + 1e-9, step)
+    return np.column_stack([np.full(len(ys), x0), ys])
+
+
+def test_the_sway_decays_as_the_planar_model_says():
+    # no thrust, no surge, no yaw: only the sway's quadratic drag acts in both models
+    step = discrete_dynamics(HydroParams(), dt=0.1, substeps=5, boat=BoatModelParams(), thruster_lag=False)
+    reference = simulate(step, [0.0, 0.0, 0.0, 0.0, 0.4, 0.0], np.zeros((CONFIG.steps + 1, 2)))
+    fine = replace(CONFIG, substeps=10)
+    poses = predict(fine, np.zeros(3), np.array([0.0, 0.4, 0.0]), np.zeros((1, 2)), np.zeros((1, 2)))
+    # the model's sway is the y of a boat heading along x
+    np.testing.assert_allclose(poses[0, 1:, 1], reference[1:, 1], atol=2e-3)
+
+
+def test_a_turn_at_speed_slides_the_hull_outward():
+    # turning left (omega > 0) at 1 m/s: dw/dt = -u r < 0, the hull slides to starboard, off
+    # the circle the unicycle would drive
+    poses = predict(CONFIG, np.zeros(3), np.array([1.0, 0.0, 1.0]), np.array([[1.0, 1.0]]), np.array([[1.0, 1.0]]))
+    end = poses[0, -1]
+    radius = math.hypot(end[0], end[1] - 1.0)  # the unicycle's circle: centre (0, 1), radius 1
+    assert radius > 1.02
+
+
+def test_hull_distance_is_zero_inside_and_the_gap_beside_it():
+    pose = np.array([[0.0, 0.0, math.pi / 2]])  # heading +y: the hull's long side along y
+    points = np.array([[0.0, 0.0], [HULL[1] + 0.3, 0.0], [0.0, HULL[0] + 0.2]])
+    np.testing.assert_allclose(hull_distances(pose, HULL, points)[0], [0.0, 0.3, 0.2], atol=1e-12)
+
+
+def test_in_open_water_the_action_is_kept():
+    check = RecoveryCheck(CONFIG, HULL)
+    action = np.array([1.5, -0.3])
+    kept, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), np.zeros((0, 2)), action)
+    assert kept is action and not info["recovery_replaced"]
+    far = wall(20.0)  # beyond the check's range
+    kept, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), far, action)
+    assert np.array_equal(kept, action) and check.stats.replaced == 0
+
+
+def test_full_ahead_at_a_near_wall_is_replaced_by_a_way_out():
+    check = RecoveryCheck(CONFIG, HULL)
+    points = wall(HULL[0] + 1.2)  # the bow 1.2 m from the wall, closing at 1.5 m/s
+    safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), points, np.array([1.5, 0.0]))
+    assert info["recovery_replaced"] and not info["recovery_unrecoverable"]
+    assert safe[0] < 1.5  # slowed or backing off
+    # the manoeuvre it picked keeps the clearance on its own predicted path
+    poses = predict(CONFIG, np.zeros(3), np.array([1.5, 0.0, 0.0]), safe[None], safe[None])
+    assert hull_distances(poses, HULL, points).min() >= CONFIG.clearance
+    # ... and the same action 0.2 m farther off is kept: after one more step astern still stops in time
+    kept, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), wall(HULL[0] + 1.4), np.array([1.5, 0.0]))
+    assert not info["recovery_replaced"]
+
+
+def test_of_the_ways_out_the_one_nearest_the_action_is_taken():
+    # a buoy (0.3 m) 2.2 m ahead and 0.3 m to port, the action full ahead turning hard to
+    # port: several manoeuvres keep the clearance, turning to port is nearest
+    check = RecoveryCheck(CONFIG, HULL)
+    ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
+    points = 0.3 * ring + [2.2, 0.3]
+    action = np.array([1.5, 1.0])
+    safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), points, action)
+    held = check.manoeuvres
+    margins, _ = check.margins(np.zeros(3), np.array([1.5, 0.0, 0.0]), points, held, held)
+    cost = ((held - action) ** 2).sum(axis=1)
+    assert info["recovery_replaced"] and (margins >= 0).sum() > 1
+    assert safe[1] > 0 and cost[(held == safe).all(axis=1)][0] == cost[margins >= 0].min()
+
+
+def test_a_turn_that_would_swing_the_hull_into_a_bank_is_replaced():
+    # running north along a bank 0.4 m to starboard at 1.5 m/s: turning hard to port swings
+    # the stern and slides the hull outward, onto the bank; straight on is a way out
+    check = RecoveryCheck(CONFIG, HULL)
+    pose = (0.0, 0.0, math.pi / 2)
+    bank = wall(HULL[1] + 0.4, (-6.0, 12.0))
+    turn = np.array([1.5, 1.0])
+    safe, info = check.check(pose, (1.5, 0.0, 0.0), bank, turn)
+    assert info["recovery_replaced"]
+    straight, info = check.check(pose, (1.5, 0.0, 0.0), bank, np.array([1.5, 0.0]))
+    assert not info["recovery_replaced"]
+
+
+def test_with_no_way_out_the_path_that_comes_least_close_is_taken_and_counted():
+    check = RecoveryCheck(CONFIG, HULL)
+    # boxed in at 0.2 m all round, drifting: nothing keeps the clearance
+    ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 72, endpoint=False)])
+    points = ring * (math.hypot(*HULL) + 0.05)
+    safe, info = check.check((0.0, 0.0, 0.0), (0.3, 0.3, 0.0), points, np.array([1.0, 0.0]))
+    assert info["recovery_unrecoverable"] and check.stats.unrecoverable == 1
+    held = check.manoeuvres
+    margins, shortfall = check.margins(np.zeros(3), np.array([0.3, 0.3, 0.0]), points, held, held)
+    assert (margins < 0).all()
+    pick = int(np.argmin(shortfall))
+    assert np.array_equal(safe, held[pick]) and info["recovery_margin"] == pytest.approx(margins[pick])
+
+
+def test_a_hull_the_model_drives_through_a_line_of_returns_has_not_got_away():
+    # 0.6 m off the bow at 1.5 m/s: no way out; full ahead would carry the model's hull through
+    # the line and away from it, astern comes least close for least long
+    check = RecoveryCheck(CONFIG, HULL)
+    safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), wall(HULL[0] + 0.6), np.array([1.5, 0.0]))
+    assert info["recovery_unrecoverable"] and safe[0] == min(CONFIG.speeds)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("lag", (0.3, 0.0)),
+        ("horizon", 0.05),
+        ("clearance", -0.1),
+        ("speeds", ()),
+        ("substeps", 0),
+        ("turns", (0.0, math.nan)),
+    ],
+)
+def test_a_bad_config_is_refused_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        replace(CONFIG, **{field: value})
+
+
+def test_the_filter_runs_the_check_and_needs_the_velocity_for_it():
+    cfg = aquatic_config(recovery=CONFIG, escape=None)
+    filt = CBFSafetyFilter(cfg)
+    ranges = np.full(cfg.sectors, 8.0)
+    observation = np.concatenate([ranges, np.zeros(cfg.odometry_size), [5.0, 0.0]])
+    with pytest.raises(ValueError, match="recovery needs body_velocity"):
+        filt.certify(observation, [1.0, 0.0])
+    safe, info = filt.certify(observation, [1.0, 0.0], body_velocity=(1.0, 0.0, 0.0))
+    assert np.allclose(safe, [1.0, 0.0]) and not info["recovery_replaced"]
+    # a return 1.6 m dead ahead of the origin (0.9 m off the bow) closing at 1.5 m/s: the QP's
+    # first-order rows let the boat on, the check does not
+    ranges[0] = 1.6
+    rays = np.full(cfg.sectors * 4, 8.0)
+    rays[:2] = rays[-2:] = 1.6
+    observation = np.concatenate([ranges, np.zeros(cfg.odometry_size), [5.0, 0.0]])
+    safe, info = filt.certify(observation, [1.5, 0.0], ranges_rays=rays, body_velocity=(1.5, 0.0, 0.0))
+    assert info["recovery_replaced"] and filt.stats.recovery_steps == 1 and safe[0] < 1.5
