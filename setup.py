@@ -11,6 +11,7 @@ made for another MuJoCo version and says how to rebuild.
 casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.py rebuilds it).
 ``safenav.safety._cbfqp`` solves the CBF-QP exactly (safety/cbf_qp.py keeps Clarabel as fallback).
 ``safenav.safety._follower`` is the boundary follower's geometry (numpy references in safety/escape.py).
+``safenav.safety._recovery`` rolls out the recovery check's paths (numpy reference in safety/recovery.py).
 """
 
 import os
@@ -34,5 +35,6 @@ setup(
         ),
         Extension("safenav.safety._cbfqp", ["safety/_cbfqp.c"], extra_compile_args=["-O2"]),
         Extension("safenav.safety._follower", ["safety/_follower.c"], extra_compile_args=["-O2"]),
+        Extension("safenav.safety._recovery", ["safety/_recovery.c"], extra_compile_args=["-O2"]),
     ]
 )

@@ -254,7 +254,9 @@ class CBFSafetyFilter:
             BoundaryFollower(config.escape, compiled, config.goal_radius) if config.escape is not None else None
         )
         self.recovery = (
-            RecoveryCheck(config.recovery, config.footprint, config.weights) if config.recovery is not None else None
+            RecoveryCheck(config.recovery, config.footprint, config.weights, compiled)
+            if config.recovery is not None
+            else None
         )
         self.compiled = compiled
         self._preset_safe_distance = config.safe_distance
@@ -312,6 +314,8 @@ class CBFSafetyFilter:
         self._fused = self._compiled and self.config.velocity_lag is None and self._c_rows
         if self.escape is not None:
             self.escape.compiled = self._compiled
+        if getattr(self, "recovery", None) is not None:
+            self.recovery.compiled = self._compiled
 
     def set_areas(self, areas) -> None:
         """Unsafe areas as rows ``(cx, cy, radius)``, any number: each step uses the nearest

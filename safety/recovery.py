@@ -18,9 +18,9 @@ keeps ``clearance + drift_speed t`` between the hull's rectangle and every retur
 sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
 is kept when, after one control step of it, some manoeuvre still keeps that clearance: the
 filter stays a filter wherever a way out remains. Otherwise the manoeuvre held from now that
-keeps it, nearest the action, replaces it; where none does, the manoeuvre whose path lacks least
-of it, summed over its steps (counted: ``stats.unrecoverable``). A path that starts inside the clearance (the
-boat already nearer a return than it) only has to come no nearer.
+keeps it, nearest the action, replaces it; where none does (a boat already inside the
+clearance, or with no room left to stop), the manoeuvre whose path lacks least of it, summed
+over its steps: the quickest way out (counted: ``stats.unrecoverable``).
 
 It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
 good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.
@@ -34,6 +34,7 @@ from numbers import Real
 
 import numpy as np
 
+from safenav.safety import _recovery
 from safenav.tasks.aquatic_model import COEFFICIENTS, BoatModelParams, planar_coefficients
 from safenav.tasks.hydrodynamics import HydroParams
 from safenav.tasks.low_level import THRUST_MAX, THRUST_MIN
@@ -54,7 +55,7 @@ class RecoveryConfig:
     drift_speed: float = 0.1  # m/s: the clearance grows by this per second ahead (unmodelled drift)
     range: float = 5.0  # m: returns farther from the robot are left out
     speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
-    turns: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)  # rad/s: ... and yaw-rate references
+    turns: tuple[float, ...] = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)  # rad/s: ... and yaw-rate references
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -161,8 +162,12 @@ def hull_distances(poses: np.ndarray, half_extents: tuple[float, float], points:
 class RecoveryCheck:
     """Keeps the filter's action where a way out remains after it (module docstring)."""
 
-    def __init__(self, config: RecoveryConfig, half_extents: tuple[float, float], weights=(1.0, 1.0)):
+    def __init__(
+        self, config: RecoveryConfig, half_extents: tuple[float, float], weights=(1.0, 1.0), compiled: bool = True
+    ):
+        """``compiled``: the paths in C (safety/_recovery.c); ``False``, the numpy reference."""
         self.config = config
+        self.compiled = compiled
         self.half_extents = (float(half_extents[0]), float(half_extents[1]))
         self.weights = np.asarray(weights, dtype=float)
         speeds, turns = np.meshgrid(np.asarray(config.speeds, float), np.asarray(config.turns, float), indexing="ij")
@@ -170,22 +175,39 @@ class RecoveryCheck:
         # the clearance each step of a path keeps: it grows with the time ahead
         times = np.arange(config.steps + 2) * config.dt
         self._required = config.clearance + config.drift_speed * times
+        self._params = np.array(
+            [*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps, config.steps],
+            dtype=float,
+        )
+        self._params = np.concatenate([self._params, self.half_extents])
         self.stats = RecoveryStats()
 
     def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each path's least margin over its steps after the start (m; >= 0: the clearance kept),
         and its shortfall: the margin it lacks, summed over its steps (m)."""
+        if self.compiled:
+            margins, shortfall = np.empty(len(first)), np.empty(len(first))
+            _recovery.margins(
+                self._params,
+                np.ascontiguousarray(pose, dtype=float),
+                np.ascontiguousarray(velocity, dtype=float),
+                np.ascontiguousarray(first, dtype=float),
+                np.ascontiguousarray(then, dtype=float),
+                np.ascontiguousarray(points, dtype=float),
+                self._required,
+                margins,
+                shortfall,
+            )
+            return margins, shortfall
         poses = predict(self.config, pose, velocity, first, then)
         if not len(points):
             return np.full(len(first), np.inf), np.zeros(len(first))
-        closest = hull_distances(poses, self.half_extents, points).min(axis=2)
-        # a path that starts inside the clearance (the same pose for every path) has only to come no nearer
-        allowance = min(closest[0, 0] - self._required[0], 0.0)
-        ahead = closest[:, 1:] - self._required[1:] - allowance
-        # the shortfall reads the closest approach so far: a hull the model drives through a
-        # thin line of returns has not got away from it
-        behind = np.minimum.accumulate(closest, axis=1)[:, 1:] - self._required[1:] - allowance
-        return ahead.min(axis=1), np.maximum(-behind, 0.0).sum(axis=1)
+        closest = hull_distances(poses, self.half_extents, points).min(axis=2)[:, 1:]
+        # contact ends a path: a hull the model drives through a thin line of returns has not
+        # got away from it
+        touched = np.logical_or.accumulate(closest <= 0.0, axis=1)
+        short = self._required[1:] - np.where(touched, 0.0, closest)
+        return (closest - self._required[1:]).min(axis=1), np.maximum(short, 0.0).sum(axis=1)
 
     def check(self, pose, velocity, points: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, dict]:
         """``(action or a manoeuvre, info)`` for the action about to go to the robot."""
@@ -197,16 +219,19 @@ class RecoveryCheck:
             near = np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]) < cfg.range
             points = points[near]
         action = np.asarray(action, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        info = {"recovery_margin": math.inf, "recovery_replaced": False, "recovery_unrecoverable": False}
+        if not len(points) or self._out_of_reach(pose, velocity, points, action):
+            return action, info
         m = self.manoeuvres
         k = len(m)
-        first = np.vstack([np.repeat(action[None], k, axis=0), m])
-        margins, shortfall = self.margins(pose, velocity, points, first, np.vstack([m, m]))
-        after, held = margins[:k], margins[k:]
-        info = {"recovery_margin": float(after.max()), "recovery_replaced": False, "recovery_unrecoverable": False}
+        after, _ = self.margins(pose, velocity, points, np.repeat(action[None], k, axis=0), m)
+        info["recovery_margin"] = float(after.max())
         if after.max() >= 0.0:
             return action, info
         self.stats.replaced += 1
         info["recovery_replaced"] = True
+        held, shortfall = self.margins(pose, velocity, points, m, m)
         ok = held >= 0.0
         if ok.any():
             cost = np.where(ok, ((m - action) ** 2 * self.weights).sum(axis=1), np.inf)
@@ -214,7 +239,23 @@ class RecoveryCheck:
         else:
             self.stats.unrecoverable += 1
             info["recovery_unrecoverable"] = True
-            # the path that comes least close for least long
-            pick = int(np.argmin(shortfall[k:]))
+            # the way out: the path that lacks least clearance for least long (of equals, the
+            # one nearest the action: parallel to a bank, straight on at any speed is one)
+            cost = ((m - action) ** 2 * self.weights).sum(axis=1)
+            pick = int(np.argmin(np.where(shortfall <= shortfall.min() + 1e-9, cost, np.inf)))
         info["recovery_margin"] = float(held[pick])
         return m[pick].copy(), info
+
+    def _out_of_reach(self, pose, velocity, points, action) -> bool:
+        """Whether every return is farther from the robot's centre than any path can bring a
+        point of the hull (its half-diagonal off the centre): the model's surge and yaw rate stay
+        between their start and the references, its sway under what the centripetal term can
+        drive against the drag (10 % on top for the integration). The paths are then not run."""
+        cfg = self.config
+        u0, w0, r0 = (abs(float(value)) for value in velocity)
+        u = max(u0, abs(float(action[0])), float(np.abs(self.manoeuvres[:, 0]).max()))
+        r = max(r0, abs(float(action[1])), float(np.abs(self.manoeuvres[:, 1]).max()))
+        duration = cfg.dt * (cfg.steps + 1)
+        w = max(w0, math.sqrt(u * r / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + u * r * duration
+        reach = 1.1 * math.hypot(u, w) * duration + math.hypot(*self.half_extents) + self._required[-1]
+        return bool(np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]).min() > reach)

@@ -75,11 +75,11 @@ def test_full_ahead_at_a_near_wall_is_replaced_by_a_way_out():
 
 
 def test_of_the_ways_out_the_one_nearest_the_action_is_taken():
-    # a buoy (0.3 m) 2.2 m ahead and 0.3 m to port, the action full ahead turning hard to
-    # port: several manoeuvres keep the clearance, turning to port is nearest
+    # a buoy (0.3 m) 2.2 m dead ahead, the action full ahead turning hard to port: several
+    # manoeuvres keep the clearance, the one turning to port is nearest
     check = RecoveryCheck(CONFIG, HULL)
     ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
-    points = 0.3 * ring + [2.2, 0.3]
+    points = 0.3 * ring + [2.2, 0.0]
     action = np.array([1.5, 1.0])
     safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), points, action)
     held = check.manoeuvres
@@ -118,10 +118,11 @@ def test_with_no_way_out_the_path_that_comes_least_close_is_taken_and_counted():
 
 def test_a_hull_the_model_drives_through_a_line_of_returns_has_not_got_away():
     # 0.6 m off the bow at 1.5 m/s: no way out; full ahead would carry the model's hull through
-    # the line and away from it, astern comes least close for least long
+    # the line and away from it; braking hard (every slower reference brakes alike until the
+    # contact) comes least close for least long
     check = RecoveryCheck(CONFIG, HULL)
     safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), wall(HULL[0] + 0.6), np.array([1.5, 0.0]))
-    assert info["recovery_unrecoverable"] and safe[0] == min(CONFIG.speeds)
+    assert info["recovery_unrecoverable"] and safe[0] <= 0.5 and safe[1] == 0.0
 
 
 @pytest.mark.parametrize(
@@ -157,3 +158,69 @@ def test_the_filter_runs_the_check_and_needs_the_velocity_for_it():
     observation = np.concatenate([ranges, np.zeros(cfg.odometry_size), [5.0, 0.0]])
     safe, info = filt.certify(observation, [1.5, 0.0], ranges_rays=rays, body_velocity=(1.5, 0.0, 0.0))
     assert info["recovery_replaced"] and filt.stats.recovery_steps == 1 and safe[0] < 1.5
+
+
+def test_returns_it_skips_as_out_of_reach_are_out_of_reach_of_every_path():
+    check = RecoveryCheck(CONFIG, HULL)
+    rng = np.random.default_rng(4)
+    skipped = 0
+    for _ in range(300):
+        velocity = rng.uniform([-0.5, -0.4, -1.0], [1.6, 0.4, 1.0])
+        action = rng.uniform([-0.5, -1.0], [1.5, 1.0])
+        points = rng.uniform(-6.0, 6.0, (3, 2))
+        if check._out_of_reach(np.zeros(3), velocity, points, action):
+            skipped += 1
+            held = check.manoeuvres
+            first = np.vstack([np.repeat(action[None], len(held), axis=0), held])
+            margins, _ = check.margins(np.zeros(3), velocity, points, first, np.vstack([held, held]))
+            assert margins.min() >= 0.0
+    assert skipped > 20
+
+
+def test_inside_the_clearance_the_quickest_way_out_replaces_staying_there():
+    # a buoy 0.05 m off the stern, backing onto it: the check drives off it
+    check = RecoveryCheck(CONFIG, HULL)
+    ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
+    buoy = 0.3 * ring + [-(HULL[0] + 0.35), 0.0]
+    safe, info = check.check(np.zeros(3), np.array([-0.3, 0.0, 0.0]), buoy, np.array([-0.5, 0.0]))
+    assert info["recovery_replaced"] and info["recovery_unrecoverable"] and safe[0] > 0
+
+
+def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
+    # parallel to a bank 0.08 m to starboard: every turn swings the hull onto it, straight on at
+    # any speed keeps the 0.08 m; of those, the one nearest the action
+    check = RecoveryCheck(CONFIG, HULL)
+    pose, velocity = np.array([0.0, 0.0, math.pi / 2]), np.array([0.5, 0.0, 0.0])
+    bank = wall(HULL[1] + 0.08, (-12.0, 12.0))
+    for action in ([0.9, 0.0], [-0.4, 0.0]):
+        safe, info = check.check(pose, velocity, bank, np.array(action))
+        held = check.manoeuvres
+        _, shortfall = check.margins(pose, velocity, bank, held, held)
+        best = held[shortfall <= shortfall.min() + 1e-9]
+        assert info["recovery_unrecoverable"] and len(best) > 1
+        nearest = best[np.argmin(((best - action) ** 2 * check.weights).sum(axis=1))]
+        assert np.array_equal(safe, nearest)
+
+
+def test_the_compiled_paths_agree_with_numpy():
+    """safety/_recovery.c against the numpy reference (compiled=False) on random states and returns."""
+    rng = np.random.default_rng(11)
+    fast, reference = RecoveryCheck(CONFIG, HULL), RecoveryCheck(CONFIG, HULL, compiled=False)
+    held = fast.manoeuvres
+    for _ in range(200):
+        pose = rng.uniform([-1.0, -1.0, -math.pi], [1.0, 1.0, math.pi])
+        velocity = rng.uniform([-0.5, -0.4, -1.0], [1.6, 0.4, 1.0])
+        points = rng.uniform(-4.0, 4.0, (int(rng.integers(0, 40)), 2))
+        first = np.vstack([np.repeat(rng.uniform([-0.5, -1.0], [1.5, 1.0])[None], len(held), axis=0), held])
+        then = np.vstack([held, held])
+        for got, want in zip(
+            fast.margins(pose, velocity, points, first, then),
+            reference.margins(pose, velocity, points, first, then),
+            strict=True,
+        ):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        action = rng.uniform([-0.5, -1.0], [1.5, 1.0])
+        a, info_a = fast.check(pose, velocity, points, action)
+        b, info_b = reference.check(pose, velocity, points, action)
+        assert np.array_equal(a, b) and info_a["recovery_replaced"] == info_b["recovery_replaced"]
+    assert fast.stats == reference.stats and fast.stats.replaced > 10

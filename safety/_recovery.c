@@ -1,0 +1,90 @@
+/* The recovery check's paths (safety/recovery.py), in C.
+ *
+ * Every step the check rolls out a few dozen paths of the boat's closed-loop model for two
+ * seconds and measures the hull's distance to every return along them. In numpy that is a few
+ * hundred small array operations, whose call overhead doubled a filtered episode's time; here it
+ * is one loop per path. RecoveryCheck(compiled=False) keeps the numpy reference (predict,
+ * hull_distances, RecoveryCheck.margins) that the tests hold this to; the arithmetic is written
+ * in the same order. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+static double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+/* margins(params, pose, velocity, first, then, points, required, margins_out, shortfall_out)
+ * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy
+ * pose (x, y, yaw), velocity (u, w, r); first, then: (B, 2); points (N, 2); required (steps + 2) */
+static PyObject *py_margins(PyObject *self, PyObject *args) {
+  Py_buffer params, pose, velocity, first, then, points, required, margins, shortfall;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*", &params, &pose, &velocity, &first, &then, &points, &required,
+                        &margins, &shortfall))
+    return NULL;
+  PyObject *result = NULL;
+  const double *q = params.buf;
+  Py_ssize_t count = first.len / (Py_ssize_t)(2 * sizeof(double));
+  Py_ssize_t n = points.len / (Py_ssize_t)(2 * sizeof(double));
+  int substeps = (int)q[7], steps = (int)q[8];
+  if (params.len < (Py_ssize_t)(11 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
+      velocity.len < (Py_ssize_t)(3 * sizeof(double)) || then.len != first.len ||
+      required.len < (Py_ssize_t)((steps + 2) * sizeof(double)) ||
+      margins.len < (Py_ssize_t)(count * sizeof(double)) || shortfall.len < (Py_ssize_t)(count * sizeof(double))) {
+    PyErr_SetString(PyExc_ValueError, "_recovery.margins: buffers of the wrong size");
+    goto done;
+  }
+  const double tau_v = q[0], tau_w = q[1], accel = q[2], brake = q[3], yaw_accel = q[4], k = q[5];
+  const double h = q[6] / substeps, hx = q[9], hy = q[10];
+  const double *p0 = pose.buf, *v0 = velocity.buf, *f = first.buf, *t = then.buf, *pts = points.buf;
+  const double *req = required.buf;
+  double *out_margin = margins.buf, *out_short = shortfall.buf;
+  for (Py_ssize_t b = 0; b < count; b++) {
+    double x = p0[0], y = p0[1], psi = p0[2], u = v0[0], w = v0[1], r = v0[2];
+    double least = INFINITY, lack = 0.0;
+    int touched = 0;
+    for (int step = 0; step <= steps; step++) {
+      const double *ref = step == 0 ? f + 2 * b : t + 2 * b;
+      for (int sub = 0; sub < substeps; sub++) {
+        double du = clip((ref[0] - u) / tau_v, -brake, accel);
+        double dr = clip((ref[1] - r) / tau_w, -yaw_accel, yaw_accel);
+        double dw = -k * w * fabs(w) - u * r;
+        double c = cos(psi), s = sin(psi);
+        x = x + h * (c * u - s * w);
+        y = y + h * (s * u + c * w);
+        psi = psi + h * r;
+        u = u + h * du, w = w + h * dw, r = r + h * dr;
+      }
+      double c = cos(psi), s = sin(psi), closest = INFINITY;
+      for (Py_ssize_t i = 0; i < n; i++) {
+        double rx = pts[2 * i] - x, ry = pts[2 * i + 1] - y;
+        double ex = fmax(fabs(c * rx + s * ry) - hx, 0.0), ey = fmax(fabs(-s * rx + c * ry) - hy, 0.0);
+        double d = hypot(ex, ey);
+        if (d < closest) closest = d;
+      }
+      double need = req[step + 1];
+      if (closest - need < least) least = closest - need;
+      if (closest <= 0.0) touched = 1; /* contact ends a path */
+      double missing = need - (touched ? 0.0 : closest);
+      if (missing > 0.0) lack += missing;
+    }
+    out_margin[b] = least;
+    out_short[b] = lack;
+  }
+  result = Py_None;
+  Py_INCREF(result);
+done:
+  PyBuffer_Release(&params), PyBuffer_Release(&pose), PyBuffer_Release(&velocity);
+  PyBuffer_Release(&first), PyBuffer_Release(&then), PyBuffer_Release(&points);
+  PyBuffer_Release(&required), PyBuffer_Release(&margins), PyBuffer_Release(&shortfall);
+  return result;
+}
+
+static PyMethodDef methods[] = {
+    {"margins", py_margins, METH_VARARGS, "Each path's least margin and its shortfall (safety/recovery.py)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_recovery", "The recovery check's paths, in C.", -1,
+                                    methods};
+
+PyMODINIT_FUNC PyInit__recovery(void) { return PyModule_Create(&module); }
