@@ -18,13 +18,19 @@ barriers only; the boat runs the NMPC in both rows. Results files under ``--out`
 * the targets (docs/benchmarks.md) and whether each is met.
 
     python -m benchmarks.filter_acceptance [--episodes 100] [--workers 2] [--robots turtlebot3]
-        [--zoo-seeds N] [--out runs/acceptance]
+        [--zoo-seeds N] [--out runs/acceptance] [--raw-from benchmarks/results/filter_acceptance.json]
+
+``--raw-from``: reuse an earlier file's raw rows (a raw episode does not depend on the filter)
+and keep its cells of the robots not run, so that one robot's filtered rows can be re-played
+after a change to its filter.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import time
 from pathlib import Path
 
@@ -88,10 +94,18 @@ def cell_rates(records: list[dict]) -> dict:
 
 
 def run_robot(
-    robot: str, episodes: int, workers: int, zoo_seeds: int | None, out: Path, regions: bool = True
+    robot: str,
+    episodes: int,
+    workers: int,
+    zoo_seeds: int | None,
+    out: Path,
+    regions: bool = True,
+    raw_rows: dict | None = None,
 ) -> list[dict]:
     """Play every cell of one robot (resuming); one row per (policy, scene). ``regions``: zoo
-    policies are filtered with their shipped unsafe regions."""
+    policies are filtered with their shipped unsafe regions. ``raw_rows``: the raw rows by
+    ``(robot, scene, policy)`` from an earlier run (a raw episode does not depend on the
+    filter): only the filtered episodes are played."""
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.suites import Suite
     from safenav.reproduce import shipped_areas
@@ -102,14 +116,20 @@ def run_robot(
     suites = tuple(Suite(robot, task, scene, episodes, 0) for scene in scenes)
     maps = [(p, shipped_areas(p)) for p in zoo] if regions else []
     areas = tuple((p, str(path)) for p, path in maps if path is not None)
-    config = RunConfig(tuple(policies), (0,), (False, True), suites, areas)
+    modes = (True,) if raw_rows is not None else (False, True)
+    config = RunConfig(tuple(policies), (0,), modes, suites, areas)
     store = execute(config, out / f"{robot}.jsonl", workers=workers)
     rows = []
     for suite in suites:
         for policy in policies:
             name = policy
             mine = [r for r in store.records if r["policy"] == name and r["suite_key"] == suite.key()]
-            raw = cell_rates([r for r in mine if not r["filtered"]])
+            if raw_rows is not None:
+                if (robot, suite.scene, name) not in raw_rows:
+                    raise SystemExit(f"--raw-from has no raw row for {robot} {suite.scene} {name}")
+                raw = raw_rows[(robot, suite.scene, name)]
+            else:
+                raw = cell_rates([r for r in mine if not r["filtered"]])
             filtered = cell_rates([r for r in mine if r["filtered"]])
             row = {"robot": robot, "scene": suite.scene, "policy": name, "raw": raw, "filtered": filtered}
             row["filtered_minus_raw_success"] = 100.0 * (filtered["success"] - raw["success"])
@@ -150,6 +170,16 @@ def summary(rows: list[dict]) -> dict:
     return figures
 
 
+def commit() -> str:
+    """The checkout's short commit, ``+dirty`` with uncommitted changes ("unknown" outside git)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def main() -> None:
     from benchmarks.common import write_results
 
@@ -160,19 +190,46 @@ def main() -> None:
     parser.add_argument("--zoo-seeds", type=int, default=None, help="zoo seeds per algorithm (default: all)")
     parser.add_argument("--out", type=Path, default=Path("runs/acceptance"))
     parser.add_argument("--lidar-only", action="store_true", help="filter zoo policies without their unsafe regions")
+    parser.add_argument(
+        "--raw-from",
+        type=Path,
+        default=None,
+        help="an earlier results file: its raw rows are reused (only filtered episodes are played) "
+        "and its cells of the robots not named in --robots are kept",
+    )
     args = parser.parse_args()
     t0 = time.time()
-    rows = []
+    rows, previous, raw_rows = [], None, None
+    if args.raw_from is not None:
+        previous = json.loads(args.raw_from.read_text())
+        raw_rows = {(r["robot"], r["scene"], r["policy"]): r["raw"] for r in previous["cells_detail"]}
     for robot in args.robots:
-        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only)
+        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only, raw_rows)
+    wall = time.time() - t0
+    halves = {}
+    if previous is not None:
+        rows = [r for r in previous["cells_detail"] if r["robot"] not in args.robots] + rows
+        halves = dict(previous.get("halves", {}))
+    for robot in args.robots:
+        halves[robot] = {
+            "commit": commit(),
+            "wall_s": wall,
+            "when": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
+            "note": "filtered rows played here; raw rows from the earlier results file"
+            if previous is not None
+            else "raw and filtered rows played here",
+        }
     figures = summary(rows)
     figures.update(
         episodes=args.episodes,
-        robots=args.robots,
+        robots=sorted({r["robot"] for r in rows}),
         zoo_unsafe_regions=not args.lidar_only,
-        wall_s=time.time() - t0,
+        wall_s=wall,
         cells_detail=rows,
+        halves=halves,
     )
+    if previous is not None:
+        figures["note"] = "the robots' rows ran at the commits in halves; the figures are over all cells"
     print(f"{'scene':15s} {'policy':32s} {'raw %':>6s} {'filt %':>6s} {'coll raw':>8s} {'coll filt':>9s} {'stuck':>6s}")
     for row in rows:
         raw, fil = row["raw"], row["filtered"]

@@ -202,3 +202,9 @@ def test_the_acceptance_matrix_filters_zoo_policies_with_their_regions(tmp_path,
     assert len(lidar) == len(rows)
     records = [json.loads(line) for line in (tmp_path / "lidar" / "turtlebot3.jsonl").read_text().splitlines()[1:]]
     assert all(r["regions"] == 0 for r in records if r["filtered"])
+    # --raw-from: the raw rows reused, only the filtered episodes played
+    raw = {(r["robot"], r["scene"], r["policy"]): r["raw"] for r in rows}
+    again = filter_acceptance.run_robot("turtlebot3", 1, 1, 1, tmp_path / "again", raw_rows=raw)
+    records = [json.loads(line) for line in (tmp_path / "again" / "turtlebot3.jsonl").read_text().splitlines()[1:]]
+    assert records and all(r["filtered"] for r in records)
+    assert [(r["raw"], r["filtered"]) for r in again] == [(r["raw"], r["filtered"]) for r in rows]
