@@ -38,6 +38,18 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   const double *p0 = pose.buf, *v0 = velocity.buf, *f = first.buf, *t = then.buf, *pts = points.buf;
   const double *req = required.buf;
   double *out_margin = margins.buf, *out_short = shortfall.buf;
+  /* a path that starts inside the clearance has only to come no nearer (the start is every path's) */
+  double allowance = INFINITY;
+  {
+    double c = cos(p0[2]), s = sin(p0[2]);
+    for (Py_ssize_t i = 0; i < n; i++) {
+      double rx = pts[2 * i] - p0[0], ry = pts[2 * i + 1] - p0[1];
+      double ex = fmax(fabs(c * rx + s * ry) - hx, 0.0), ey = fmax(fabs(-s * rx + c * ry) - hy, 0.0);
+      double d = hypot(ex, ey);
+      if (d < allowance) allowance = d;
+    }
+    allowance = fmin(allowance - req[0], 0.0);
+  }
   for (Py_ssize_t b = 0; b < count; b++) {
     double x = p0[0], y = p0[1], psi = p0[2], u = v0[0], w = v0[1], r = v0[2];
     double least = INFINITY, lack = 0.0;
@@ -61,7 +73,7 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
         double d = hypot(ex, ey);
         if (d < closest) closest = d;
       }
-      double need = req[step + 1];
+      double need = req[step + 1] + allowance;
       if (closest - need < least) least = closest - need;
       if (closest <= 0.0) touched = 1; /* contact ends a path */
       double missing = need - (touched ? 0.0 : closest);

@@ -8,6 +8,7 @@ from safenav import tasks
 from safenav.safety.escape import EscapeConfig
 from safenav.safety.filter import CBFSafetyFilter, FilterConfig
 from safenav.safety.nmpc import NMPCController
+from safenav.safety.recovery import RecoveryConfig
 from safenav.safety.wrappers import SafeEnvironment
 from safenav.tasks import aquatic_drone, turtlebot3
 from safenav.tasks.aquatic_model import BoatModelParams
@@ -57,8 +58,10 @@ def aquatic_config(**overrides) -> FilterConfig:
     steers early (the boat's momentum, and the drift it cannot push back sideways), giving way
     near the goal so that goals beside an obstacle stay reachable, half a hull length more for a
     return in a situation where the policy was found unsafe; robust to 0.1 m/s of drift beside
-    the measured sway; boundary following out of deadlocks, and homing onto a goal the policy
-    circles (docs/design.md, "The safe distance", "Leaving deadlocks")."""
+    the measured sway; a recovery check on the boat's own dynamics (after each action a
+    manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
+    ahead); boundary following out of deadlocks, and homing onto a goal the policy circles
+    (docs/design.md, "The safe distance", "The recovery check", "Leaving deadlocks")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
@@ -75,6 +78,8 @@ def aquatic_config(**overrides) -> FilterConfig:
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
+        # the heron's constants (assets/aquatic_drone/heron.xml, the defaults of both)
+        recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams()),
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,

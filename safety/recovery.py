@@ -18,9 +18,10 @@ keeps ``clearance + drift_speed t`` between the hull's rectangle and every retur
 sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
 is kept when, after one control step of it, some manoeuvre still keeps that clearance: the
 filter stays a filter wherever a way out remains. Otherwise the manoeuvre held from now that
-keeps it, nearest the action, replaces it; where none does (a boat already inside the
-clearance, or with no room left to stop), the manoeuvre whose path lacks least of it, summed
-over its steps: the quickest way out (counted: ``stats.unrecoverable``).
+keeps it, nearest the action, replaces it; where none does (no room left to stop or turn),
+the manoeuvre whose path lacks least of it, summed over its steps (counted:
+``stats.unrecoverable``). A boat already inside the clearance (the drift set it on) must come
+no nearer, on the filter's action as on a manoeuvre.
 
 It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
 good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.
@@ -202,12 +203,16 @@ class RecoveryCheck:
         poses = predict(self.config, pose, velocity, first, then)
         if not len(points):
             return np.full(len(first), np.inf), np.zeros(len(first))
-        closest = hull_distances(poses, self.half_extents, points).min(axis=2)[:, 1:]
+        closest = hull_distances(poses, self.half_extents, points).min(axis=2)
+        # a path that starts inside the clearance (the same start for every path) has only to
+        # come no nearer: the filter's own action keeps the say while it does not make things worse
+        allowance = min(closest[0, 0] - self._required[0], 0.0)
+        closest = closest[:, 1:]
         # contact ends a path: a hull the model drives through a thin line of returns has not
         # got away from it
         touched = np.logical_or.accumulate(closest <= 0.0, axis=1)
-        short = self._required[1:] - np.where(touched, 0.0, closest)
-        return (closest - self._required[1:]).min(axis=1), np.maximum(short, 0.0).sum(axis=1)
+        short = self._required[1:] + allowance - np.where(touched, 0.0, closest)
+        return (closest - self._required[1:]).min(axis=1) - allowance, np.maximum(short, 0.0).sum(axis=1)
 
     def check(self, pose, velocity, points: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, dict]:
         """``(action or a manoeuvre, info)`` for the action about to go to the robot."""

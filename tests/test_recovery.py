@@ -186,6 +186,15 @@ def test_inside_the_clearance_the_quickest_way_out_replaces_staying_there():
     assert info["recovery_replaced"] and info["recovery_unrecoverable"] and safe[0] > 0
 
 
+def test_inside_the_clearance_an_action_that_comes_no_nearer_is_kept():
+    # the same buoy 0.05 m off the stern, the boat already drawing away: the filter's action keeps the say
+    check = RecoveryCheck(CONFIG, HULL)
+    ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
+    buoy = 0.3 * ring + [-(HULL[0] + 0.35), 0.0]
+    kept, info = check.check(np.zeros(3), np.array([0.5, 0.0, 0.0]), buoy, np.array([1.0, 0.0]))
+    assert not info["recovery_replaced"] and info["recovery_margin"] >= 0
+
+
 def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
     # parallel to a bank 0.08 m to starboard: every turn swings the hull onto it, straight on at
     # any speed keeps the 0.08 m; of those, the one nearest the action
