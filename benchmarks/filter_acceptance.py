@@ -199,6 +199,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     t0 = time.time()
+    played_at = commit()  # before the run: what the episodes ran on
     rows, previous, raw_rows = [], None, None
     if args.raw_from is not None:
         previous = json.loads(args.raw_from.read_text())
@@ -212,7 +213,7 @@ def main() -> None:
         halves = dict(previous.get("halves", {}))
     for robot in args.robots:
         halves[robot] = {
-            "commit": commit(),
+            "commit": played_at,
             "wall_s": wall,
             "when": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
             "note": "filtered rows played here; raw rows from the earlier results file"

@@ -7,8 +7,10 @@ plays the filtered rows of the acceptance matrix's boat cells where they act —
 policies (with their unsafe regions) and ``goal_seeker`` on ``lake_buoys`` and ``lake_island``,
 the standardized episodes of suite seed 0, the NMPC — once per option set, and compares each
 with the raw rows of ``benchmarks/results/filter_acceptance.json`` (the same episodes: a raw row
-does not depend on the filter). Per-episode records under ``--out`` (a killed run resumes);
-figures to ``benchmarks/results/homing_options.json``.
+does not depend on the filter). The ``recovery`` variants add the boat's recovery check
+(safety/recovery.py), which the first four, run before the preset had it, leave off.
+Per-episode records under ``--out`` (a killed run resumes); figures to
+``benchmarks/results/homing_options.json``.
 
     python -m benchmarks.homing_options [--episodes 100] [--workers 2] [--variants preset orbit ...]
         [--out runs/homing_options]
@@ -24,11 +26,15 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# the first four ran before the boat preset had its recovery check (safety/recovery.py): they
+# keep it off, so that they stay what they measured; "recovery" turns it on, as the preset now has it
 VARIANTS = {
     "preset": {},
     "orbit": {"orbit_window": 200},
     "aim_and_back_off": {"home_aim": 0.6, "reverse_speed": 0.3},
     "orbit_aim_and_back_off": {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3},
+    "recovery": {"recovery": True},
+    "recovery_orbit_aim_and_back_off": {"recovery": True, "orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3},
 }
 SCENES = ("lake_buoys", "lake_island")
 _ENVS: dict = {}
@@ -44,8 +50,13 @@ def _env(scene: str, variant: str):
         from safenav.safety.presets import aquatic_config
 
         suite = Suite("aquatic_drone", "monitoring", scene, 100, 0)
-        escape = replace(aquatic_config().escape, **VARIANTS[variant])
-        _ENVS[scene, variant] = make_safe_env(suite.domain, suite.task, suite.load_kwargs(), escape=escape)
+        options = dict(VARIANTS[variant])
+        preset = aquatic_config()
+        recovery = preset.recovery if options.pop("recovery", False) else None
+        escape = replace(preset.escape, **options)
+        _ENVS[scene, variant] = make_safe_env(
+            suite.domain, suite.task, suite.load_kwargs(), escape=escape, recovery=recovery
+        )
     return _ENVS[scene, variant]
 
 
@@ -97,6 +108,7 @@ def summarise(records: list[dict], raw: dict, episodes: int) -> dict:
         gaps = [100.0 * (sum(r["success"] for r in v) / episodes - raw[k]) for k, v in zoo.items() if k in raw]
         out[variant] = {
             "options": VARIANTS[variant],
+            "recovery_check": bool(VARIANTS[variant].get("recovery", False)),
             "cells": len(complete),
             "zoo_successes": sum(r["success"] for v in zoo.values() for r in v),
             "zoo_raw_successes": round(sum(100 * raw[k] for k in zoo if k in raw)),
