@@ -13,6 +13,15 @@
 
 static double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
+/* the signed distance of point (px, py) to the hull rectangle at (x, y, c = cos, s = sin):
+ * minus its depth inside (recovery.hull_distances with signed=True) */
+static double signed_distance(double px, double py, double x, double y, double c, double s, double hx, double hy) {
+  double rx = px - x, ry = py - y;
+  double ax = fabs(c * rx + s * ry) - hx, ay = fabs(-s * rx + c * ry) - hy;
+  if (ax > 0 || ay > 0) return hypot(fmax(ax, 0.0), fmax(ay, 0.0));
+  return fmax(ax, ay);
+}
+
 /* margins(params, pose, velocity, first, then, points, required, margins_out, shortfall_out)
  * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy
  * pose (x, y, yaw), velocity (u, w, r); first, then: (B, 2); points (N, 2); required (steps + 2) */
@@ -39,20 +48,18 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   const double *req = required.buf;
   double *out_margin = margins.buf, *out_short = shortfall.buf;
   /* a path that starts inside the clearance has only to come no nearer (the start is every path's) */
-  double allowance = INFINITY;
+  double start = INFINITY;
   {
     double c = cos(p0[2]), s = sin(p0[2]);
     for (Py_ssize_t i = 0; i < n; i++) {
-      double rx = pts[2 * i] - p0[0], ry = pts[2 * i + 1] - p0[1];
-      double ex = fmax(fabs(c * rx + s * ry) - hx, 0.0), ey = fmax(fabs(-s * rx + c * ry) - hy, 0.0);
-      double d = hypot(ex, ey);
-      if (d < allowance) allowance = d;
+      double d = signed_distance(pts[2 * i], pts[2 * i + 1], p0[0], p0[1], c, s, hx, hy);
+      if (d < start) start = d;
     }
-    allowance = fmin(allowance - req[0], 0.0);
   }
+  double allowance = fmin(start - req[0], 0.0);
   for (Py_ssize_t b = 0; b < count; b++) {
     double x = p0[0], y = p0[1], psi = p0[2], u = v0[0], w = v0[1], r = v0[2];
-    double least = INFINITY, lack = 0.0;
+    double least = INFINITY, lack = 0.0, deepest = INFINITY;
     int touched = 0;
     for (int step = 0; step <= steps; step++) {
       const double *ref = step == 0 ? f + 2 * b : t + 2 * b;
@@ -68,15 +75,14 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
       }
       double c = cos(psi), s = sin(psi), closest = INFINITY;
       for (Py_ssize_t i = 0; i < n; i++) {
-        double rx = pts[2 * i] - x, ry = pts[2 * i + 1] - y;
-        double ex = fmax(fabs(c * rx + s * ry) - hx, 0.0), ey = fmax(fabs(-s * rx + c * ry) - hy, 0.0);
-        double d = hypot(ex, ey);
+        double d = signed_distance(pts[2 * i], pts[2 * i + 1], x, y, c, s, hx, hy);
         if (d < closest) closest = d;
       }
       double need = req[step + 1] + allowance;
       if (closest - need < least) least = closest - need;
-      if (closest <= 0.0) touched = 1; /* contact ends a path */
-      double missing = need - (touched ? 0.0 : closest);
+      if (closest < deepest) deepest = closest;
+      if (start > 0.0 && closest <= 0.0) touched = 1; /* contact ends a path: it keeps the deepest it reached */
+      double missing = need - (touched ? deepest : closest);
       if (missing > 0.0) lack += missing;
     }
     out_margin[b] = least;

@@ -150,14 +150,20 @@ def predict(
     return poses
 
 
-def hull_distances(poses: np.ndarray, half_extents: tuple[float, float], points: np.ndarray) -> np.ndarray:
-    """Distance ``(..., N)`` from the hull rectangle at each pose ``(..., 3)`` to each point ``(N, 2)``."""
+def hull_distances(
+    poses: np.ndarray, half_extents: tuple[float, float], points: np.ndarray, signed: bool = False
+) -> np.ndarray:
+    """Distance ``(..., N)`` from the hull rectangle at each pose ``(..., 3)`` to each point ``(N, 2)``
+    (0 inside it; ``signed``: minus the point's depth inside it)."""
     c, s = np.cos(poses[..., 2:3]), np.sin(poses[..., 2:3])
     rx = points[:, 0] - poses[..., 0:1]
     ry = points[:, 1] - poses[..., 1:2]
-    ex = np.maximum(np.abs(c * rx + s * ry) - half_extents[0], 0.0)
-    ey = np.maximum(np.abs(-s * rx + c * ry) - half_extents[1], 0.0)
-    return np.hypot(ex, ey)
+    ax = np.abs(c * rx + s * ry) - half_extents[0]
+    ay = np.abs(-s * rx + c * ry) - half_extents[1]
+    outside = np.hypot(np.maximum(ax, 0.0), np.maximum(ay, 0.0))
+    if not signed:
+        return outside
+    return np.where((ax > 0) | (ay > 0), outside, np.maximum(ax, ay))
 
 
 class RecoveryCheck:
@@ -203,15 +209,22 @@ class RecoveryCheck:
         poses = predict(self.config, pose, velocity, first, then)
         if not len(points):
             return np.full(len(first), np.inf), np.zeros(len(first))
-        closest = hull_distances(poses, self.half_extents, points).min(axis=2)
-        # a path that starts inside the clearance (the same start for every path) has only to
-        # come no nearer: the filter's own action keeps the say while it does not make things worse
-        allowance = min(closest[0, 0] - self._required[0], 0.0)
+        # signed: a point inside the hull's rectangle counts by its depth, so that of paths that
+        # start against a bank the one that gets off it ranks above the one that pushes on
+        closest = hull_distances(poses, self.half_extents, points, signed=True).min(axis=2)
+        start = closest[0, 0]  # the same start for every path
+        # a path that starts inside the clearance has only to come no nearer: the filter's own
+        # action keeps the say while it does not make things worse
+        allowance = min(start - self._required[0], 0.0)
         closest = closest[:, 1:]
-        # contact ends a path: a hull the model drives through a thin line of returns has not
-        # got away from it
-        touched = np.logical_or.accumulate(closest <= 0.0, axis=1)
-        short = self._required[1:] + allowance - np.where(touched, 0.0, closest)
+        if start > 0.0:
+            # contact ends a path: a hull the model drives through a thin line of returns has
+            # not got away from it (it keeps the deepest it reached)
+            touched = np.logical_or.accumulate(closest <= 0.0, axis=1)
+            effective = np.where(touched, np.minimum.accumulate(closest, axis=1), closest)
+        else:
+            effective = closest
+        short = self._required[1:] + allowance - effective
         return (closest - self._required[1:]).min(axis=1) - allowance, np.maximum(short, 0.0).sum(axis=1)
 
     def check(self, pose, velocity, points: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, dict]:

@@ -233,3 +233,15 @@ def test_the_compiled_paths_agree_with_numpy():
         b, info_b = reference.check(pose, velocity, points, action)
         assert np.array_equal(a, b) and info_a["recovery_replaced"] == info_b["recovery_replaced"]
     assert fast.stats == reference.stats and fast.stats.replaced > 10
+
+
+def test_against_a_bank_the_check_backs_off_rather_than_push_on():
+    # the bank 0.1 m inside the bow's line (the lidar sees returns within the hull's length:
+    # what a scan above the water sees of a sloping bank the hull is pressed against), the
+    # filter's action full ahead: every path starts in contact, the one that gets off ranks first
+    check = RecoveryCheck(CONFIG, HULL)
+    bank = wall(HULL[0] - 0.1)
+    signed = hull_distances(np.zeros((1, 3)), HULL, bank, signed=True)
+    assert signed.min() == pytest.approx(-0.1) and hull_distances(np.zeros((1, 3)), HULL, bank).min() == 0.0
+    safe, info = check.check(np.zeros(3), np.zeros(3), bank, np.array([1.0, 0.0]))
+    assert info["recovery_replaced"] and safe[0] < 0
