@@ -145,6 +145,16 @@ class FilterConfig:
         if self.recovery is not None and not isinstance(self.recovery, RecoveryConfig):
             kind = type(self.recovery).__name__
             raise ValueError(f"FilterConfig.recovery must be a RecoveryConfig or None, got {kind}")
+        if self.recovery is not None:
+            # a manoeuvre is sent to the robot as it is: it must lie in the action box
+            for name, values, lo, hi in (
+                ("speeds", self.recovery.speeds, low[0], high[0]),
+                ("turns", self.recovery.turns, low[1], high[1]),
+            ):
+                if min(values) < lo or max(values) > hi:
+                    raise ValueError(
+                        f"FilterConfig.recovery.{name} {values!r} must lie within the action bounds [{lo}, {hi}]"
+                    )
 
     @property
     def lookahead_radius(self) -> float:

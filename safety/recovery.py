@@ -20,8 +20,10 @@ is kept when, after one control step of it, some manoeuvre still keeps that clea
 filter stays a filter wherever a way out remains. Otherwise the manoeuvre held from now that
 keeps it, nearest the action, replaces it; where none does (no room left to stop or turn),
 the manoeuvre whose path lacks least of it, summed over its steps (counted:
-``stats.unrecoverable``). A boat already inside the clearance (the drift set it on) must come
-no nearer, on the filter's action as on a manoeuvre.
+``stats.unrecoverable``; a return inside the hull's rectangle counts by its depth, so that of
+paths that start against a bank the one that gets off it ranks first). A boat already inside
+the clearance (the drift set it on) must come no nearer, on the filter's action as on a
+manoeuvre.
 
 It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
 good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.

@@ -35,7 +35,8 @@ def test_the_wheels_only_top_level_name_is_safenav(wheel):
     assert top == {"safenav"}
     for layer in LAYERS:
         assert f"safenav/{layer}/__init__.py" in names
-    for ext in ("tasks/_hotpath", "tasks/_hydro", "safety/_nmpc", "safety/_cbfqp", "safety/_follower"):
+    tasks_ext = ("tasks/_hotpath", "tasks/_hydro")
+    for ext in tasks_ext + ("safety/_nmpc", "safety/_cbfqp", "safety/_follower", "safety/_recovery"):
         assert any(n.startswith(f"safenav/{ext}.") and n.endswith(".so") for n in names), ext
     for data in (
         "assets/turtlebot3/burger.xml",

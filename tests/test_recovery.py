@@ -141,6 +141,13 @@ def test_a_bad_config_is_refused_naming_the_field(field, value):
         replace(CONFIG, **{field: value})
 
 
+def test_manoeuvres_outside_the_action_bounds_are_refused_naming_them():
+    with pytest.raises(ValueError, match="recovery.speeds"):
+        aquatic_config(recovery=replace(CONFIG, speeds=(-1.0, 0.0)))
+    with pytest.raises(ValueError, match="recovery.turns"):
+        aquatic_config(recovery=replace(CONFIG, turns=(0.0, 2.0)))
+
+
 def test_the_filter_runs_the_check_and_needs_the_velocity_for_it():
     cfg = aquatic_config(recovery=CONFIG, escape=None)
     filt = CBFSafetyFilter(cfg)
