@@ -26,15 +26,18 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# the first four ran before the boat preset had its recovery check (safety/recovery.py): they
-# keep it off, so that they stay what they measured; "recovery" turns it on, as the preset now has it
+# every variant names all three options, so that it stays what it measured whatever the preset
+# has; the first four ran before the boat preset had its recovery check (safety/recovery.py)
+# and keep it off ("preset": the preset of then); "recovery" turns it on
+_OFF = {"orbit_window": 0, "home_aim": 0.0, "reverse_speed": 0.0}
+_ALL = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}
 VARIANTS = {
-    "preset": {},
-    "orbit": {"orbit_window": 200},
-    "aim_and_back_off": {"home_aim": 0.6, "reverse_speed": 0.3},
-    "orbit_aim_and_back_off": {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3},
-    "recovery": {"recovery": True},
-    "recovery_orbit_aim_and_back_off": {"recovery": True, "orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3},
+    "preset": dict(_OFF),
+    "orbit": {**_OFF, "orbit_window": 200},
+    "aim_and_back_off": {**_OFF, "home_aim": 0.6, "reverse_speed": 0.3},
+    "orbit_aim_and_back_off": dict(_ALL),
+    "recovery": {"recovery": True, **_OFF},
+    "recovery_orbit_aim_and_back_off": {"recovery": True, **_ALL},
 }
 SCENES = ("lake_buoys", "lake_island")
 _ENVS: dict = {}
