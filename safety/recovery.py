@@ -184,11 +184,9 @@ class RecoveryCheck:
         # the clearance each step of a path keeps: it grows with the time ahead
         times = np.arange(config.steps + 2) * config.dt
         self._required = config.clearance + config.drift_speed * times
-        self._params = np.array(
-            [*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps, config.steps],
-            dtype=float,
-        )
-        self._params = np.concatenate([self._params, self.half_extents])
+        model = (*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps)
+        self._params = np.array([*model, config.steps, *self.half_extents], dtype=float)  # safety/_recovery.c's order
+        self._fastest = float(np.abs(self.manoeuvres[:, 0]).max()), float(np.abs(self.manoeuvres[:, 1]).max())
         self.stats = RecoveryStats()
 
     def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -253,15 +251,14 @@ class RecoveryCheck:
         info["recovery_replaced"] = True
         held, shortfall = self.margins(pose, velocity, points, m, m)
         ok = held >= 0.0
+        cost = ((m - action) ** 2 * self.weights).sum(axis=1)
         if ok.any():
-            cost = np.where(ok, ((m - action) ** 2 * self.weights).sum(axis=1), np.inf)
-            pick = int(np.argmin(cost))
+            pick = int(np.argmin(np.where(ok, cost, np.inf)))
         else:
             self.stats.unrecoverable += 1
             info["recovery_unrecoverable"] = True
             # the way out: the path that lacks least clearance for least long (of equals, the
             # one nearest the action: parallel to a bank, straight on at any speed is one)
-            cost = ((m - action) ** 2 * self.weights).sum(axis=1)
             pick = int(np.argmin(np.where(shortfall <= shortfall.min() + 1e-9, cost, np.inf)))
         info["recovery_margin"] = float(held[pick])
         return m[pick].copy(), info
@@ -273,8 +270,8 @@ class RecoveryCheck:
         drive against the drag (10 % on top for the integration). The paths are then not run."""
         cfg = self.config
         u0, w0, r0 = (abs(float(value)) for value in velocity)
-        u = max(u0, abs(float(action[0])), float(np.abs(self.manoeuvres[:, 0]).max()))
-        r = max(r0, abs(float(action[1])), float(np.abs(self.manoeuvres[:, 1]).max()))
+        u = max(u0, abs(float(action[0])), self._fastest[0])
+        r = max(r0, abs(float(action[1])), self._fastest[1])
         duration = cfg.dt * (cfg.steps + 1)
         w = max(w0, math.sqrt(u * r / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + u * r * duration
         reach = 1.1 * math.hypot(u, w) * duration + math.hypot(*self.half_extents) + self._required[-1]
