@@ -98,6 +98,11 @@ def aquatic_config(**overrides) -> FilterConfig:
             flip_distance=4.0,
             max_follow_steps=150,
             stuck_distance=0.3,
+            # homing's options (docs/benchmarks.md, "Homing's options on the boat"): with the
+            # recovery check they add successes on the lakes without adding contacts
+            orbit_window=200,
+            home_aim=0.6,
+            reverse_speed=0.3,
         ),
     )
     return replace(cfg, **overrides)
