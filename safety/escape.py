@@ -50,8 +50,9 @@ straight way to the goal is free, then hand control back.
   open side); stalled by the barriers it first backs off if ``reverse_speed`` allows
   (``HOMING_BACKOFFS`` times: a bow nosed up to a buoy cannot swing round in place), then follows
   the boundary, and leaving it goes back to homing (Bug's motion to the goal and boundary
-  following, ``HOMING_ROUNDS`` rounds), not to the policy. The three options trade the boat's
-  collisions for its successes (docs/design.md, "Leaving deadlocks"): the presets leave them off;
+  following, ``HOMING_ROUNDS`` rounds), not to the policy. Without the boat's recovery check the three
+  options traded its collisions for its successes; with it they add successes alone, and the
+  boat preset has them on (docs/design.md, "Leaving deadlocks");
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
