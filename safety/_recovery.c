@@ -22,8 +22,31 @@ static double signed_distance(double px, double py, double x, double y, double c
   return fmax(ax, ay);
 }
 
+/* the accelerations nearest (surge, yaw) that two thrusters give, each between low and high of
+ * surge, `turn` of yaw per unit of their difference (recovery._allocate) */
+static void allocate(double surge, double yaw, double low, double high, double turn, double *du, double *dr) {
+  double left = 0.5 * (surge - yaw / turn), right = 0.5 * (surge + yaw / turn);
+  if (left >= low && left <= high && right >= low && right <= high) {
+    *du = surge, *dr = yaw;
+    return;
+  }
+  double t2 = turn * turn, best = INFINITY, out_l = left, out_r = right;
+  for (int e = 0; e < 2; e++) {
+    double fixed = e == 0 ? low : high;
+    double r = clip((surge - fixed + t2 * fixed + turn * yaw) / (1.0 + t2), low, high);
+    double lf = clip((surge - fixed + t2 * fixed - turn * yaw) / (1.0 + t2), low, high);
+    double cand[2][2] = {{fixed, r}, {lf, fixed}};
+    for (int j = 0; j < 2; j++) {
+      double cl = cand[j][0], cr = cand[j][1];
+      double cost = (cl + cr - surge) * (cl + cr - surge) + (turn * (cr - cl) - yaw) * (turn * (cr - cl) - yaw);
+      if (cost < best) best = cost, out_l = cl, out_r = cr;
+    }
+  }
+  *du = out_l + out_r, *dr = turn * (out_r - out_l);
+}
+
 /* margins(params, pose, velocity, first, then, points, required, margins_out, shortfall_out)
- * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy
+ * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy, coupled
  * pose (x, y, yaw), velocity (u, w, r); first, then: (B, 2); points (N, 2); required (steps + 2) */
 static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_buffer params, pose, velocity, first, then, points, required, margins, shortfall;
@@ -35,7 +58,7 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_ssize_t count = first.len / (Py_ssize_t)(2 * sizeof(double));
   Py_ssize_t n = points.len / (Py_ssize_t)(2 * sizeof(double));
   int substeps = (int)q[7], steps = (int)q[8];
-  if (params.len < (Py_ssize_t)(11 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
+  if (params.len < (Py_ssize_t)(12 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
       velocity.len < (Py_ssize_t)(3 * sizeof(double)) || then.len != first.len ||
       required.len < (Py_ssize_t)((steps + 2) * sizeof(double)) ||
       margins.len < (Py_ssize_t)(count * sizeof(double)) || shortfall.len < (Py_ssize_t)(count * sizeof(double))) {
@@ -44,6 +67,8 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   }
   const double tau_v = q[0], tau_w = q[1], accel = q[2], brake = q[3], yaw_accel = q[4], k = q[5];
   const double h = q[6] / substeps, hx = q[9], hy = q[10];
+  const int coupled = q[11] != 0.0;
+  const double low = -0.5 * brake, high = 0.5 * accel, turn = yaw_accel / (high - low);
   const double *p0 = pose.buf, *v0 = velocity.buf, *f = first.buf, *t = then.buf, *pts = points.buf;
   const double *req = required.buf;
   double *out_margin = margins.buf, *out_short = shortfall.buf;
@@ -64,8 +89,11 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
     for (int step = 0; step <= steps; step++) {
       const double *ref = step == 0 ? f + 2 * b : t + 2 * b;
       for (int sub = 0; sub < substeps; sub++) {
-        double du = clip((ref[0] - u) / tau_v, -brake, accel);
-        double dr = clip((ref[1] - r) / tau_w, -yaw_accel, yaw_accel);
+        double du, dr;
+        if (coupled)
+          allocate((ref[0] - u) / tau_v, (ref[1] - r) / tau_w, low, high, turn, &du, &dr);
+        else
+          du = clip((ref[0] - u) / tau_v, -brake, accel), dr = clip((ref[1] - r) / tau_w, -yaw_accel, yaw_accel);
         double dw = -k * w * fabs(w) - u * r;
         double c = cos(psi), s = sin(psi);
         x = x + h * (c * u - s * w);

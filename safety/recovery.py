@@ -7,12 +7,16 @@ current, and a hull sliding sideways onto a bank has no action left that a first
 could pick. The check looks ahead instead, on a planar model of the robot's closed loop (the
 low-level controller tracking the reference ``[v, omega]``):
 
-    du/dt = clip((v - u) / tau_v, -brake, accel)          surge
-    dr/dt = clip((omega - r) / tau_omega, -alpha, alpha)  yaw rate
+    du/dt, dr/dt = the (v - u) / tau_v, (omega - r) / tau_omega the thrusters can give
     dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
     dp/dt = R(psi) [u, w]
 
-from the measured body velocity ``(u, w, r)``. Each manoeuvre of a small set (a constant
+from the measured body velocity ``(u, w, r)``. Surge and yaw share the two thrusters (``coupled``,
+the default): of the accelerations asked, the nearest that both thrusters' limits allow (each
+gives between ``-brake / 2`` and ``accel / 2`` of surge and its share of ``alpha``), so that a hard
+turn at full differential thrust drives the boat ahead, its reverse thrust being the weaker —
+a boat asked to back off turning hard gathers way instead (``coupled=False``: each clipped alone,
+to ``[-brake, accel]`` and ``[-alpha, alpha]``). Each manoeuvre of a small set (a constant
 reference: astern, stopped, slow or half ahead, turning either way or not) is a way out; a path
 keeps ``clearance + drift_speed t`` between the hull's rectangle and every return the lidar
 sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
@@ -59,6 +63,8 @@ class RecoveryConfig:
     range: float = 5.0  # m: returns farther from the robot are left out
     speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
     turns: tuple[float, ...] = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)  # rad/s: ... and yaw-rate references
+    # surge and yaw from one pair of thrusters, sharing their limits (False: independent limits)
+    coupled: bool = True
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -77,6 +83,8 @@ class RecoveryConfig:
             positive(name, getattr(self, name))
         for name in ("sway_drag", "clearance", "drift_speed"):
             positive(name, getattr(self, name), strict=False)
+        if not isinstance(self.coupled, bool):
+            raise ValueError(f"RecoveryConfig.coupled must be True or False, got {self.coupled!r}")
         if not isinstance(self.substeps, int) or isinstance(self.substeps, bool) or self.substeps < 1:
             raise ValueError(f"RecoveryConfig.substeps must be an integer >= 1, got {self.substeps!r}")
         if self.horizon < self.dt:
@@ -127,6 +135,10 @@ def predict(
     lo = -np.asarray([config.accel[1], config.yaw_accel])
     hi = np.asarray([config.accel[0], config.yaw_accel])
     tau = np.asarray(config.lag)
+    # per thruster: surge acceleration in [-brake / 2, accel / 2]; the yaw acceleration per unit
+    # of their difference, from full differential thrust giving yaw_accel
+    low, high = -0.5 * config.accel[1], 0.5 * config.accel[0]
+    turn = config.yaw_accel / (high - low)
     count = len(first)
     x = np.full(count, float(pose[0]))
     y = np.full(count, float(pose[1]))
@@ -140,8 +152,11 @@ def predict(
     for k in range(config.steps + 1):
         ref = first if k == 0 else then
         for _ in range(config.substeps):
-            du = np.clip((ref[:, 0] - u) / tau[0], lo[0], hi[0])
-            dr = np.clip((ref[:, 1] - r) / tau[1], lo[1], hi[1])
+            if config.coupled:
+                du, dr = _allocate((ref[:, 0] - u) / tau[0], (ref[:, 1] - r) / tau[1], low, high, turn)
+            else:
+                du = np.clip((ref[:, 0] - u) / tau[0], lo[0], hi[0])
+                dr = np.clip((ref[:, 1] - r) / tau[1], lo[1], hi[1])
             dw = -config.sway_drag * w * np.abs(w) - u * r
             c, s = np.cos(psi), np.sin(psi)
             x = x + h * (c * u - s * w)
@@ -150,6 +165,29 @@ def predict(
             u, w, r = u + h * du, w + h * dw, r + h * dr
         poses[:, k + 1, 0], poses[:, k + 1, 1], poses[:, k + 1, 2] = x, y, psi
     return poses
+
+
+def _allocate(surge, yaw, low, high, turn) -> tuple[np.ndarray, np.ndarray]:
+    """The accelerations nearest ``(surge, yaw)`` (least squares) that two thrusters give, each
+    between ``low`` and ``high`` of surge acceleration, ``turn`` of yaw per unit of their difference."""
+    # asked of each: left + right = surge, turn (right - left) = yaw
+    left, right = 0.5 * (surge - yaw / turn), 0.5 * (surge + yaw / turn)
+    inside = (left >= low) & (left <= high) & (right >= low) & (right <= high)
+    if inside.all():
+        return surge, yaw
+    # outside the box the (convex) least squares' optimum is on an edge: the best of the four
+    t2 = turn * turn
+    best = np.full(np.shape(surge), np.inf)
+    out_l, out_r = left.copy(), right.copy()
+    for fixed in (low, high):
+        r = np.clip((surge - fixed + t2 * fixed + turn * yaw) / (1.0 + t2), low, high)  # left = fixed
+        lf = np.clip((surge - fixed + t2 * fixed - turn * yaw) / (1.0 + t2), low, high)  # right = fixed
+        for cl, cr in ((np.full_like(r, fixed), r), (lf, np.full_like(lf, fixed))):
+            cost = (cl + cr - surge) ** 2 + (turn * (cr - cl) - yaw) ** 2
+            better = cost < best
+            best = np.where(better, cost, best)
+            out_l, out_r = np.where(better, cl, out_l), np.where(better, cr, out_r)
+    return np.where(inside, surge, out_l + out_r), np.where(inside, yaw, turn * (out_r - out_l))
 
 
 def hull_distances(
@@ -185,7 +223,9 @@ class RecoveryCheck:
         times = np.arange(config.steps + 2) * config.dt
         self._required = config.clearance + config.drift_speed * times
         model = (*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps)
-        self._params = np.array([*model, config.steps, *self.half_extents], dtype=float)  # safety/_recovery.c's order
+        self._params = np.array(
+            [*model, config.steps, *self.half_extents, float(config.coupled)], dtype=float
+        )  # safety/_recovery.c's order
         self._fastest = float(np.abs(self.manoeuvres[:, 0]).max()), float(np.abs(self.manoeuvres[:, 1]).max())
         self.stats = RecoveryStats()
 

@@ -252,3 +252,50 @@ def test_against_a_bank_the_check_backs_off_rather_than_push_on():
     assert signed.min() == pytest.approx(-0.1) and hull_distances(np.zeros((1, 3)), HULL, bank).min() == 0.0
     safe, info = check.check(np.zeros(3), np.zeros(3), bank, np.array([1.0, 0.0]))
     assert info["recovery_replaced"] and safe[0] < 0
+
+
+def test_the_coupled_thrusters_predict_the_simulated_boat_better():
+    """The model against the heron in calm water under the NMPC: asked to back off turning hard,
+    the boat keeps its way (full differential thrust pushes ahead: reverse thrust is the weaker),
+    which the coupled model predicts and independent limits do not."""
+    from safenav import tasks
+    from safenav.safety.presets import set_low_level
+
+    env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"scene": "open_water", "disturbances": "calm"})
+    set_low_level(env, "nmpc")
+    physics = env.physics
+    errors = {True: [], False: []}
+    for manoeuvre in ((-0.5, 1.0), (0.0, 1.0), (-0.5, -0.5), (1.0, 1.0), (0.5, -0.5)):
+        env.reset()
+        for _ in range(40):  # steady at half a metre per second, straight on
+            env.step(np.array([0.5, 0.0]))
+        body = physics.body_velocity6()
+        start = np.array([*physics.position(), physics.heading()])
+        path = []
+        for _ in range(CONFIG.steps):
+            env.step(np.array(manoeuvre))
+            path.append(physics.position())
+        for coupled in (True, False):
+            poses = predict(
+                replace(CONFIG, coupled=coupled),
+                start,
+                np.array([body[0], body[1], body[5]]),
+                np.array([manoeuvre]),
+                np.array([manoeuvre]),
+            )
+            errors[coupled].append(float(np.hypot(*(poses[0, -2, :2] - path[-1]))))
+    assert errors[True][0] < 0.1 < errors[False][0]  # backing off while turning hard, after 2 s
+    assert np.mean(errors[True]) < 0.75 * np.mean(errors[False])
+
+
+def test_with_coupled_thrusters_a_hard_turn_leaves_less_surge():
+    # from rest, full ahead turning hard: the thruster on the inside of the turn cannot give
+    # both, so the boat gains less way than with independent limits (and the same going straight)
+    both = np.array([[1.0, 1.0]])
+    straight = np.array([[1.0, 0.0]])
+    for ref, less in ((both, True), (straight, False)):
+        coupled = predict(CONFIG, np.zeros(3), np.zeros(3), ref, ref)
+        alone = predict(replace(CONFIG, coupled=False), np.zeros(3), np.zeros(3), ref, ref)
+        gone_coupled = np.hypot(*coupled[0, 5, :2])
+        gone_alone = np.hypot(*alone[0, 5, :2])
+        assert (gone_coupled < gone_alone - 0.01) if less else np.isclose(gone_coupled, gone_alone)
