@@ -28,7 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 # every variant names all three options, so that it stays what it measured whatever the preset
 # has; the first four ran before the boat preset had its recovery check (safety/recovery.py)
-# and keep it off ("preset": the preset of then); "recovery" turns it on
+# and keep it off ("preset": the preset of then); "recovery" turns it on, with its model's
+# independent surge and yaw limits (RecoveryConfig.coupled=False), as it was when they ran
 _OFF = {"orbit_window": 0, "home_aim": 0.0, "reverse_speed": 0.0}
 _ALL = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}
 VARIANTS = {
@@ -55,7 +56,8 @@ def _env(scene: str, variant: str):
         suite = Suite("aquatic_drone", "monitoring", scene, 100, 0)
         options = dict(VARIANTS[variant])
         preset = aquatic_config()
-        recovery = preset.recovery if options.pop("recovery", False) else None
+        # the recovery variants ran with the check's model of independent surge and yaw limits
+        recovery = replace(preset.recovery, coupled=False) if options.pop("recovery", False) else None
         escape = replace(preset.escape, **options)
         _ENVS[scene, variant] = make_safe_env(
             suite.domain, suite.task, suite.load_kwargs(), escape=escape, recovery=recovery

@@ -11,12 +11,11 @@ low-level controller tracking the reference ``[v, omega]``):
     dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
     dp/dt = R(psi) [u, w]
 
-from the measured body velocity ``(u, w, r)``. Surge and yaw share the two thrusters (``coupled``,
-the default): of the accelerations asked, the nearest that both thrusters' limits allow (each
-gives between ``-brake / 2`` and ``accel / 2`` of surge and its share of ``alpha``), so that a hard
-turn at full differential thrust drives the boat ahead, its reverse thrust being the weaker —
-a boat asked to back off turning hard gathers way instead (``coupled=False``: each clipped alone,
-to ``[-brake, accel]`` and ``[-alpha, alpha]``). Each manoeuvre of a small set (a constant
+from the measured body velocity ``(u, w, r)``: each clipped alone, to ``[-brake, accel]`` and
+``[-alpha, alpha]``; or, with ``coupled``, sharing the two thrusters: of the accelerations asked,
+the nearest that both thrusters' limits allow (each gives between ``-brake / 2`` and
+``accel / 2`` of surge and its share of ``alpha``), so that a hard turn at full differential
+thrust drives the boat ahead, its reverse thrust being the weaker. Each manoeuvre of a small set (a constant
 reference: astern, stopped, slow or half ahead, turning either way or not) is a way out; a path
 keeps ``clearance + drift_speed t`` between the hull's rectangle and every return the lidar
 sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
@@ -63,8 +62,10 @@ class RecoveryConfig:
     range: float = 5.0  # m: returns farther from the robot are left out
     speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
     turns: tuple[float, ...] = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)  # rad/s: ... and yaw-rate references
-    # surge and yaw from one pair of thrusters, sharing their limits (False: independent limits)
-    coupled: bool = True
+    # surge and yaw from one pair of thrusters, sharing their limits; False (the default):
+    # independent limits. The coupled model predicts the heron better and the check with it
+    # did worse (docs/design.md, "The recovery check")
+    coupled: bool = False
 
     def __post_init__(self):
         def positive(name, value, strict=True):

@@ -218,10 +218,12 @@ def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
         assert np.array_equal(safe, nearest)
 
 
-def test_the_compiled_paths_agree_with_numpy():
+@pytest.mark.parametrize("coupled", [False, True])
+def test_the_compiled_paths_agree_with_numpy(coupled):
     """safety/_recovery.c against the numpy reference (compiled=False) on random states and returns."""
     rng = np.random.default_rng(11)
-    fast, reference = RecoveryCheck(CONFIG, HULL), RecoveryCheck(CONFIG, HULL, compiled=False)
+    config = replace(CONFIG, coupled=coupled)
+    fast, reference = RecoveryCheck(config, HULL), RecoveryCheck(config, HULL, compiled=False)
     held = fast.manoeuvres
     for _ in range(200):
         pose = rng.uniform([-1.0, -1.0, -math.pi], [1.0, 1.0, math.pi])
@@ -294,7 +296,7 @@ def test_with_coupled_thrusters_a_hard_turn_leaves_less_surge():
     both = np.array([[1.0, 1.0]])
     straight = np.array([[1.0, 0.0]])
     for ref, less in ((both, True), (straight, False)):
-        coupled = predict(CONFIG, np.zeros(3), np.zeros(3), ref, ref)
+        coupled = predict(replace(CONFIG, coupled=True), np.zeros(3), np.zeros(3), ref, ref)
         alone = predict(replace(CONFIG, coupled=False), np.zeros(3), np.zeros(3), ref, ref)
         gone_coupled = np.hypot(*coupled[0, 5, :2])
         gone_alone = np.hypot(*alone[0, 5, :2])
