@@ -28,8 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 # every variant names all three options, so that it stays what it measured whatever the preset
 # has; the first four ran before the boat preset had its recovery check (safety/recovery.py)
-# and keep it off ("preset": the preset of then); "recovery" turns it on, with its model's
-# independent surge and yaw limits (RecoveryConfig.coupled=False), as it was when they ran
+# and keep it off ("preset": the preset of then); "recovery" turns it on as it was when they
+# ran (independent surge and yaw limits, the clearance growing by 0.1 m/s)
 _OFF = {"orbit_window": 0, "home_aim": 0.0, "reverse_speed": 0.0}
 _ALL = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}
 VARIANTS = {
@@ -57,7 +57,8 @@ def _env(scene: str, variant: str):
         options = dict(VARIANTS[variant])
         preset = aquatic_config()
         # the recovery variants ran with the check's model of independent surge and yaw limits
-        recovery = replace(preset.recovery, coupled=False) if options.pop("recovery", False) else None
+        # and its clearance growing by 0.1 m/s
+        recovery = replace(preset.recovery, coupled=False, drift_speed=0.1) if options.pop("recovery", False) else None
         escape = replace(preset.escape, **options)
         _ENVS[scene, variant] = make_safe_env(
             suite.domain, suite.task, suite.load_kwargs(), escape=escape, recovery=recovery
