@@ -59,7 +59,7 @@ def aquatic_config(**overrides) -> FilterConfig:
     near the goal so that goals beside an obstacle stay reachable, half a hull length more for a
     return in a situation where the policy was found unsafe; robust to 0.1 m/s of drift beside
     the measured sway; a recovery check on the boat's own dynamics (after each action a
-    manoeuvre must still keep the hull 0.15 m off every return, 0.2 m/s more per second
+    manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
     ahead); boundary following out of deadlocks, and homing onto a goal the policy circles
     (docs/design.md, "The safe distance", "The recovery check", "Leaving deadlocks")."""
     cfg = FilterConfig(
@@ -78,10 +78,8 @@ def aquatic_config(**overrides) -> FilterConfig:
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
-        # the heron's constants (assets/aquatic_drone/heron.xml, the defaults of both); the
-        # clearance grows by the standard disturbances' largest current (0.15 m/s drift + 0.05
-        # field), which the model leaves out (docs/benchmarks.md, "Safety filter acceptance")
-        recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams(), drift_speed=0.2),
+        # the heron's constants (assets/aquatic_drone/heron.xml, the defaults of both)
+        recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams()),
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,
