@@ -7,15 +7,16 @@ current, and a hull sliding sideways onto a bank has no action left that a first
 could pick. The check looks ahead instead, on a planar model of the robot's closed loop (the
 low-level controller tracking the reference ``[v, omega]``):
 
-    du/dt, dr/dt = the (v - u) / tau_v, (omega - r) / tau_omega the thrusters can give
+    du/dt = clip((v - u) / tau_v, -brake, accel)          surge
+    dr/dt = clip((omega - r) / tau_omega, -alpha, alpha)  yaw rate
     dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
     dp/dt = R(psi) [u, w]
 
-from the measured body velocity ``(u, w, r)``: each clipped alone, to ``[-brake, accel]`` and
-``[-alpha, alpha]``; or, with ``coupled``, sharing the two thrusters: of the accelerations asked,
-the nearest that both thrusters' limits allow (each gives between ``-brake / 2`` and
-``accel / 2`` of surge and its share of ``alpha``), so that a hard turn at full differential
-thrust drives the boat ahead, its reverse thrust being the weaker. Each manoeuvre of a small set (a constant
+from the measured body velocity ``(u, w, r)``. With ``coupled`` the surge and yaw share the two
+thrusters instead of clipping alone: of the accelerations asked, the nearest that both
+thrusters' limits allow (each gives between ``-brake / 2`` and ``accel / 2`` of surge and its
+share of ``alpha``), so that a hard turn at full differential thrust drives the boat ahead, its
+reverse thrust being the weaker. Each manoeuvre of a small set (a constant
 reference: astern, stopped, slow or half ahead, turning either way or not) is a way out; a path
 keeps ``clearance + drift_speed t`` between the hull's rectangle and every return the lidar
 sees now (``drift_speed``: what the model leaves out, the current first). The filter's action
