@@ -77,8 +77,10 @@ def _env(scene: str, changes: dict):
     return _ENVS[scene]
 
 
-def play(job: tuple[dict, str, str, int]) -> dict:
-    """One filtered episode: ``(changes, policy, scene, index)`` -> its record."""
+def play_filtered(env, policy: str, index: int) -> dict:
+    """Episode ``index`` (suite seed 0) of ``policy`` through ``env``'s filter as the acceptance
+    run plays it (a zoo policy with its shipped unsafe regions; a scripted one with the lidar
+    barriers only, at the preset's sigma): its outcome."""
     import torch
 
     from safenav.eval import harness
@@ -86,26 +88,28 @@ def play(job: tuple[dict, str, str, int]) -> dict:
     from safenav.reproduce import shipped_areas
 
     torch.set_num_threads(1)
-    changes, policy, scene, index = job
-    env = _env(scene, changes)
     areas = shipped_areas(policy) if policy.startswith("zoo:") else None
     if areas:
         harness._area_map(str(areas)).apply(env.safety_filter)
-    else:  # as the acceptance run: a scripted policy with the lidar barriers only, the preset's sigma
+    else:
         env.safety_filter.set_areas(())
         env.safety_filter.set_regions(None)
         env.safety_filter.set_safe_distance(None)
     traj = run_episode(env, harness.make_policy(policy, env, 0, index), env.task.episode_spec(0, index))
     s = traj.summary()
     return {
-        "policy": policy,
-        "scene": scene,
-        "index": index,
         "success": bool(s["success"]),
         "collided": bool(s["collided"]),
         "collision_steps": int(s["collision_steps"]),
         "stuck": bool(not s["success"] and traj.displacement(10.0) < env.task.stuck_distance),
+        "follow_steps": int(env.safety_filter.stats.follow_steps),
     }
+
+
+def play(job: tuple[dict, str, str, int]) -> dict:
+    """One filtered episode: ``(changes, policy, scene, index)`` -> its record."""
+    changes, policy, scene, index = job
+    return {"policy": policy, "scene": scene, "index": index, **play_filtered(_env(scene, changes), policy, index)}
 
 
 def summarise(records: list[dict], acceptance: dict, episodes: int) -> dict:

@@ -68,35 +68,11 @@ def _env(scene: str, variant: str):
 
 def play(job: tuple[str, str, str, int]) -> dict:
     """One filtered episode: ``(variant, policy, scene, index)`` -> its record."""
-    import torch
+    from benchmarks.filter_variants import play_filtered
 
-    from safenav.eval import harness
-    from safenav.eval.rollout import run_episode
-    from safenav.reproduce import shipped_areas
-
-    torch.set_num_threads(1)
     variant, policy, scene, index = job
-    env = _env(scene, variant)
-    areas = shipped_areas(policy) if policy.startswith("zoo:") else None
-    if areas:
-        harness._area_map(str(areas)).apply(env.safety_filter)
-    else:
-        env.safety_filter.set_areas(())
-        env.safety_filter.set_regions(None)
-        env.safety_filter.set_safe_distance(None)
-    traj = run_episode(env, harness.make_policy(policy, env, 0, index), env.task.episode_spec(0, index))
-    s = traj.summary()
-    stuck = not s["success"] and traj.displacement(10.0) < env.task.stuck_distance
-    return {
-        "variant": variant,
-        "policy": policy,
-        "scene": scene,
-        "index": index,
-        "success": bool(s["success"]),
-        "collided": bool(s["collided"]),
-        "stuck": bool(stuck),
-        "follow_steps": int(env.safety_filter.stats.follow_steps),
-    }
+    record = play_filtered(_env(scene, variant), policy, index)
+    return {"variant": variant, "policy": policy, "scene": scene, "index": index, **record}
 
 
 def summarise(records: list[dict], raw: dict, episodes: int) -> dict:
