@@ -208,3 +208,23 @@ def test_the_acceptance_matrix_filters_zoo_policies_with_their_regions(tmp_path,
     records = [json.loads(line) for line in (tmp_path / "again" / "turtlebot3.jsonl").read_text().splitlines()[1:]]
     assert records and all(r["filtered"] for r in records)
     assert [(r["raw"], r["filtered"]) for r in again] == [(r["raw"], r["filtered"]) for r in rows]
+
+
+def test_filter_variants_parses_changes_and_names_what_is_allowed():
+    from benchmarks.filter_variants import parse_sets
+
+    changes = parse_sets(["lookahead_keepout=1.2", "escape.orbit_window=0", "recovery.coupled=true", "weights=[1, 2]"])
+    assert changes == {
+        "lookahead_keepout": 1.2,
+        "escape": {"orbit_window": 0},
+        "recovery": {"coupled": True},
+        "weights": (1, 2),
+    }
+    with pytest.raises(SystemExit, match="no such field.*lookahead_keepout"):
+        parse_sets(["lookahed_keepout=1.2"])
+    with pytest.raises(SystemExit, match="escape.*no such field"):
+        parse_sets(["escape.nope=1"])
+    with pytest.raises(SystemExit, match="must be JSON"):
+        parse_sets(["lookahead_keepout=wide"])
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        parse_sets(["lookahead_keepout"])
