@@ -46,7 +46,8 @@ static void allocate(double surge, double yaw, double low, double high, double t
 }
 
 /* margins(params, pose, velocity, first, then, points, required, margins_out, shortfall_out)
- * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy, coupled
+ * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy, coupled,
+ *   gx, gy (the disturbance: a world-frame acceleration driving the sway), memory (its fading, s)
  * pose (x, y, yaw), velocity (u, w, r); first, then: (B, 2); points (N, 2); required (steps + 2) */
 static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_buffer params, pose, velocity, first, then, points, required, margins, shortfall;
@@ -58,7 +59,7 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_ssize_t count = first.len / (Py_ssize_t)(2 * sizeof(double));
   Py_ssize_t n = points.len / (Py_ssize_t)(2 * sizeof(double));
   int substeps = (int)q[7], steps = (int)q[8];
-  if (params.len < (Py_ssize_t)(12 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
+  if (params.len < (Py_ssize_t)(15 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
       velocity.len < (Py_ssize_t)(3 * sizeof(double)) || then.len != first.len ||
       required.len < (Py_ssize_t)((steps + 2) * sizeof(double)) ||
       margins.len < (Py_ssize_t)(count * sizeof(double)) || shortfall.len < (Py_ssize_t)(count * sizeof(double))) {
@@ -68,6 +69,8 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   const double tau_v = q[0], tau_w = q[1], accel = q[2], brake = q[3], yaw_accel = q[4], k = q[5];
   const double h = q[6] / substeps, hx = q[9], hy = q[10];
   const int coupled = q[11] != 0.0;
+  const double gx = q[12], gy = q[13], memory = q[14];
+  const int disturbed = gx != 0.0 || gy != 0.0;
   const double low = -0.5 * brake, high = 0.5 * accel, turn = yaw_accel / (high - low);
   const double *p0 = pose.buf, *v0 = velocity.buf, *f = first.buf, *t = then.buf, *pts = points.buf;
   const double *req = required.buf;
@@ -94,8 +97,9 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
           allocate((ref[0] - u) / tau_v, (ref[1] - r) / tau_w, low, high, turn, &du, &dr);
         else
           du = clip((ref[0] - u) / tau_v, -brake, accel), dr = clip((ref[1] - r) / tau_w, -yaw_accel, yaw_accel);
-        double dw = -k * w * fabs(w) - u * r;
         double c = cos(psi), s = sin(psi);
+        double dw = -k * w * fabs(w) - u * r;
+        if (disturbed) dw = dw + exp(-(step * substeps + sub) * h / memory) * (-s * gx + c * gy);
         x = x + h * (c * u - s * w);
         y = y + h * (s * u + c * w);
         psi = psi + h * r;

@@ -83,6 +83,10 @@ class FilterConfig:
     velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
     lookahead_keepout: float | None = None  # m: the look-ahead point's keep-out (None: what the footprint implies)
     goal_relief: float | None = None  # m: that keep-out gives way near the goal down to this (None: never)
+    # m: the berth of a robot at rest; it grows by the measured surge times keepout_time up to
+    # lookahead_keepout (a second's travel: what it takes to turn away). None: the full berth always
+    keepout_at_rest: float | None = None
+    keepout_time: float = 1.0  # s
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
@@ -137,7 +141,8 @@ class FilterConfig:
                 raise ValueError(f"FilterConfig.{name} must be an integer >= {least}, got {value!r}")
         if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
             raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
-        for name in ("lookahead_keepout", "goal_relief"):
+        number("keepout_time", self.keepout_time, strict=False)
+        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest"):
             if getattr(self, name) is not None:
                 number(name, getattr(self, name), strict=False)
         if self.escape is not None and not isinstance(self.escape, EscapeConfig):
@@ -164,17 +169,31 @@ class FilterConfig:
         hx, hy = self.footprint
         return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
 
+    def berth(self, surge: float | None) -> float:
+        """The look-ahead point's keep-out before any goal relief: ``lookahead_keepout``, or with
+        ``keepout_at_rest`` that plus ``keepout_time`` times the surge ahead, up to it (m; never
+        under :attr:`lookahead_radius`). ``surge`` ``None`` (not measured): the full berth."""
+        implied = self.lookahead_radius
+        keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
+        if self.keepout_at_rest is None or surge is None:
+            return keep
+        return max(implied, min(keep, self.keepout_at_rest + self.keepout_time * max(float(surge), 0.0)))
+
     def lookahead_radii(
-        self, points: np.ndarray, goal: np.ndarray | None, robot: tuple[float, float] = (0.0, 0.0)
+        self,
+        points: np.ndarray,
+        goal: np.ndarray | None,
+        robot: tuple[float, float] = (0.0, 0.0),
+        surge: float | None = None,
     ) -> np.ndarray:
         """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
         berth that steers early; never under :attr:`lookahead_radius`), and with ``goal_relief``
         less on the final approach — ``max(D, d) - goal_radius`` for a return ``D`` from the goal
         and a robot ``d`` from it, what lets the look-ahead point onto the goal's disc beside the
         return — but never under ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's
-        rows, the guarantee, are never relieved."""
+        rows, the guarantee, are never relieved. ``surge``: the measured one, for :meth:`berth`."""
         implied = self.lookahead_radius
-        keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
+        keep = self.berth(surge)
         full = np.full(len(points), keep)
         if self.goal_relief is None or goal is None or keep <= implied:
             return full
@@ -295,14 +314,21 @@ class CBFSafetyFilter:
     def _set_params(self) -> None:
         """The C step's parameters that come from the configuration."""
         config = self.config
-        implied = config.lookahead_radius
-        keep = max(implied, config.lookahead_keepout if config.lookahead_keepout is not None else implied)
-        relief = config.goal_relief is not None and keep > implied
-        least = min(max(implied, config.goal_relief), keep) if relief else keep
         self._params[3:9] = (config.horizon, config.safe_distance, config.lookahead, *config.footprint, config.gamma)
-        self._params[10:14] = (config.drift_margin, keep, least, float(relief))
+        self._params[10] = config.drift_margin
+        self._set_berth(None)
         self._params[17] = config.goal_radius
         self._params[20:] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+
+    def _set_berth(self, surge: float | None) -> None:
+        """The look-ahead keep-out for this step (:meth:`FilterConfig.berth`) into the C step's
+        parameters and the numpy route's."""
+        config = self.config
+        implied, keep = config.lookahead_radius, config.berth(surge)
+        relief = config.goal_relief is not None and keep > implied
+        least = min(max(implied, config.goal_relief), keep) if relief else keep
+        self._params[11:14] = (keep, least, float(relief))
+        self._berth, self._surge = keep, surge
 
     def set_safe_distance(self, safe_distance: float | None) -> None:
         """σ, the distance kept between every return and the footprint (m); ``None``: the one this
@@ -358,7 +384,7 @@ class CBFSafetyFilter:
             return self._no_areas
         self.stats.region_steps += 1
         sectors = sectors[distance[sectors] < cfg.horizon]
-        keep = max(cfg.lookahead_radius, cfg.lookahead_keepout or 0.0)
+        keep = self._berth
         # wider by the margin, but never wider than the look-ahead point is from the return now:
         # a keep-out it is already inside could not be met and would be dropped; at most it asks
         # for no further approach while the situation lasts
@@ -382,11 +408,13 @@ class CBFSafetyFilter:
         return self.areas[near[np.argsort(edge[near], kind="stable")[: self.config.max_areas]]]
 
     def reset(self) -> None:
-        """Forget the follower's state and the counters (start of an episode)."""
+        """Forget the follower's and the recovery check's state and the counters (start of an episode)."""
         self.stats = FilterStats()
         self._prev_slack, self._prev_safe, self._hard_slack = 0.0, None, 0.0
         if self.escape is not None:
             self.escape.reset()
+        if self.recovery is not None:
+            self.recovery.reset()
 
     # --- reading observations --------------------------------------------------------------
     def _split(self, observation):
@@ -544,6 +572,8 @@ class CBFSafetyFilter:
             what = "velocity_lag" if cfg.velocity_lag is not None else "recovery"
             raise ValueError(f"FilterConfig.{what} needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
+        if cfg.keepout_at_rest is not None:
+            self._set_berth(None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0]))
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
         # one call, which also leaves them in the step's parameters
         prepared = self._prepare(ranges, odometry, goal, rays, velocity, nominal) if self._fused else None
@@ -630,7 +660,7 @@ class CBFSafetyFilter:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
         if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
             centres = points[distance < cfg.horizon]
-            radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y))
+            radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y), self._surge)
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
         safe_v, safe_w = safe.tolist()

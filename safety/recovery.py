@@ -67,6 +67,10 @@ class RecoveryConfig:
     # independent limits. The coupled model predicts the heron better and the check with it
     # did worse (docs/design.md, "The recovery check")
     coupled: bool = False
+    # the sway's disturbance observer (s): the lateral acceleration the model does not explain
+    # (the current, gusts), averaged over this window and fed into the paths; None: off
+    disturbance_window: float | None = None
+    disturbance_memory: float = 2.0  # s: the estimate fades with this time constant along a path
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -81,10 +85,12 @@ class RecoveryConfig:
                 raise ValueError(f"RecoveryConfig.{name} must be two numbers, got {values!r}")
             for value in values:
                 positive(name, value)
-        for name in ("yaw_accel", "horizon", "dt", "range"):
+        for name in ("yaw_accel", "horizon", "dt", "range", "disturbance_memory"):
             positive(name, getattr(self, name))
         for name in ("sway_drag", "clearance", "drift_speed"):
             positive(name, getattr(self, name), strict=False)
+        if self.disturbance_window is not None:
+            positive("disturbance_window", self.disturbance_window)
         if not isinstance(self.coupled, bool):
             raise ValueError(f"RecoveryConfig.coupled must be True or False, got {self.coupled!r}")
         if not isinstance(self.substeps, int) or isinstance(self.substeps, bool) or self.substeps < 1:
@@ -128,11 +134,18 @@ class RecoveryStats:
 
 
 def predict(
-    config: RecoveryConfig, pose: np.ndarray, velocity: np.ndarray, first: np.ndarray, then: np.ndarray
+    config: RecoveryConfig,
+    pose: np.ndarray,
+    velocity: np.ndarray,
+    first: np.ndarray,
+    then: np.ndarray,
+    disturbance: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """Poses ``(B, steps + 2, 3)`` of ``B`` paths: reference ``first[b]`` for one step, then ``then[b]``.
 
-    ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)`` are where every path starts.
+    ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)`` are where every path starts;
+    ``disturbance`` a world-frame acceleration (m/s^2) whose lateral part drives the sway,
+    fading with ``config.disturbance_memory``.
     """
     lo = -np.asarray([config.accel[1], config.yaw_accel])
     hi = np.asarray([config.accel[0], config.yaw_accel])
@@ -151,16 +164,20 @@ def predict(
     h = config.dt / config.substeps
     poses = np.empty((count, config.steps + 2, 3))
     poses[:, 0] = x[0], y[0], psi[0]
+    gx, gy = float(disturbance[0]), float(disturbance[1])
     for k in range(config.steps + 1):
         ref = first if k == 0 else then
-        for _ in range(config.substeps):
+        for sub in range(config.substeps):
             if config.coupled:
                 du, dr = _allocate((ref[:, 0] - u) / tau[0], (ref[:, 1] - r) / tau[1], low, high, turn)
             else:
                 du = np.clip((ref[:, 0] - u) / tau[0], lo[0], hi[0])
                 dr = np.clip((ref[:, 1] - r) / tau[1], lo[1], hi[1])
-            dw = -config.sway_drag * w * np.abs(w) - u * r
             c, s = np.cos(psi), np.sin(psi)
+            dw = -config.sway_drag * w * np.abs(w) - u * r
+            if gx != 0.0 or gy != 0.0:
+                fade = math.exp(-(k * config.substeps + sub) * h / config.disturbance_memory)
+                dw = dw + fade * (-s * gx + c * gy)
             x = x + h * (c * u - s * w)
             y = y + h * (s * u + c * w)
             psi = psi + h * r
@@ -226,16 +243,44 @@ class RecoveryCheck:
         self._required = config.clearance + config.drift_speed * times
         model = (*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps)
         self._params = np.array(
-            [*model, config.steps, *self.half_extents, float(config.coupled)], dtype=float
-        )  # safety/_recovery.c's order
+            [*model, config.steps, *self.half_extents, float(config.coupled), 0.0, 0.0, config.disturbance_memory],
+            dtype=float,
+        )  # safety/_recovery.c's order; entries 12, 13: the disturbance, set per call
         self._fastest = float(np.abs(self.manoeuvres[:, 0]).max()), float(np.abs(self.manoeuvres[:, 1]).max())
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the disturbance estimate and the counters (start of an episode)."""
         self.stats = RecoveryStats()
+        self.disturbance = np.zeros(2)  # world-frame acceleration (m/s^2) the sway's model lacks
+        self._previous: tuple[float, float, float, float] | None = None  # yaw, u, w, r of the last call
+
+    def observe(self, yaw: float, velocity: np.ndarray) -> None:
+        """Update the disturbance estimate from the sway measured since the last call: what the
+        model's sway equation does not explain, averaged over ``disturbance_window``."""
+        cfg = self.config
+        if cfg.disturbance_window is None:
+            return
+        u, w, r = (float(value) for value in velocity)
+        if self._previous is not None:
+            yaw0, u0, w0, r0 = self._previous
+            nx, ny = -math.sin(yaw0), math.cos(yaw0)  # the hull's lateral axis, world frame
+            wm, um, rm = 0.5 * (w + w0), 0.5 * (u + u0), 0.5 * (r + r0)
+            explained = -cfg.sway_drag * wm * abs(wm) - um * rm + nx * self.disturbance[0] + ny * self.disturbance[1]
+            residual = (w - w0) / cfg.dt - explained
+            self.disturbance += min(1.0, cfg.dt / cfg.disturbance_window) * residual * np.array((nx, ny))
+            # more than the thrusters can give astern is a contact's force, not a drift to plan on
+            size = float(np.hypot(*self.disturbance))
+            if size > cfg.accel[1]:
+                self.disturbance *= cfg.accel[1] / size
+        self._previous = (float(yaw), u, w, r)
 
     def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each path's least margin over its steps after the start (m; >= 0: the clearance kept),
         and its shortfall: the margin it lacks, summed over its steps (m)."""
         if self.compiled:
             margins, shortfall = np.empty(len(first)), np.empty(len(first))
+            self._params[12:14] = self.disturbance
             _recovery.margins(
                 self._params,
                 np.ascontiguousarray(pose, dtype=float),
@@ -248,7 +293,7 @@ class RecoveryCheck:
                 shortfall,
             )
             return margins, shortfall
-        poses = predict(self.config, pose, velocity, first, then)
+        poses = predict(self.config, pose, velocity, first, then, tuple(self.disturbance))
         if not len(points):
             return np.full(len(first), np.inf), np.zeros(len(first))
         # signed: a point inside the hull's rectangle counts by its depth, so that of paths that
@@ -280,6 +325,7 @@ class RecoveryCheck:
             points = points[near]
         action = np.asarray(action, dtype=float)
         velocity = np.asarray(velocity, dtype=float)
+        self.observe(float(pose[2]), velocity)
         info = {"recovery_margin": math.inf, "recovery_replaced": False, "recovery_unrecoverable": False}
         if not len(points) or self._out_of_reach(pose, velocity, points, action):
             return action, info
@@ -309,12 +355,14 @@ class RecoveryCheck:
         """Whether every return is farther from the robot's centre than any path can bring a
         point of the hull (its half-diagonal off the centre): the model's surge and yaw rate stay
         between their start and the references, its sway under what the centripetal term can
-        drive against the drag (10 % on top for the integration). The paths are then not run."""
+        and the disturbance can drive against the drag (10 % on top for the integration). The paths
+        are then not run."""
         cfg = self.config
         u0, w0, r0 = (abs(float(value)) for value in velocity)
         u = max(u0, abs(float(action[0])), self._fastest[0])
         r = max(r0, abs(float(action[1])), self._fastest[1])
         duration = cfg.dt * (cfg.steps + 1)
-        w = max(w0, math.sqrt(u * r / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + u * r * duration
+        push = u * r + float(np.hypot(*self.disturbance))  # what drives the sway against its drag
+        w = max(w0, math.sqrt(push / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + push * duration
         reach = 1.1 * math.hypot(u, w) * duration + math.hypot(*self.half_extents) + self._required[-1]
         return bool(np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]).min() > reach)

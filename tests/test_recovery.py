@@ -218,14 +218,16 @@ def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
         assert np.array_equal(safe, nearest)
 
 
-@pytest.mark.parametrize("coupled", [False, True])
-def test_the_compiled_paths_agree_with_numpy(coupled):
+@pytest.mark.parametrize("coupled, disturbed", [(False, False), (True, False), (False, True)])
+def test_the_compiled_paths_agree_with_numpy(coupled, disturbed):
     """safety/_recovery.c against the numpy reference (compiled=False) on random states and returns."""
     rng = np.random.default_rng(11)
     config = replace(CONFIG, coupled=coupled)
     fast, reference = RecoveryCheck(config, HULL), RecoveryCheck(config, HULL, compiled=False)
     held = fast.manoeuvres
     for _ in range(200):
+        if disturbed:  # an estimate set by hand (the observer is off): both read the same
+            fast.disturbance = reference.disturbance = rng.uniform(-0.4, 0.4, 2)
         pose = rng.uniform([-1.0, -1.0, -math.pi], [1.0, 1.0, math.pi])
         velocity = rng.uniform([-0.5, -0.4, -1.0], [1.6, 0.4, 1.0])
         points = rng.uniform(-4.0, 4.0, (int(rng.integers(0, 40)), 2))
@@ -301,3 +303,86 @@ def test_with_coupled_thrusters_a_hard_turn_leaves_less_surge():
         gone_coupled = np.hypot(*coupled[0, 5, :2])
         gone_alone = np.hypot(*alone[0, 5, :2])
         assert (gone_coupled < gone_alone - 0.01) if less else np.isclose(gone_coupled, gone_alone)
+
+
+def sway_under(lateral: float, yaws: np.ndarray, config: RecoveryConfig = CONFIG, substeps: int = 20) -> np.ndarray:
+    """The sway ``(len(yaws),)`` of a boat without surge or yaw rate whose heading steps through
+    ``yaws``, pushed by a world-frame acceleration of ``lateral`` along +y (fine integration)."""
+    w, out = 0.0, []
+    for yaw in yaws:
+        out.append(w)
+        for _ in range(substeps):
+            w += config.dt / substeps * (-config.sway_drag * w * abs(w) + math.cos(yaw) * lateral)
+    return np.array(out)
+
+
+def test_the_observer_finds_a_steady_push_on_the_sway():
+    # a push of 0.15 m/s^2 along +y while the heading turns slowly through a half circle: the
+    # estimate converges to it in both components (a fixed heading would show only the lateral one)
+    config = replace(CONFIG, disturbance_window=1.0)
+    yaws = np.linspace(0.0, math.pi / 2, 300)
+    check = RecoveryCheck(config, HULL)
+    for yaw, w in zip(yaws, sway_under(0.15, yaws), strict=True):
+        check.observe(yaw, np.array([0.0, w, 0.0]))
+    np.testing.assert_allclose(check.disturbance, [0.0, 0.15], atol=0.02)
+    # off (no window), the estimate stays zero; a reset forgets it
+    off = RecoveryCheck(CONFIG, HULL)
+    for yaw, w in zip(yaws, sway_under(0.15, yaws), strict=True):
+        off.observe(yaw, np.array([0.0, w, 0.0]))
+    assert not off.disturbance.any()
+    check.reset()
+    assert not check.disturbance.any() and check.stats.checks == 0
+
+
+def test_the_observer_ignores_what_the_model_explains():
+    # sway from a turn at speed alone (the centripetal term, no push): the estimate stays near zero
+    config = replace(CONFIG, disturbance_window=1.0)
+    check = RecoveryCheck(config, HULL)
+    w, yaw = 0.0, 0.0
+    for _ in range(100):
+        check.observe(yaw, np.array([1.0, w, 0.5]))
+        for _ in range(20):
+            w += config.dt / 20 * (-config.sway_drag * w * abs(w) - 1.0 * 0.5)
+            yaw += config.dt / 20 * 0.5
+    assert np.hypot(*check.disturbance) < 0.01
+
+
+def test_a_push_estimated_sets_the_path_on_and_fades():
+    # a boat heading +x, pushed toward +y: its path drifts to port; a longer memory drifts further
+    still = predict(CONFIG, np.zeros(3), np.array([0.5, 0.0, 0.0]), np.array([[0.5, 0.0]]), np.array([[0.5, 0.0]]))
+    y = {}
+    for memory in (0.5, 2.0):
+        poses = predict(
+            replace(CONFIG, disturbance_memory=memory),
+            np.zeros(3),
+            np.array([0.5, 0.0, 0.0]),
+            np.array([[0.5, 0.0]]),
+            np.array([[0.5, 0.0]]),
+            disturbance=(0.0, 0.2),
+        )
+        y[memory] = poses[0, -1, 1]
+    assert abs(still[0, -1, 1]) < 1e-12 and 0.0 < y[0.5] < y[2.0]
+
+
+def test_a_boat_set_onto_a_bank_is_turned_off_it_sooner_with_the_observer():
+    # heading +y along a bank 0.55 m to starboard (x > 0), a push of 0.15 m/s^2 toward it: full
+    # ahead is kept without the estimate (the model's sway decays) and replaced with it
+    bank = wall(HULL[1] + 0.55, y_range=(-6.0, 6.0))
+    pose, velocity, action = np.array([0.0, 0.0, math.pi / 2]), np.array([1.0, -0.1, 0.0]), np.array([1.0, 0.0])
+    blind = RecoveryCheck(CONFIG, HULL)
+    kept, info = blind.check(pose, velocity, bank, action)
+    assert not info["recovery_replaced"]
+    seeing = RecoveryCheck(replace(CONFIG, disturbance_window=1.0), HULL)
+    seeing.disturbance = np.array([0.15, 0.0])  # as the observer would have it (tested above)
+    seeing._previous = (float(pose[2]), *velocity)
+    safe, seen = seeing.check(pose, velocity, bank, action)
+    assert seen["recovery_replaced"] and safe[1] > 0  # turned to port, away from the bank
+    assert info["recovery_margin"] - seen["recovery_margin"] > 0.05
+
+
+def test_the_observer_window_must_be_positive():
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="disturbance_window"):
+            RecoveryConfig(disturbance_window=bad)
+    with pytest.raises(ValueError, match="disturbance_memory"):
+        RecoveryConfig(disturbance_memory=0.0)

@@ -455,14 +455,19 @@ def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
         NMPCController(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), **options)
 
 
-@pytest.mark.parametrize("robot", ["turtlebot3", "aquatic_drone"])
+@pytest.mark.parametrize("robot", ["turtlebot3", "aquatic_drone", "aquatic_drone_speed_berth"])
 def test_the_compiled_step_agrees_with_the_numpy_route(robot):
     """Rows built and solved in one C call (safety/_cbfqp.c) against the numpy rows and the same
     exact QP: random poses, returns near and far (sector minima and every ray), unsafe areas,
-    the boat's footprint, berth, goal relief, drift margin and measured sway."""
+    the boat's footprint, berth (fixed, or growing with the measured surge), goal relief, drift
+    margin and measured sway."""
     from safenav.safety import aquatic_config
 
+    speed_berth = robot.endswith("_speed_berth")
+    robot = robot.removesuffix("_speed_berth")
     config = replace(turtlebot3_config() if robot == "turtlebot3" else aquatic_config(), escape=None)
+    if speed_berth:
+        config = replace(config, keepout_at_rest=0.8, keepout_time=1.0, goal_relief=0.7)
     rng = np.random.default_rng(7)
     statuses = set()
     for trial in range(400):
@@ -553,3 +558,36 @@ def test_an_area_file_can_name_the_sigma_of_its_policy_s_filter(tmp_path):
     env.safety_filter.set_safe_distance(0.11)
     harness.run_one("goal_seeker", 0, True, suite, 0)  # a run without a map: the preset's sigma again
     assert env.safety_filter.config.safe_distance == preset
+
+
+def test_the_berth_grows_with_the_surge_up_to_the_keepout():
+    from safenav.safety import aquatic_config
+
+    config = replace(aquatic_config(), keepout_at_rest=0.8, keepout_time=1.0)
+    assert config.berth(None) == config.berth(2.0) == 1.5  # unmeasured, or fast: the full berth
+    assert config.berth(0.0) == config.berth(-0.5) == 0.8  # at rest or astern
+    assert config.berth(0.3) == pytest.approx(1.1)
+    # never under what the footprint's rows imply, and off without keepout_at_rest
+    assert replace(config, keepout_at_rest=0.0).berth(0.0) == config.lookahead_radius
+    assert aquatic_config().berth(0.0) == 1.5
+    with pytest.raises(ValueError, match="keepout_at_rest"):
+        replace(config, keepout_at_rest=-1.0)
+    with pytest.raises(ValueError, match="keepout_time"):
+        replace(config, keepout_time=float("nan"))
+
+
+def test_a_slow_boat_may_come_nearer_than_a_fast_one_berth():
+    # a return 1.3 m ahead of the look-ahead point: at 1 m/s the berth (1.5 m around the
+    # look-ahead point) is already crossed and the boat is backed off; at 0.2 m/s (the berth
+    # 1.0 m) it may still close, slowed
+    from safenav.safety import aquatic_config
+
+    config = replace(aquatic_config(), keepout_at_rest=0.8, keepout_time=1.0, escape=None, recovery=None)
+    ranges = np.full(15, 8.0)
+    ranges[0] = config.lookahead + 1.3
+    observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
+    allowed = {}
+    for surge in (0.2, 1.0):
+        safe, _ = CBFSafetyFilter(config).certify(observation, np.array([1.0, 0.0]), body_velocity=(surge, 0, 0))
+        allowed[surge] = safe[0]
+    assert allowed[1.0] < 0.0 < 0.3 < allowed[0.2] < 1.0
