@@ -10,7 +10,8 @@ ran there). Per-episode records under ``--out/<name>`` (a killed run resumes); t
 figures to ``benchmarks/results/filter_variants.json`` under its name.
 
     python -m benchmarks.filter_variants --name berth_1.2 --set lookahead_keepout=1.2
-        [--set recovery.drift_speed=0.2 ...] [--scenes lake_buoys lake_island] [--episodes 100]
+        [--set recovery.drift_speed=0.2 ...] [--scenes lake_buoys lake_island] [--policies random ...]
+        [--episodes 100]
         [--workers 2] [--out runs/filter_variants]
 """
 
@@ -158,6 +159,9 @@ def main() -> None:
     parser.add_argument("--name", required=True, help="the variant's name in the results file")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--scenes", nargs="+", choices=SCENES[ROBOT][1], default=["lake_buoys", "lake_island"])
+    parser.add_argument(
+        "--policies", nargs="+", default=None, help="a subset of the cells' policies (default: every one)"
+    )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/filter_variants"))
@@ -167,6 +171,11 @@ def main() -> None:
     if args.episodes != acceptance["episodes"]:
         raise SystemExit(f"--episodes {args.episodes}: the acceptance run has {acceptance['episodes']} per cell")
     policies = SCRIPTED[ROBOT] + zoo_policies(ROBOT, None)
+    if args.policies is not None:
+        unknown = sorted(set(args.policies) - set(policies))
+        if unknown:
+            raise SystemExit(f"--policies {unknown}: not in the acceptance matrix's boat cells; allowed: {policies}")
+        policies = [p for p in policies if p in args.policies]
     out = args.out / args.name
     out.mkdir(parents=True, exist_ok=True)
     log = out / "records.jsonl"
@@ -192,7 +201,13 @@ def main() -> None:
             if k % 200 == 0:
                 print(f"{k}/{len(jobs)} episodes", flush=True)
     figures = summarise(records, acceptance, args.episodes)
-    figures.update(changes=args.sets, scenes=args.scenes, episodes=args.episodes, wall_s=time.time() - t0)
+    figures.update(
+        changes=args.sets,
+        scenes=args.scenes,
+        policies=args.policies or "all",
+        episodes=args.episodes,
+        wall_s=time.time() - t0,
+    )
     figures["preset_from"] = (
         f"benchmarks/results/filter_acceptance.json (boat half at {acceptance['halves'][ROBOT]['commit']})"
     )

@@ -257,7 +257,10 @@ class RecoveryCheck:
 
     def observe(self, yaw: float, velocity: np.ndarray) -> None:
         """Update the disturbance estimate from the sway measured since the last call: what the
-        model's sway equation does not explain, averaged over ``disturbance_window``."""
+        model's sway equation does not explain, averaged over ``disturbance_window``. The sway
+        shows only the lateral part: the part along the hull fades as the paths assume a
+        disturbance does (``disturbance_memory``), so that what a heading no longer shows is not
+        kept for ever."""
         cfg = self.config
         if cfg.disturbance_window is None:
             return
@@ -265,6 +268,8 @@ class RecoveryCheck:
         if self._previous is not None:
             yaw0, u0, w0, r0 = self._previous
             nx, ny = -math.sin(yaw0), math.cos(yaw0)  # the hull's lateral axis, world frame
+            along = ny * self.disturbance[0] - nx * self.disturbance[1]  # (cos, sin) . g
+            self.disturbance -= (1.0 - math.exp(-cfg.dt / cfg.disturbance_memory)) * along * np.array((ny, -nx))
             wm, um, rm = 0.5 * (w + w0), 0.5 * (u + u0), 0.5 * (r + r0)
             explained = -cfg.sway_drag * wm * abs(wm) - um * rm + nx * self.disturbance[0] + ny * self.disturbance[1]
             residual = (w - w0) / cfg.dt - explained

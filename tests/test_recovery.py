@@ -305,10 +305,12 @@ def test_with_coupled_thrusters_a_hard_turn_leaves_less_surge():
         assert (gone_coupled < gone_alone - 0.01) if less else np.isclose(gone_coupled, gone_alone)
 
 
-def sway_under(lateral: float, yaws: np.ndarray, config: RecoveryConfig = CONFIG, substeps: int = 20) -> np.ndarray:
-    """The sway ``(len(yaws),)`` of a boat without surge or yaw rate whose heading steps through
-    ``yaws``, pushed by a world-frame acceleration of ``lateral`` along +y (fine integration)."""
-    w, out = 0.0, []
+def sway_under(
+    lateral: float, yaws: np.ndarray, w: float = 0.0, config: RecoveryConfig = CONFIG, substeps: int = 20
+) -> np.ndarray:
+    """The sway ``(len(yaws),)`` from ``w`` of a boat without surge or yaw rate whose heading steps
+    through ``yaws``, pushed by a world-frame acceleration of ``lateral`` along +y (fine integration)."""
+    out = []
     for yaw in yaws:
         out.append(w)
         for _ in range(substeps):
@@ -317,14 +319,24 @@ def sway_under(lateral: float, yaws: np.ndarray, config: RecoveryConfig = CONFIG
 
 
 def test_the_observer_finds_a_steady_push_on_the_sway():
-    # a push of 0.15 m/s^2 along +y while the heading turns slowly through a half circle: the
-    # estimate converges to it in both components (a fixed heading would show only the lateral one)
+    # a push of 0.15 m/s^2 along +y while the heading turns slowly from north to east: at the
+    # end the push is abeam and the estimate has it; the part along the hull (none) fades
     config = replace(CONFIG, disturbance_window=1.0)
-    yaws = np.linspace(0.0, math.pi / 2, 300)
+    yaws = np.linspace(math.pi / 2, 0.0, 300)
     check = RecoveryCheck(config, HULL)
-    for yaw, w in zip(yaws, sway_under(0.15, yaws), strict=True):
+    sway = sway_under(0.15, yaws)
+    for yaw, w in zip(yaws, sway, strict=True):
         check.observe(yaw, np.array([0.0, w, 0.0]))
     np.testing.assert_allclose(check.disturbance, [0.0, 0.15], atol=0.02)
+    # heading along the push, the sway shows nothing of it: the estimate fades over 4 s
+    # (memory 2 s), where one that never forgot would keep it
+    north = np.full(40, math.pi / 2)
+    keeper = RecoveryCheck(replace(config, disturbance_memory=1e9), HULL)
+    keeper.disturbance, keeper._previous = check.disturbance.copy(), check._previous
+    for yaw, w in zip(north, sway_under(0.15, north, sway[-1]), strict=True):
+        check.observe(yaw, np.array([0.0, w, 0.0]))
+        keeper.observe(yaw, np.array([0.0, w, 0.0]))
+    assert abs(check.disturbance[1]) < 0.15 * math.exp(-2.0) + 0.005 and keeper.disturbance[1] > 0.14
     # off (no window), the estimate stays zero; a reset forgets it
     off = RecoveryCheck(CONFIG, HULL)
     for yaw, w in zip(yaws, sway_under(0.15, yaws), strict=True):
