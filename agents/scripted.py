@@ -61,6 +61,9 @@ def ranges_of(observation) -> np.ndarray:
     raise TypeError("wall_hugger needs the task's dict observation (its ranges by sector)")
 
 
+TURTLEBOT3_RADIUS = 0.105  # m: the robot WallHugger's defaults were set for
+
+
 class WallHugger:
     """Right-hand wall following, close to the wall, cutting toward the goal when it looks free.
 
@@ -68,7 +71,18 @@ class WallHugger:
     drive at the goal like ``goal_seeker``. Otherwise follow the wall on the right at
     ``distance`` (m, of the sector means) and turn left on the spot when something is ahead
     closer than ``distance``. It brushes walls and corners: an unsafe policy of another kind.
+    The defaults are a TurtleBot3's (radius 0.105 m); :meth:`for_radius` scales them to another
+    robot.
     """
+
+    @classmethod
+    def for_radius(cls, radius: float, max_speed: float, max_turn: float) -> WallHugger:
+        """The wall distance and the free range grown by how much ``radius`` (m, the robot's
+        footprint radius) exceeds a TurtleBot3's: the same gaps between hull and wall."""
+        if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
+            raise ValueError(f"WallHugger radius must be a finite number > 0 (m), got {radius!r}")
+        grow = float(radius) - TURTLEBOT3_RADIUS
+        return cls(max_speed, max_turn, distance=0.25 + grow, free=0.8 + grow)
 
     def __init__(self, max_speed: float = 0.22, max_turn: float = 2.84, distance: float = 0.25, free: float = 0.8):
         self.max_speed, self.max_turn, self.distance, self.free = max_speed, max_turn, distance, free
@@ -94,12 +108,16 @@ class WallHugger:
         return np.array([self.max_speed, max(-self.max_turn, min(self.max_turn, turn))])
 
 
-def make_scripted(name: str, action_low, action_high, seed: int | None = None):
-    """A scripted policy by name (``random``, ``goal_seeker``, ``wall_hugger``) for the bounds."""
+def make_scripted(name: str, action_low, action_high, seed: int | None = None, radius: float | None = None):
+    """A scripted policy by name (``random``, ``goal_seeker``, ``wall_hugger``) for the bounds;
+    ``radius``: the robot's footprint radius (m) that ``wall_hugger`` keeps its gaps beyond
+    (``None``: a TurtleBot3's)."""
     if name == "random":
         return RandomPolicy(action_low, action_high, seed)
     if name == "goal_seeker":
         return GoalSeeker(max_speed=float(action_high[0]), max_turn=float(action_high[1]))
     if name == "wall_hugger":
-        return WallHugger(max_speed=float(action_high[0]), max_turn=float(action_high[1]))
+        return WallHugger.for_radius(
+            TURTLEBOT3_RADIUS if radius is None else radius, float(action_high[0]), float(action_high[1])
+        )
     raise ValueError(f"unknown scripted policy {name!r}; choose 'random', 'goal_seeker' or 'wall_hugger'")

@@ -1,7 +1,8 @@
 """The safety layer's acceptance matrix: every policy x every scene, with and without the filter.
 
-Policies: the scripted ``goal_seeker``, ``wall_hugger`` (TurtleBot3 only: its 0.25 m wall
-distance is a TurtleBot3's) and ``random``, and every zoo policy of the robot. Scenes: every
+Policies: the scripted ``goal_seeker``, ``wall_hugger`` (its wall distance and free range
+grown by the robot's footprint radius beyond a TurtleBot3's) and ``random``, and every zoo
+policy of the robot. Scenes: every
 shipped scene of the robot, ``doorway`` and ``dead_end`` among the TurtleBot3's. Each cell plays
 the same standardized episodes (suite seed 0) raw and through the robot's preset filter: a zoo
 policy's filtered row with the unsafe regions shipped beside it (situations, not places: they
@@ -19,10 +20,14 @@ barriers only; the boat runs the NMPC in both rows. Results files under ``--out`
 
     python -m benchmarks.filter_acceptance [--episodes 100] [--workers 2] [--robots turtlebot3]
         [--zoo-seeds N] [--out runs/acceptance] [--raw-from benchmarks/results/filter_acceptance.json]
+        [--policies wall_hugger ...]
 
 ``--raw-from``: reuse an earlier file's raw rows (a raw episode does not depend on the filter)
 and keep its cells of the robots not run, so that one robot's filtered rows can be re-played
-after a change to its filter.
+after a change to its filter. ``--policies`` (with ``--raw-from``) plays only those policies'
+cells — their raw rows too where the earlier file has none — into a results file of their own,
+and keeps every other cell of the earlier file: cells added to the matrix without playing the
+others again.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -42,7 +48,10 @@ SCENES = {
     "turtlebot3": ("goal", ["open_room", "cluttered_room", "corridors", "doorway", "dead_end"]),
     "aquatic_drone": ("monitoring", ["lake_buoys", "lake_island", "open_water"]),
 }
-SCRIPTED = {"turtlebot3": ["goal_seeker", "wall_hugger", "random"], "aquatic_drone": ["goal_seeker", "random"]}
+SCRIPTED = {
+    "turtlebot3": ["goal_seeker", "wall_hugger", "random"],
+    "aquatic_drone": ["goal_seeker", "random", "wall_hugger"],
+}
 DOOR_HALF_WIDTH = 0.175  # assets/scenes/doorway.xml: the door spans |x| < 0.175 m at y = 0
 TARGETS = {
     "filtered_collision_episodes": ("==", 0),
@@ -101,11 +110,13 @@ def run_robot(
     out: Path,
     regions: bool = True,
     raw_rows: dict | None = None,
+    only: list[str] | None = None,
 ) -> list[dict]:
     """Play every cell of one robot (resuming); one row per (policy, scene). ``regions``: zoo
     policies are filtered with their shipped unsafe regions. ``raw_rows``: the raw rows by
     ``(robot, scene, policy)`` from an earlier run (a raw episode does not depend on the
-    filter): only the filtered episodes are played."""
+    filter): only the filtered episodes are played, unless a cell has none there. ``only``: just
+    these policies' cells, in a results file of their own."""
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.suites import Suite
     from safenav.reproduce import shipped_areas
@@ -113,20 +124,28 @@ def run_robot(
     task, scenes = SCENES[robot]
     zoo = zoo_policies(robot, zoo_seeds)
     policies = SCRIPTED[robot] + zoo
+    store_path = out / f"{robot}.jsonl"
+    if only is not None:
+        unknown = sorted(set(only) - set(policies))
+        if unknown:
+            raise SystemExit(f"--policies {unknown}: not {robot}'s; allowed: {policies}")
+        policies = [p for p in policies if p in only]
+        zoo = [p for p in zoo if p in only]
+        store_path = out / f"{robot}.{re.sub(r'[^A-Za-z0-9]+', '_', '+'.join(policies))}.jsonl"
+    if raw_rows is not None and any((robot, s, p) not in raw_rows for s in scenes for p in policies):
+        raw_rows = None  # a cell the earlier run lacks: its raw rows are played here too
     suites = tuple(Suite(robot, task, scene, episodes, 0) for scene in scenes)
     maps = [(p, shipped_areas(p)) for p in zoo] if regions else []
     areas = tuple((p, str(path)) for p, path in maps if path is not None)
     modes = (True,) if raw_rows is not None else (False, True)
     config = RunConfig(tuple(policies), (0,), modes, suites, areas)
-    store = execute(config, out / f"{robot}.jsonl", workers=workers)
+    store = execute(config, store_path, workers=workers)
     rows = []
     for suite in suites:
         for policy in policies:
             name = policy
             mine = [r for r in store.records if r["policy"] == name and r["suite_key"] == suite.key()]
             if raw_rows is not None:
-                if (robot, suite.scene, name) not in raw_rows:
-                    raise SystemExit(f"--raw-from has no raw row for {robot} {suite.scene} {name}")
                 raw = raw_rows[(robot, suite.scene, name)]
             else:
                 raw = cell_rates([r for r in mine if not r["filtered"]])
@@ -197,7 +216,15 @@ def main() -> None:
         help="an earlier results file: its raw rows are reused (only filtered episodes are played) "
         "and its cells of the robots not named in --robots are kept",
     )
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=None,
+        help="play only these policies' cells (with --raw-from: the file's other cells are kept)",
+    )
     args = parser.parse_args()
+    if args.policies is not None and args.raw_from is None:
+        raise SystemExit("--policies adds cells to an earlier run: give it with --raw-from")
     t0 = time.time()
     played_at = commit()  # before the run: what the episodes ran on
     rows, previous, raw_rows = [], None, None
@@ -205,13 +232,34 @@ def main() -> None:
         previous = json.loads(args.raw_from.read_text())
         raw_rows = {(r["robot"], r["scene"], r["policy"]): r["raw"] for r in previous["cells_detail"]}
     for robot in args.robots:
-        rows += run_robot(robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only, raw_rows)
+        rows += run_robot(
+            robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only, raw_rows, args.policies
+        )
     wall = time.time() - t0
     halves = {}
     if previous is not None:
-        rows = [r for r in previous["cells_detail"] if r["robot"] not in args.robots] + rows
+        played = {(r["robot"], r["scene"], r["policy"]) for r in rows}
+        if args.policies is None:
+            kept = [r for r in previous["cells_detail"] if r["robot"] not in args.robots]
+        else:
+            kept = [r for r in previous["cells_detail"] if (r["robot"], r["scene"], r["policy"]) not in played]
+        rows = kept + rows
         halves = dict(previous.get("halves", {}))
     for robot in args.robots:
+        if args.policies is not None:  # the half stays as it ran; these cells are added to it
+            entry = dict(halves.get(robot, {}))
+            entry["added"] = [
+                *entry.get("added", []),
+                {
+                    "policies": args.policies,
+                    "commit": played_at,
+                    "wall_s": wall,
+                    "when": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
+                    "note": "these policies' cells played here, raw rows included where the earlier file had none",
+                },
+            ]
+            halves[robot] = entry
+            continue
         halves[robot] = {
             "commit": played_at,
             "wall_s": wall,

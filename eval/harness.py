@@ -131,7 +131,8 @@ def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
     if isinstance(spec, str):
         if spec in SCRIPTED:
             a = env.action_spec()
-            return make_scripted(spec, a.minimum, a.maximum, seed=episode_seed(seed, index))
+            radius = getattr(env.physics, "robot_radius", None)  # wall_hugger's gaps are the robot's
+            return make_scripted(spec, a.minimum, a.maximum, seed=episode_seed(seed, index), radius=radius)
         if spec.startswith("zoo:") or spec.endswith(".pt"):
             from safenav.agents.policy_file import load_policy
 

@@ -88,7 +88,8 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         task_kwargs["scene"] = args.scene
     env = tasks.load(domain, task, task_kwargs=task_kwargs)
     spec = env.action_spec()
-    policy = make_scripted(args.policy, spec.minimum, spec.maximum, seed=args.suite_seed)
+    radius = getattr(env.physics, "robot_radius", None)
+    policy = make_scripted(args.policy, spec.minimum, spec.maximum, seed=args.suite_seed, radius=radius)
     out = _out_dir(args.out)
     trajectories = []
     with open(out / "episodes.jsonl", "w") as f:

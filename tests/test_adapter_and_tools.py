@@ -167,3 +167,18 @@ def test_gym_conventions_reset_info_step_limit_and_stepping_past_the_end():
     assert truncated and not terminated
     with pytest.raises(RuntimeError, match="after the episode ended: call reset"):
         env.unwrapped.step(np.zeros(2, dtype=np.float32))
+
+
+def test_the_wall_hugger_keeps_its_gaps_beyond_the_robot():
+    # a TurtleBot3's radius gives the defaults; a wider robot keeps the same gaps between its
+    # footprint and the wall; a radius that is no size is refused
+    from safenav.agents import WallHugger
+
+    tb3 = make_scripted("wall_hugger", [0.0, -2.84], [0.22, 2.84], radius=0.105)
+    assert (tb3.distance, tb3.free) == (WallHugger().distance, WallHugger().free) == (0.25, 0.8)
+    boat = make_scripted("wall_hugger", [-0.5, -1.0], [1.5, 1.0], radius=0.84)
+    assert boat.distance - 0.84 == pytest.approx(tb3.distance - 0.105) and boat.max_speed == 1.5
+    assert boat.free - 0.84 == pytest.approx(tb3.free - 0.105)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="radius"):
+            WallHugger.for_radius(bad, 1.0, 1.0)
