@@ -71,6 +71,10 @@ class RecoveryConfig:
     # (the current, gusts), averaged over this window and fed into the paths; None: off
     disturbance_window: float | None = None
     disturbance_memory: float = 2.0  # s: the estimate fades with this time constant along a path
+    # where no manoeuvre keeps the clearance, the way out: "shortfall" (the default), the path
+    # that lacks least of it summed over its steps; "margin", the path whose nearest approach
+    # is farthest
+    unrecoverable: str = "shortfall"
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -91,6 +95,10 @@ class RecoveryConfig:
             positive(name, getattr(self, name), strict=False)
         if self.disturbance_window is not None:
             positive("disturbance_window", self.disturbance_window)
+        if self.unrecoverable not in ("shortfall", "margin"):
+            raise ValueError(
+                f"RecoveryConfig.unrecoverable must be 'shortfall' or 'margin', got {self.unrecoverable!r}"
+            )
         if not isinstance(self.coupled, bool):
             raise ValueError(f"RecoveryConfig.coupled must be True or False, got {self.coupled!r}")
         if not isinstance(self.substeps, int) or isinstance(self.substeps, bool) or self.substeps < 1:
@@ -352,7 +360,10 @@ class RecoveryCheck:
             info["recovery_unrecoverable"] = True
             # the way out: the path that lacks least clearance for least long (of equals, the
             # one nearest the action: parallel to a bank, straight on at any speed is one)
-            pick = int(np.argmin(np.where(shortfall <= shortfall.min() + 1e-9, cost, np.inf)))
+            if cfg.unrecoverable == "margin":
+                pick = int(np.argmin(np.where(held >= held.max() - 1e-9, cost, np.inf)))
+            else:
+                pick = int(np.argmin(np.where(shortfall <= shortfall.min() + 1e-9, cost, np.inf)))
         info["recovery_margin"] = float(held[pick])
         return m[pick].copy(), info
 

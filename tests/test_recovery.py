@@ -398,3 +398,30 @@ def test_the_observer_window_must_be_positive():
             RecoveryConfig(disturbance_window=bad)
     with pytest.raises(ValueError, match="disturbance_memory"):
         RecoveryConfig(disturbance_memory=0.0)
+
+
+def test_with_no_way_out_the_margin_rule_takes_the_farthest_nearest_approach():
+    # random boats among returns close by: where no manoeuvre keeps the clearance,
+    # unrecoverable="margin" takes a path whose least margin is the largest, the default one
+    # whose summed shortfall is the least; the two differ on some of them
+    rng = np.random.default_rng(5)
+    by_margin = RecoveryCheck(replace(CONFIG, unrecoverable="margin"), HULL)
+    by_shortfall = RecoveryCheck(CONFIG, HULL)
+    held, differ, cases = by_margin.manoeuvres, 0, 0
+    for _ in range(300):
+        pose = np.array([0.0, 0.0, rng.uniform(-math.pi, math.pi)])
+        velocity = rng.uniform([-0.3, -0.2, -0.5], [1.0, 0.2, 0.5])
+        points = rng.uniform(-1.6, 1.6, (int(rng.integers(3, 30)), 2))
+        action = rng.uniform([-0.5, -1.0], [1.5, 1.0])
+        a, info = by_margin.check(pose, velocity, points, action)
+        b, _ = by_shortfall.check(pose, velocity, points, action)
+        if not info["recovery_unrecoverable"]:
+            continue
+        cases += 1
+        margins, shortfall = by_margin.margins(pose, velocity, points, held, held)
+        assert margins[(held == a).all(axis=1)].max() == pytest.approx(margins.max())
+        assert shortfall[(held == b).all(axis=1)].min() == pytest.approx(shortfall.min())
+        differ += not np.array_equal(a, b)
+    assert cases > 20 and differ > 0
+    with pytest.raises(ValueError, match="unrecoverable"):
+        RecoveryConfig(unrecoverable="nearest")
