@@ -27,7 +27,9 @@ the manoeuvre whose path lacks least of it, summed over its steps (counted:
 ``stats.unrecoverable``; a return inside the hull's rectangle counts by its depth, so that of
 paths that start against a bank the one that gets off it ranks first). A boat already inside
 the clearance (the drift set it on) must come no nearer, on the filter's action as on a
-manoeuvre.
+manoeuvre. Options, off by default (docs/design.md, "The recovery check"): an observer of the
+sway's unexplained drift fed into the paths (``disturbance_window``), and the way out with no
+path keeping the clearance taken by its nearest approach instead (``unrecoverable="margin"``).
 
 It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
 good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.
@@ -358,8 +360,9 @@ class RecoveryCheck:
         else:
             self.stats.unrecoverable += 1
             info["recovery_unrecoverable"] = True
-            # the way out: the path that lacks least clearance for least long (of equals, the
-            # one nearest the action: parallel to a bank, straight on at any speed is one)
+            # the way out: the path that lacks least clearance for least long, or ("margin") the
+            # one whose nearest approach is farthest (of equals, the one nearest the action:
+            # parallel to a bank, straight on at any speed is one)
             if cfg.unrecoverable == "margin":
                 pick = int(np.argmin(np.where(held >= held.max() - 1e-9, cost, np.inf)))
             else:
