@@ -161,6 +161,15 @@ def run_robot(
     return rows
 
 
+def merge_cells(previous: list[dict], played: list[dict], robots: list[str], adding: bool) -> list[dict]:
+    """An earlier run's cells with this run's: the robots played replace theirs, or (``adding``:
+    only some policies played) each cell played replaces its namesake and the rest are kept."""
+    if not adding:
+        return [r for r in previous if r["robot"] not in robots] + played
+    new = {(r["robot"], r["scene"], r["policy"]) for r in played}
+    return [r for r in previous if (r["robot"], r["scene"], r["policy"]) not in new] + played
+
+
 def summary(rows: list[dict]) -> dict:
     """The issue's keys over all cells, and each target's verdict."""
     gaps = [row["filtered_minus_raw_success"] for row in rows]
@@ -238,12 +247,7 @@ def main() -> None:
     wall = time.time() - t0
     halves = {}
     if previous is not None:
-        played = {(r["robot"], r["scene"], r["policy"]) for r in rows}
-        if args.policies is None:
-            kept = [r for r in previous["cells_detail"] if r["robot"] not in args.robots]
-        else:
-            kept = [r for r in previous["cells_detail"] if (r["robot"], r["scene"], r["policy"]) not in played]
-        rows = kept + rows
+        rows = merge_cells(previous["cells_detail"], rows, args.robots, args.policies is not None)
         halves = dict(previous.get("halves", {}))
     for robot in args.robots:
         if args.policies is not None:  # the half stays as it ran; these cells are added to it

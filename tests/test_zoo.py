@@ -208,6 +208,25 @@ def test_the_acceptance_matrix_filters_zoo_policies_with_their_regions(tmp_path,
     records = [json.loads(line) for line in (tmp_path / "again" / "turtlebot3.jsonl").read_text().splitlines()[1:]]
     assert records and all(r["filtered"] for r in records)
     assert [(r["raw"], r["filtered"]) for r in again] == [(r["raw"], r["filtered"]) for r in rows]
+    # --policies: one policy's cells alone, in a results file of their own, its raw rows played
+    # where the earlier rows lack them; merged, every other cell of the earlier rows is kept
+    partial = {k: v for k, v in raw.items() if k[2] != "goal_seeker"}
+    only = filter_acceptance.run_robot(
+        "turtlebot3", 1, 1, 1, tmp_path / "again", raw_rows=partial, only=["goal_seeker"]
+    )
+    assert {r["policy"] for r in only} == {"goal_seeker"}
+    records = [
+        json.loads(line) for line in (tmp_path / "again" / "turtlebot3.goal_seeker.jsonl").read_text().splitlines()[1:]
+    ]
+    assert {r["filtered"] for r in records} == {False, True}
+    mine = [(r["raw"], r["filtered"]) for r in rows if r["policy"] == "goal_seeker"]
+    assert [(r["raw"], r["filtered"]) for r in only] == mine
+    merged = filter_acceptance.merge_cells(rows, only, ["turtlebot3"], adding=True)
+    key = [(r["scene"], r["policy"]) for r in merged]
+    assert sorted(key) == sorted((r["scene"], r["policy"]) for r in rows) and merged[-len(only) :] == only
+    assert filter_acceptance.merge_cells(rows, only, ["turtlebot3"], adding=False) == only
+    with pytest.raises(SystemExit, match="not turtlebot3's"):
+        filter_acceptance.run_robot("turtlebot3", 1, 1, 1, tmp_path / "again", only=["nobody"])
 
 
 def test_filter_variants_parses_changes_and_names_what_is_allowed():
