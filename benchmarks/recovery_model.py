@@ -3,7 +3,8 @@
 From a steady surge (0.5 and 1 m/s, straight on) the heron in calm water, under the NMPC, is
 given each of a set of constant references for the check's horizon; the recovery check's model
 (safety/recovery.py) predicts the same path from the measured pose and body velocity, with its
-thrusters coupled (the default) and with independent surge and yaw limits. Position error after
+thrusters coupled (``RecoveryConfig.coupled``) and with independent surge and yaw limits (the
+preset's). Position error after
 1 s and 2 s per manoeuvre and on average, to ``benchmarks/results/recovery_model.json``.
 
     python -m benchmarks.recovery_model
