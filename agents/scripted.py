@@ -8,6 +8,7 @@ dict or the flat policy vector ``[ranges, odometry, goal]`` (goal = distance, be
 from __future__ import annotations
 
 import math
+from numbers import Real
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class WallHugger:
     def for_radius(cls, radius: float, max_speed: float, max_turn: float) -> WallHugger:
         """The wall distance and the free range grown by how much ``radius`` (m, the robot's
         footprint radius) exceeds a TurtleBot3's: the same gaps between hull and wall."""
-        if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
+        if isinstance(radius, bool) or not (isinstance(radius, Real) and math.isfinite(radius) and radius > 0):
             raise ValueError(f"WallHugger radius must be a finite number > 0 (m), got {radius!r}")
         grow = float(radius) - TURTLEBOT3_RADIUS
         return cls(max_speed, max_turn, distance=0.25 + grow, free=0.8 + grow)

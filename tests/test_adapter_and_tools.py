@@ -179,6 +179,7 @@ def test_the_wall_hugger_keeps_its_gaps_beyond_the_robot():
     boat = make_scripted("wall_hugger", [-0.5, -1.0], [1.5, 1.0], radius=0.84)
     assert boat.distance - 0.84 == pytest.approx(tb3.distance - 0.105) and boat.max_speed == 1.5
     assert boat.free - 0.84 == pytest.approx(tb3.free - 0.105)
-    for bad in (0.0, -1.0, float("nan")):
+    for bad in (0.0, -1.0, float("nan"), True, "0.5"):
         with pytest.raises(ValueError, match="radius"):
             WallHugger.for_radius(bad, 1.0, 1.0)
+    assert WallHugger.for_radius(np.float32(0.105), 0.22, 2.84).distance == pytest.approx(0.25)
