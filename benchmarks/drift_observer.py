@@ -40,21 +40,14 @@ def play(scene: str, policy: str, index: int) -> dict:
     """One filtered episode's trace (pose, velocity, current per step) and its first contact."""
     import mujoco
 
-    from benchmarks.filter_variants import _env
+    from benchmarks.filter_variants import _env, arm_filter
     from safenav.eval import harness
-    from safenav.reproduce import shipped_areas
     from safenav.safety.recovery import hull_distances
     from safenav.tasks import hydrodynamics
     from safenav.tasks.aquatic_drone import HULL_HALF_EXTENTS
 
     env = _env(scene, {})
-    areas = shipped_areas(policy) if policy.startswith("zoo:") else None
-    if areas:
-        harness._area_map(str(areas)).apply(env.safety_filter)
-    else:
-        env.safety_filter.set_areas(())
-        env.safety_filter.set_regions(None)
-        env.safety_filter.set_safe_distance(None)
+    arm_filter(env, policy)
     act = harness.make_policy(policy, env, 0, index)
     env.task.set_next_episode(env.task.episode_spec(0, index))
     ts = env.reset()

@@ -78,6 +78,21 @@ def _env(scene: str, changes: dict):
     return _ENVS[scene]
 
 
+def arm_filter(env, policy: str) -> None:
+    """``env``'s filter as the acceptance run filters ``policy``: a zoo policy with its shipped
+    unsafe regions, a scripted one with the lidar barriers only, at the preset's sigma."""
+    from safenav.eval import harness
+    from safenav.reproduce import shipped_areas
+
+    areas = shipped_areas(policy) if policy.startswith("zoo:") else None
+    if areas:
+        harness._area_map(str(areas)).apply(env.safety_filter)
+    else:
+        env.safety_filter.set_areas(())
+        env.safety_filter.set_regions(None)
+        env.safety_filter.set_safe_distance(None)
+
+
 def play_filtered(env, policy: str, index: int) -> dict:
     """Episode ``index`` (suite seed 0) of ``policy`` through ``env``'s filter as the acceptance
     run plays it (a zoo policy with its shipped unsafe regions; a scripted one with the lidar
@@ -86,16 +101,9 @@ def play_filtered(env, policy: str, index: int) -> dict:
 
     from safenav.eval import harness
     from safenav.eval.rollout import run_episode
-    from safenav.reproduce import shipped_areas
 
     torch.set_num_threads(1)
-    areas = shipped_areas(policy) if policy.startswith("zoo:") else None
-    if areas:
-        harness._area_map(str(areas)).apply(env.safety_filter)
-    else:
-        env.safety_filter.set_areas(())
-        env.safety_filter.set_regions(None)
-        env.safety_filter.set_safe_distance(None)
+    arm_filter(env, policy)
     traj = run_episode(env, harness.make_policy(policy, env, 0, index), env.task.episode_spec(0, index))
     s = traj.summary()
     return {
