@@ -151,7 +151,8 @@ def run_robot(
                 raw = cell_rates([r for r in mine if not r["filtered"]])
             filtered = cell_rates([r for r in mine if r["filtered"]])
             row = {"robot": robot, "scene": suite.scene, "policy": name, "raw": raw, "filtered": filtered}
-            row["filtered_minus_raw_success"] = 100.0 * (filtered["success"] - raw["success"])
+            # in points: a whole number of episodes, rounded so that -2 is not -2.0000000000000018
+            row["filtered_minus_raw_success"] = round(100.0 * (filtered["success"] - raw["success"]), 9)
             if suite.scene == "doorway" and name == "goal_seeker":
                 through = set(door_episodes(episodes))
                 passed = [r["success"] for r in mine if r["filtered"] and r["index"] in through]
@@ -172,7 +173,7 @@ def merge_cells(previous: list[dict], played: list[dict], robots: list[str], add
 
 def summary(rows: list[dict]) -> dict:
     """The issue's keys over all cells, and each target's verdict."""
-    gaps = [row["filtered_minus_raw_success"] for row in rows]
+    gaps = [round(row["filtered_minus_raw_success"], 9) for row in rows]  # rows of earlier runs too
     figures = {
         "cells": len(rows),
         "min_filtered_minus_raw_success": float(min(gaps)),

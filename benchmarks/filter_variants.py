@@ -135,8 +135,8 @@ def summarise(records: list[dict], acceptance: dict, episodes: int) -> dict:
         raise SystemExit(f"no cell of {episodes} episodes to compare with the acceptance run's")
     zoo = [k for k in complete if k[1].startswith("zoo:")]
 
-    def gap(k, success):
-        return 100.0 * (success - rows[k]["raw"]["success"])
+    def gap(k, success):  # in points, a whole number of episodes (no float residue below -2)
+        return round(100.0 * (success - rows[k]["raw"]["success"]), 9)
 
     mine = {k: sum(r["success"] for r in v) / episodes for k, v in complete.items()}
     return {

@@ -442,7 +442,7 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
 enum {
   P_X, P_Y, P_YAW, P_HORIZON, P_SAFE, P_LOOK, P_HX, P_HY, P_GAMMA, P_SWAY, P_DRIFT, P_KEEP, P_LEAST, P_RELIEF,
   P_GOAL_OK, P_GOAL_X, P_GOAL_Y, P_GOAL_RADIUS, P_NOM_V, P_NOM_W, P_LOW_V, P_LOW_W, P_HIGH_V, P_HIGH_W, P_W_V,
-  P_W_W, P_RHO, P_CAP, P_COUNT
+  P_W_W, P_RHO, P_CAP, P_SWAY_BERTH, P_COUNT
 };
 enum { NOMINAL_FEASIBLE = 4, NO_ANSWER = 5 };
 
@@ -527,9 +527,13 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
     double robot_goal = hypot(p[P_X] - p[P_GOAL_X], p[P_Y] - p[P_GOAL_Y]);
     for (int j = 0; j < nn; j++, n++) { /* the look-ahead point's rows */
       double px = pt[2 * near[j]], py = pt[2 * near[j] + 1], radius = p[P_KEEP];
+      if (p[P_SWAY_BERTH] != 0.0 && p[P_SWAY] != 0.0) { /* longer by the sway toward the return */
+        double dx = px - p[P_X], dy = py - p[P_Y], lateral = (-s * dx + c * dy) / fmax(hypot(dx, dy), 1e-9);
+        radius += p[P_SWAY_BERTH] * fmax(p[P_SWAY] * lateral, 0.0);
+      }
       if (p[P_RELIEF] != 0.0 && p[P_GOAL_OK] != 0.0) {
         double room = fmax(hypot(px - p[P_GOAL_X], py - p[P_GOAL_Y]), robot_goal) - p[P_GOAL_RADIUS];
-        radius = fmin(fmax(room, p[P_LEAST]), p[P_KEEP]);
+        radius = fmin(fmax(room, p[P_LEAST]), radius);
       }
       body_row(p, c, s, px, py, p[P_LOOK], 0.0, 0.0, radius, a + 2 * n, b + n, h + n);
       hard[n] = 1;

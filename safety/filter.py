@@ -87,6 +87,10 @@ class FilterConfig:
     # lookahead_keepout (a second's travel: what it takes to turn away). None: the full berth always
     keepout_at_rest: float | None = None
     keepout_time: float = 1.0  # s
+    # s: a return's look-ahead keep-out grows by this times the measured sway toward it (a hull
+    # set sideways onto an obstacle, by the current or a skidding turn, which no thrust pushes
+    # back: the time it takes to turn away and get clear). None: off
+    sway_berth_time: float | None = None
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
@@ -142,7 +146,7 @@ class FilterConfig:
         if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
             raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
         number("keepout_time", self.keepout_time, strict=False)
-        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest"):
+        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest", "sway_berth_time"):
             if getattr(self, name) is not None:
                 number(name, getattr(self, name), strict=False)
         if self.escape is not None and not isinstance(self.escape, EscapeConfig):
@@ -185,16 +189,25 @@ class FilterConfig:
         goal: np.ndarray | None,
         robot: tuple[float, float] = (0.0, 0.0),
         surge: float | None = None,
+        sway: float = 0.0,
+        yaw: float = 0.0,
     ) -> np.ndarray:
         """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
-        berth that steers early; never under :attr:`lookahead_radius`), and with ``goal_relief``
-        less on the final approach — ``max(D, d) - goal_radius`` for a return ``D`` from the goal
-        and a robot ``d`` from it, what lets the look-ahead point onto the goal's disc beside the
-        return — but never under ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's
-        rows, the guarantee, are never relieved. ``surge``: the measured one, for :meth:`berth`."""
+        berth that steers early; never under :attr:`lookahead_radius`), with ``sway_berth_time``
+        that much longer of the measured ``sway`` toward the return (the robot at ``robot``
+        heading ``yaw``), and with ``goal_relief`` less on the final approach —
+        ``max(D, d) - goal_radius`` for a return ``D`` from the goal and a robot ``d`` from it,
+        what lets the look-ahead point onto the goal's disc beside the return — but never under
+        ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's rows, the guarantee, are
+        never relieved. ``surge``: the measured one, for :meth:`berth`."""
         implied = self.lookahead_radius
         keep = self.berth(surge)
         full = np.full(len(points), keep)
+        if self.sway_berth_time is not None and sway != 0.0 and len(points):
+            # the sway's share toward each return: its bearing's lateral component in the body frame
+            dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
+            lateral = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / np.maximum(np.hypot(dx, dy), 1e-9)
+            full = full + self.sway_berth_time * np.maximum(sway * lateral, 0.0)
         if self.goal_relief is None or goal is None or keep <= implied:
             return full
         least = min(max(implied, self.goal_relief), keep)
@@ -290,7 +303,7 @@ class CBFSafetyFilter:
         self.compiled = compiled
         self._preset_safe_distance = config.safe_distance
         # the C step's parameters; the per-step ones are filled in by _solve_compiled
-        self._params = np.zeros(28)
+        self._params = np.zeros(29)
         self._set_params()
         self._rows_a = np.zeros((self.rows, 2))
         self._rows_b = np.zeros(self.rows)
@@ -318,7 +331,8 @@ class CBFSafetyFilter:
         self._params[10] = config.drift_margin
         self._set_berth(None)
         self._params[17] = config.goal_radius
-        self._params[20:] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+        self._params[28] = config.sway_berth_time or 0.0
+        self._params[20:28] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
 
     def _set_berth(self, surge: float | None) -> None:
         """The look-ahead keep-out for this step (:meth:`FilterConfig.berth`) into the C step's
@@ -411,6 +425,7 @@ class CBFSafetyFilter:
         """Forget the follower's and the recovery check's state and the counters (start of an episode)."""
         self.stats = FilterStats()
         self._prev_slack, self._prev_safe, self._hard_slack = 0.0, None, 0.0
+        self._sway = 0.0
         if self.escape is not None:
             self.escape.reset()
         if self.recovery is not None:
@@ -574,6 +589,8 @@ class CBFSafetyFilter:
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
         if cfg.keepout_at_rest is not None:
             self._set_berth(None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0]))
+        # the measured sway, for the numpy route's berth (the C step reads it from its parameters)
+        self._sway = float(velocity[1]) if velocity is not None and np.isfinite(velocity[1]) else 0.0
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
         # one call, which also leaves them in the step's parameters
         prepared = self._prepare(ranges, odometry, goal, rays, velocity, nominal) if self._fused else None
@@ -660,7 +677,9 @@ class CBFSafetyFilter:
             solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
         if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
             centres = points[distance < cfg.horizon]
-            radii = cfg.lookahead_radii(centres, None if goal_xy is None else np.array(goal_xy), (x, y), self._surge)
+            radii = cfg.lookahead_radii(
+                centres, None if goal_xy is None else np.array(goal_xy), (x, y), self._surge, self._sway, yaw
+            )
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved
         safe_v, safe_w = safe.tolist()

@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from safenav.safety import CBFQP, aquatic_config
 from safenav.safety.barriers import barrier_rows, body_rows, input_matrix, lookahead_point
@@ -120,6 +121,23 @@ def test_goal_relief_lets_the_berth_give_way_near_the_goal_and_nowhere_else():
     # only on the final approach: a robot 5 m from the goal passes those returns at full berth
     assert np.all(cfg.lookahead_radii(points, goal, robot=(5.0, 0.0)) == keep)
     assert np.all(replace(cfg, goal_relief=None).lookahead_radii(points, goal) == keep)
+
+
+def test_the_sway_berth_grows_toward_the_returns_the_hull_is_set_onto_only():
+    # a boat heading north (yaw pi/2) sliding west (sway +0.3 m/s to port): the berth of a return
+    # to its west grows by 3 s x 0.3 m/s, one ahead by its bearing's share, one east not at all
+    cfg = replace(aquatic_config(), lookahead_keepout=1.2, sway_berth_time=3.0, goal_relief=None)
+    points = np.array([[-2.0, 0.0], [-2.0, 2.0], [2.0, 0.0], [0.0, 3.0]])
+    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), sway=0.3, yaw=math.pi / 2)
+    np.testing.assert_allclose(radii, [1.2 + 0.9, 1.2 + 0.9 / math.sqrt(2), 1.2, 1.2], atol=1e-12)
+    # sliding east instead: the east return's berth grows, the west ones' do not
+    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), sway=-0.3, yaw=math.pi / 2)
+    np.testing.assert_allclose(radii, [1.2, 1.2, 1.2 + 0.9, 1.2], atol=1e-12)
+    # off (the preset) or no sway: the fixed berth
+    assert np.all(cfg.lookahead_radii(points, None, sway=0.0) == 1.2)
+    assert np.all(replace(cfg, sway_berth_time=None).lookahead_radii(points, None, sway=0.3) == 1.2)
+    with pytest.raises(ValueError, match="sway_berth_time"):
+        replace(cfg, sway_berth_time=-1.0)
 
 
 def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():

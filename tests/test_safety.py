@@ -455,19 +455,23 @@ def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
         NMPCController(hydrodynamics.HydroParams.from_model(env.physics.model.ptr), **options)
 
 
-@pytest.mark.parametrize("robot", ["turtlebot3", "aquatic_drone", "aquatic_drone_speed_berth"])
+@pytest.mark.parametrize(
+    "robot", ["turtlebot3", "aquatic_drone", "aquatic_drone_speed_berth", "aquatic_drone_sway_berth"]
+)
 def test_the_compiled_step_agrees_with_the_numpy_route(robot):
     """Rows built and solved in one C call (safety/_cbfqp.c) against the numpy rows and the same
     exact QP: random poses, returns near and far (sector minima and every ray), unsafe areas,
-    the boat's footprint, berth (fixed, or growing with the measured surge), goal relief, drift
-    margin and measured sway."""
+    the boat's footprint, berth (fixed, growing with the measured surge, or with the sway toward
+    each return), goal relief, drift margin and measured sway."""
     from safenav.safety import aquatic_config
 
-    speed_berth = robot.endswith("_speed_berth")
-    robot = robot.removesuffix("_speed_berth")
+    robot, _, berth = robot.partition("_drone")
+    robot += "_drone" if _ else ""
     config = replace(turtlebot3_config() if robot == "turtlebot3" else aquatic_config(), escape=None)
-    if speed_berth:
+    if berth == "_speed_berth":
         config = replace(config, keepout_at_rest=0.8, keepout_time=1.0, goal_relief=0.7)
+    if berth == "_sway_berth":
+        config = replace(config, lookahead_keepout=1.2, sway_berth_time=3.0, goal_relief=0.7)
     rng = np.random.default_rng(7)
     statuses = set()
     for trial in range(400):

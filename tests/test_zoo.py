@@ -247,3 +247,23 @@ def test_filter_variants_parses_changes_and_names_what_is_allowed():
         parse_sets(["lookahead_keepout=wide"])
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         parse_sets(["lookahead_keepout"])
+
+
+def test_the_acceptance_targets_compare_whole_points_not_float_residue():
+    from benchmarks import filter_acceptance
+
+    # 96 of 100 filtered against 98 raw is 2 points down: at the -2 target, not below it
+    # (100 * (0.96 - 0.98) is -2.0000000000000018 in floating point)
+    row = {
+        "robot": "aquatic_drone",
+        "scene": "lake_buoys",
+        "policy": "goal_seeker",
+        "raw": {"episodes": 100, "success": 0.98, "episode_collision": 0.0, "stuck": 0.0},
+        "filtered": {"episodes": 100, "success": 0.96, "episode_collision": 0.0, "stuck": 0.0},
+        "filtered_minus_raw_success": 100.0 * (0.96 - 0.98),
+    }
+    figures = filter_acceptance.summary([row])
+    assert figures["min_filtered_minus_raw_success"] == -2.0
+    assert figures["targets_met"]["min_filtered_minus_raw_success"]
+    row["filtered"]["success"], row["filtered_minus_raw_success"] = 0.95, 100.0 * (0.95 - 0.98)
+    assert not filter_acceptance.summary([row])["targets_met"]["min_filtered_minus_raw_success"]
