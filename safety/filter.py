@@ -29,8 +29,10 @@ with sector minima only, at the sector's centre. Each return gives two rows: one
 a round robot, where it is the paper's barrier on the robot's centre: the guarantee) and one on
 the look-ahead point with the largest radius that the first implies (so it never forbids a
 state the first allows, turning on the spot included; what lets the QP steer around the return
-instead of only braking), or a wider berth (``lookahead_keepout``) that may give way on the final
-approach to the goal (``goal_relief``). Areas act on the look-ahead point. Where the task
+instead of only braking), or a wider berth (``lookahead_keepout``), longer by
+``sway_berth_time`` seconds of the measured sway toward the return (a hull set sideways onto
+it), that may give way on the final approach to the goal (``goal_relief``). Areas act on the
+look-ahead point. Where the task
 measures the velocity (``body_velocity``), the sway enters each row, and with ``velocity_lag``
 the rows are second order on it (safety/barriers.py).
 

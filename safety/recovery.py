@@ -28,8 +28,11 @@ the manoeuvre whose path lacks least of it, summed over its steps (counted:
 paths that start against a bank the one that gets off it ranks first). A boat already inside
 the clearance (the drift set it on) must come no nearer, on the filter's action as on a
 manoeuvre. Options, off by default (docs/design.md, "The recovery check"): an observer of the
-sway's unexplained drift fed into the paths (``disturbance_window``), and the way out with no
-path keeping the clearance taken by its nearest approach instead (``unrecoverable="margin"``).
+sway's unexplained drift fed into the paths (``disturbance_window``), the way out with no
+path keeping the clearance taken by its nearest approach instead (``unrecoverable="margin"``),
+and the action kept only where a way out keeps ``keep_margin`` more than the clearance (short
+of it, the nearest manoeuvre that does replaces it: back from the edge before the model's
+errors carry the boat over it).
 
 It is a check on a model (docs/design.md, "The recovery check"): what it guarantees is as
 good as the model's prediction over the horizon, and returns the lidar cannot see are not in it.
@@ -77,6 +80,11 @@ class RecoveryConfig:
     # that lacks least of it summed over its steps; "margin", the path whose nearest approach
     # is farthest
     unrecoverable: str = "shortfall"
+    # m: the filter's action is kept only where a way out keeps this much more than the clearance
+    # after it; short of that, the manoeuvre nearest the action that does is taken (where one
+    # does): the boat is turned back from the edge of what the check can still get it out of
+    # before the model's errors carry it over. 0 (the default): kept wherever a way out remains
+    keep_margin: float = 0.0
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -93,7 +101,7 @@ class RecoveryConfig:
                 positive(name, value)
         for name in ("yaw_accel", "horizon", "dt", "range", "disturbance_memory"):
             positive(name, getattr(self, name))
-        for name in ("sway_drag", "clearance", "drift_speed"):
+        for name in ("sway_drag", "clearance", "drift_speed", "keep_margin"):
             positive(name, getattr(self, name), strict=False)
         if self.disturbance_window is not None:
             positive("disturbance_window", self.disturbance_window)
@@ -347,14 +355,24 @@ class RecoveryCheck:
         m = self.manoeuvres
         k = len(m)
         after, _ = self.margins(pose, velocity, points, np.repeat(action[None], k, axis=0), m)
-        info["recovery_margin"] = float(after.max())
-        if after.max() >= 0.0:
+        best = float(after.max())
+        info["recovery_margin"] = best
+        if best >= cfg.keep_margin:
             return action, info
+        held, shortfall = self.margins(pose, velocity, points, m, m)
+        cost = ((m - action) ** 2 * self.weights).sum(axis=1)
+        if best >= 0.0:  # a way out remains, within keep_margin of the edge
+            wide = held >= cfg.keep_margin
+            if not wide.any():
+                return action, info  # no manoeuvre does better by that much: the action stands
+            self.stats.replaced += 1
+            info["recovery_replaced"] = True
+            pick = int(np.argmin(np.where(wide, cost, np.inf)))
+            info["recovery_margin"] = float(held[pick])
+            return m[pick].copy(), info
         self.stats.replaced += 1
         info["recovery_replaced"] = True
-        held, shortfall = self.margins(pose, velocity, points, m, m)
         ok = held >= 0.0
-        cost = ((m - action) ** 2 * self.weights).sum(axis=1)
         if ok.any():
             pick = int(np.argmin(np.where(ok, cost, np.inf)))
         else:

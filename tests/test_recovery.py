@@ -74,6 +74,27 @@ def test_full_ahead_at_a_near_wall_is_replaced_by_a_way_out():
     assert not info["recovery_replaced"]
 
 
+def test_keep_margin_turns_the_boat_back_from_the_edge_of_what_the_check_can_recover():
+    # full ahead 1.3 m from a wall: a way out remains after it (kept at the default), but with
+    # less than 0.1 m to spare; with keep_margin 0.1 a manoeuvre that keeps that much replaces it
+    points, action, velocity = wall(HULL[0] + 1.3), np.array([1.5, 0.0]), (1.5, 0.0, 0.0)
+    check = RecoveryCheck(CONFIG, HULL)
+    kept, info = check.check((0.0, 0.0, 0.0), velocity, points, action)
+    assert not info["recovery_replaced"] and 0.0 <= info["recovery_margin"] < 0.1
+    check = RecoveryCheck(replace(CONFIG, keep_margin=0.1), HULL)
+    safe, info = check.check((0.0, 0.0, 0.0), velocity, points, action)
+    assert info["recovery_replaced"] and not info["recovery_unrecoverable"] and check.stats.replaced == 1
+    assert safe[0] < 1.5 and info["recovery_margin"] >= 0.1
+    poses = predict(CONFIG, np.zeros(3), np.array(velocity), safe[None], safe[None])
+    assert hull_distances(poses, HULL, points).min() >= CONFIG.clearance + 0.1 - 1e-9
+    # 1.2 m off no way out remains after the action: replaced as at the default, by the same way out
+    plain, plain_info = RecoveryCheck(CONFIG, HULL).check((0.0, 0.0, 0.0), velocity, wall(HULL[0] + 1.2), action)
+    wide, wide_info = check.check((0.0, 0.0, 0.0), velocity, wall(HULL[0] + 1.2), action)
+    assert np.array_equal(plain, wide) and plain_info == wide_info
+    # far from anything the action stands either way
+    assert check.check((0.0, 0.0, 0.0), velocity, wall(HULL[0] + 6.0), action)[0] is action
+
+
 def test_of_the_ways_out_the_one_nearest_the_action_is_taken():
     # a buoy (0.3 m) 2.2 m dead ahead, the action full ahead turning hard to port: several
     # manoeuvres keep the clearance, the one turning to port is nearest
