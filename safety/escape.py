@@ -52,7 +52,9 @@ straight way to the goal is free, then hand control back.
   the boundary, and leaving it goes back to homing (Bug's motion to the goal and boundary
   following, ``HOMING_ROUNDS`` rounds), not to the policy. Without the boat's recovery check the three
   options traded its collisions for its successes; with it they add successes alone, and the
-  boat preset has them on (docs/design.md, "Leaving deadlocks");
+  boat preset has them on (docs/design.md, "Leaving deadlocks"); a policy idle and still with
+  no return in sight (``open_homing``) is homed from wherever it is, for as long as the goal
+  keeps coming closer (no boundary to follow: it would otherwise stay frozen);
 * when following the first side has taken the robot ``flip_distance`` farther from the goal
   than the hit, after ``max_follow_steps``, or when following makes no headway (less than
   ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
@@ -139,6 +141,10 @@ class EscapeConfig:
     # bow nosed up to a buoy beside its goal cannot swing round in place; 0: never; the robot's
     # action bounds must allow reversing)
     reverse_speed: float = 0.0
+    # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
+    # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
+    # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
+    open_homing: bool = True
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -230,6 +236,9 @@ class BoundaryFollower:
         self._near_goal = 0  # consecutive steps within home_distance of the goal
         self._backing = 0  # steps left of homing's backing off
         self._backoffs = 0  # times this takeover's homing backed off
+        self._home_open = False  # homing a robot frozen with nothing in sight (open_homing)
+        self._home_limit = math.inf  # goal distance at which homing is lost
+        self._home_best = math.inf  # open homing: the nearest the goal has come
         self.entries = 0
 
     def note(self, nominal_v: float, safe_v: float) -> None:
@@ -290,7 +299,12 @@ class BoundaryFollower:
                 self._start_homing()
                 return self._home(x, y, yaw, goal_distance, goal_bearing, points)
             if not len(points):
-                return None  # nothing in sight: no boundary to follow, no takeover
+                # nothing in sight: no boundary to follow; a policy frozen out here is driven at
+                # its goal (motion to the goal; a return met on the way stalls it into following)
+                if cfg.open_homing and idle and self._still():
+                    self._start_homing(open_water=goal_distance)
+                    return self._home(x, y, yaw, goal_distance, goal_bearing, points)
+                return None
             if stalled or (idle and (nearest < cfg.idle_reach or self._still())):
                 # at the boundary (stalled, or idle beside it): an opening along it picks the side
                 at = stalled or nearest < cfg.engage_distance
@@ -344,12 +358,18 @@ class BoundaryFollower:
         return self._follow(x, y, yaw, points)
 
     # --- homing: motion to a goal that the policy circles ----------------------------------
-    def _start_homing(self, entry: bool = True) -> None:
+    def _start_homing(self, entry: bool = True, open_water: float | None = None) -> None:
+        """``open_water``: the goal's distance where a robot frozen with nothing in sight is
+        homed (no step limit while the goal keeps coming closer; lost that far again)."""
         self.homing = True
         if entry:  # a takeover; a return to homing after following is part of the same one
             self.entries += 1
             self._from_homing = HOMING_ROUNDS
             self._backoffs = 0
+        cfg = self.config
+        self._home_open = open_water is not None
+        self._home_limit = cfg.lost_distance + (cfg.home_distance if open_water is None else open_water)
+        self._home_best = math.inf if open_water is None else open_water
         self._steps = 0
         self._backing = 0
         self._near_goal = 0
@@ -362,7 +382,10 @@ class BoundaryFollower:
         steps, hand back to the policy."""
         cfg = self.config
         self._steps += 1
-        if goal_distance > cfg.lost_distance + cfg.home_distance or self._steps > cfg.max_follow_steps:
+        if self._home_open and goal_distance < self._home_best - cfg.min_progress:
+            self._home_best = goal_distance  # out in the open the steps count from the last gain
+            self._steps = 0
+        if goal_distance > self._home_limit or self._steps > cfg.max_follow_steps:
             self.homing = False
             self._exit()
             return None

@@ -315,18 +315,58 @@ def test_a_policy_that_stalls_beside_the_door_is_taken_through_it():
     assert east_off > 0.03 and escapes_off > 1 and steps_off > steps + 50
 
 
-def test_a_robot_standing_still_with_nothing_in_sight_is_left_alone():
+def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
     """Idle and still for longer than the idle window, no return within the lidar's range (open
-    water): nothing to follow, so no takeover, and no error."""
+    water): no boundary to follow, so the layer drives at the goal (open_homing), steering by
+    the goal's bearing, and stops when the goal no longer comes closer; off, nobody moves it."""
+    from dataclasses import replace
+
     from safenav.safety.escape import BoundaryFollower
     from safenav.safety.presets import aquatic_config
 
     escape = aquatic_config().escape
-    follower = BoundaryFollower(escape)
     nothing = np.zeros((0, 2))
+    off = BoundaryFollower(replace(escape, open_homing=False))
     for _ in range(escape.idle_window + 20):
-        assert follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
-    assert not follower.following and follower.entries == 0
+        assert off.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
+    assert not off.homing and off.entries == 0
+
+    follower = BoundaryFollower(escape)
+    actions = [follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.zeros(2)) for _ in range(escape.idle_window)]
+    assert all(a is None for a in actions[:-1]) and actions[-1] is not None
+    assert follower.homing and follower.entries == 1
+    assert actions[-1][1] > 0  # turning toward the goal, 0.5 rad to the left
+    # the goal comes closer: homing goes on past max_follow_steps; it stops gaining: handed back
+    distance = 10.0
+    for _ in range(2 * escape.max_follow_steps):
+        distance -= 0.01
+        assert follower.update(0.0, 0.0, 0.0, distance, 0.0, nothing, np.zeros(2)) is not None
+    for _ in range(escape.max_follow_steps + 2):
+        action = follower.update(0.0, 0.0, 0.0, distance, 0.0, nothing, np.zeros(2))
+    assert action is None and not follower.homing
+
+
+def test_a_frozen_boat_out_in_open_water_is_brought_to_its_goal():
+    """The whole filter on the boat: a policy that never moves, in calm open water with nothing
+    in sight and its goal 12 m away behind it, reaches the goal filtered (open homing) and times
+    out with open_homing off."""
+    from dataclasses import replace
+
+    from safenav.safety.presets import aquatic_config
+
+    outcomes = []
+    for on in (True, False):
+        escape = replace(aquatic_config().escape, open_homing=on)
+        kwargs = {"scene": "open_water", "disturbances": "calm"}  # no current: a stopped boat stays put
+        env = make_safe_env("aquatic_drone", "monitoring", kwargs, escape=escape)
+        spec = env.task.episode_spec(0, 0)
+        (x, y, yaw) = spec.start
+        spec = replace(spec, goal=(x + 12.0 * np.cos(yaw + 2.0), y + 12.0 * np.sin(yaw + 2.0)))  # 12 m, behind
+        traj = run_episode(env, lambda obs: np.zeros(2), spec)
+        outcomes.append((traj.success, any(traj.collisions), env.safety_filter.stats.escapes))
+    (won, hit, escapes), (won_off, hit_off, escapes_off) = outcomes
+    assert won and not hit and escapes >= 1
+    assert not won_off and not hit_off and escapes_off == 0
 
 
 def test_the_compiled_geometry_agrees_with_numpy():
