@@ -60,8 +60,10 @@ def aquatic_config(**overrides) -> FilterConfig:
     return in a situation where the policy was found unsafe; robust to 0.1 m/s of drift beside
     the measured sway; a recovery check on the boat's own dynamics (after each action a
     manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
-    ahead); boundary following out of deadlocks, and homing onto a goal the policy circles
-    (docs/design.md, "The safe distance", "The recovery check", "Leaving deadlocks")."""
+    ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
+    following out of deadlocks, homing onto a goal the policy circles, and from anywhere for a
+    policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
+    check", "Leaving deadlocks")."""
     cfg = FilterConfig(
         action_low=(-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE),
         action_high=(aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE),
@@ -79,7 +81,9 @@ def aquatic_config(**overrides) -> FilterConfig:
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
         # the heron's constants (assets/aquatic_drone/heron.xml, the defaults of both)
-        recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams()),
+        # the action kept only where a way out keeps 0.1 m to spare (docs/design.md, "The
+        # recovery check": 1 colliding episode in 3,600 lake episodes against 3, no success lost)
+        recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams(), keep_margin=0.1),
         escape=EscapeConfig(
             follow_distance=2.0,
             follow_speed=0.6,
