@@ -187,6 +187,8 @@ class EscapeConfig:
         number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
+        if not isinstance(self.open_homing, bool):
+            raise ValueError(f"EscapeConfig.open_homing must be True or False, got {self.open_homing!r}")
 
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make

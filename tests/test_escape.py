@@ -55,7 +55,7 @@ def test_escape_config_refuses_nonsense():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
     with pytest.raises(ValueError, match="stall_fraction"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
-    for name, value in (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1)):
+    for name, value in (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("open_homing", "yes")):
         with pytest.raises(ValueError, match=name):
             EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
 
