@@ -344,6 +344,14 @@ def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
     for _ in range(escape.max_follow_steps + 2):
         action = follower.update(0.0, 0.0, 0.0, distance, 0.0, nothing, np.zeros(2))
     assert action is None and not follower.homing
+    # set back (the current, a gust) lost_distance farther than where it began: handed back at once
+    lost = BoundaryFollower(escape)
+    for _ in range(escape.idle_window):
+        lost.update(0.0, 0.0, 0.0, 10.0, 0.0, nothing, np.zeros(2))
+    assert lost.homing
+    assert lost.update(0.0, 0.0, 0.0, 10.0 + escape.lost_distance - 0.01, 0.0, nothing, np.zeros(2)) is not None
+    assert lost.update(0.0, 0.0, 0.0, 10.0 + escape.lost_distance + 0.01, 0.0, nothing, np.zeros(2)) is None
+    assert not lost.homing
 
 
 def test_a_frozen_boat_out_in_open_water_is_brought_to_its_goal():
