@@ -145,6 +145,9 @@ class EscapeConfig:
     # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
     # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
     open_homing: bool = True
+    # a policy backing into the barrier (asking astern, the filter cutting it to under
+    # stall_fraction of that) is blocked too, as one pushing ahead is (False: ahead only)
+    stall_astern: bool = False
 
     def __post_init__(self):
         follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
@@ -187,8 +190,9 @@ class EscapeConfig:
         number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
-        if not isinstance(self.open_homing, bool):
-            raise ValueError(f"EscapeConfig.open_homing must be True or False, got {self.open_homing!r}")
+        for name in ("open_homing", "stall_astern"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"EscapeConfig.{name} must be True or False, got {getattr(self, name)!r}")
 
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
@@ -246,7 +250,9 @@ class BoundaryFollower:
     def note(self, nominal_v: float, safe_v: float) -> None:
         """Record whether the filter blocked the policy on this step (call after certifying it)."""
         cfg = self.config
-        self._blocked.append(nominal_v > cfg.min_nominal_speed and safe_v < cfg.stall_fraction * nominal_v)
+        ahead = nominal_v > cfg.min_nominal_speed and safe_v < cfg.stall_fraction * nominal_v
+        astern = cfg.stall_astern and nominal_v < -cfg.min_nominal_speed and safe_v > cfg.stall_fraction * nominal_v
+        self._blocked.append(ahead or astern)
 
     def update(
         self,

@@ -55,7 +55,8 @@ def test_escape_config_refuses_nonsense():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
     with pytest.raises(ValueError, match="stall_fraction"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
-    for name, value in (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("open_homing", "yes")):
+    wrong = (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("open_homing", "yes"))
+    for name, value in (*wrong, ("stall_astern", 1)):
         with pytest.raises(ValueError, match=name):
             EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
 
@@ -375,6 +376,23 @@ def test_a_frozen_boat_out_in_open_water_is_brought_to_its_goal():
     (won, hit, escapes), (won_off, hit_off, escapes_off) = outcomes
     assert won and not hit and escapes >= 1
     assert not won_off and not hit_off and escapes_off == 0
+
+
+def test_a_policy_backing_into_the_barrier_counts_as_blocked_only_with_stall_astern():
+    """note(): astern asked and cut to under stall_fraction of it is a block with stall_astern,
+    not without; astern granted, or ahead cut, keep their old reading."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    escape = aquatic_config().escape
+    for on in (False, True):
+        follower = BoundaryFollower(replace(escape, stall_astern=on))
+        follower.note(-0.5, -0.05)  # astern, cut to a tenth
+        follower.note(-0.5, -0.45)  # astern, granted
+        follower.note(0.5, 0.05)  # ahead, cut
+        assert list(follower._blocked) == [on, False, True]
 
 
 def test_the_compiled_geometry_agrees_with_numpy():
