@@ -442,7 +442,7 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
 enum {
   P_X, P_Y, P_YAW, P_HORIZON, P_SAFE, P_LOOK, P_HX, P_HY, P_GAMMA, P_SWAY, P_DRIFT, P_KEEP, P_LEAST, P_RELIEF,
   P_GOAL_OK, P_GOAL_X, P_GOAL_Y, P_GOAL_RADIUS, P_NOM_V, P_NOM_W, P_LOW_V, P_LOW_W, P_HIGH_V, P_HIGH_W, P_W_V,
-  P_W_W, P_RHO, P_CAP, P_SWAY_BERTH, P_COUNT
+  P_W_W, P_RHO, P_CAP, P_SWAY_BERTH, P_SURGE, P_CLOSE_BASE, P_CLOSE_TIME, P_IMPLIED, P_COUNT
 };
 enum { NOMINAL_FEASIBLE = 4, NO_ANSWER = 5 };
 
@@ -476,6 +476,7 @@ static PyObject *py_prepare(PyObject *self, PyObject *args) {
       gx = x + g[0] * cos(heading), gy = y + g[0] * sin(heading);
     }
     p[P_X] = x, p[P_Y] = y, p[P_YAW] = yaw, p[P_SWAY] = vel.len ? v[1] : 0.0;
+    p[P_SURGE] = vel.len ? v[0] : NAN; /* not measured: the closing berth is the full one */
     p[P_GOAL_OK] = !(flags & 4), p[P_GOAL_X] = gx, p[P_GOAL_Y] = gy;
     if (!(flags & 1))
       compute_returns(x, y, yaw, values->buf, bearings.buf, geom.buf, n, per, every.buf, every_dist.buf, points.buf,
@@ -527,6 +528,11 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
     double robot_goal = hypot(p[P_X] - p[P_GOAL_X], p[P_Y] - p[P_GOAL_Y]);
     for (int j = 0; j < nn; j++, n++) { /* the look-ahead point's rows */
       double px = pt[2 * near[j]], py = pt[2 * near[j] + 1], radius = p[P_KEEP];
+      if (p[P_CLOSE_TIME] >= 0.0 && isfinite(p[P_SURGE])) { /* by the speed the robot closes on the return */
+        double dx = px - p[P_X], dy = py - p[P_Y], norm = fmax(hypot(dx, dy), 1e-9);
+        double closing = fmax(p[P_SURGE] * (c * dx + s * dy) / norm + p[P_SWAY] * (-s * dx + c * dy) / norm, 0.0);
+        radius = fmin(fmax(p[P_CLOSE_BASE] + p[P_CLOSE_TIME] * closing, p[P_IMPLIED]), radius);
+      }
       if (p[P_SWAY_BERTH] != 0.0 && p[P_SWAY] != 0.0) { /* longer by the sway toward the return */
         double dx = px - p[P_X], dy = py - p[P_Y], lateral = (-s * dx + c * dy) / fmax(hypot(dx, dy), 1e-9);
         radius += p[P_SWAY_BERTH] * fmax(p[P_SWAY] * lateral, 0.0);

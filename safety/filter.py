@@ -93,6 +93,10 @@ class FilterConfig:
     # set sideways onto an obstacle, by the current or a skidding turn, which no thrust pushes
     # back: the time it takes to turn away and get clear). None: off
     sway_berth_time: float | None = None
+    # (m, s): each return's look-ahead keep-out is base + time x the speed the robot closes on it
+    # (the measured surge and sway toward its bearing), at most the berth: a berth for a hull
+    # that moves at a return, not for one that lies beside it. None: the berth for every return
+    closing_berth: tuple[float, float] | None = None
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
@@ -151,6 +155,9 @@ class FilterConfig:
         for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest", "sway_berth_time"):
             if getattr(self, name) is not None:
                 number(name, getattr(self, name), strict=False)
+        if self.closing_berth is not None:
+            if min(pair("closing_berth", self.closing_berth)) < 0:
+                raise ValueError(f"FilterConfig.closing_berth must be (base m, time s), both >= 0, got {self.closing_berth!r}")
         if self.escape is not None and not isinstance(self.escape, EscapeConfig):
             raise ValueError(f"FilterConfig.escape must be an EscapeConfig or None, got {type(self.escape).__name__}")
         if self.recovery is not None and not isinstance(self.recovery, RecoveryConfig):
@@ -205,6 +212,15 @@ class FilterConfig:
         implied = self.lookahead_radius
         keep = self.berth(surge)
         full = np.full(len(points), keep)
+        if self.closing_berth is not None and surge is not None and len(points):
+            # the speed the robot closes on each return: its velocity along the return's bearing
+            base, time_ = self.closing_berth
+            dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
+            norm = np.maximum(np.hypot(dx, dy), 1e-9)
+            ahead = (math.cos(yaw) * dx + math.sin(yaw) * dy) / norm
+            lateral = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / norm
+            closing = np.maximum(surge * ahead + sway * lateral, 0.0)
+            full = np.clip(base + time_ * closing, implied, keep)
         if self.sway_berth_time is not None and sway != 0.0 and len(points):
             # the sway's share toward each return: its bearing's lateral component in the body frame
             dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
@@ -305,7 +321,7 @@ class CBFSafetyFilter:
         self.compiled = compiled
         self._preset_safe_distance = config.safe_distance
         # the C step's parameters; the per-step ones are filled in by _solve_compiled
-        self._params = np.zeros(29)
+        self._params = np.zeros(33)
         self._set_params()
         self._rows_a = np.zeros((self.rows, 2))
         self._rows_b = np.zeros(self.rows)
@@ -334,6 +350,8 @@ class CBFSafetyFilter:
         self._set_berth(None)
         self._params[17] = config.goal_radius
         self._params[28] = config.sway_berth_time or 0.0
+        # the closing berth: (base, time), time -1 when off; the look-ahead radius it never goes under
+        self._params[30:33] = (*(config.closing_berth or (0.0, -1.0)), config.lookahead_radius)
         self._params[20:28] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
 
     def _set_berth(self, surge: float | None) -> None:
@@ -589,7 +607,7 @@ class CBFSafetyFilter:
             what = "velocity_lag" if cfg.velocity_lag is not None else "recovery"
             raise ValueError(f"FilterConfig.{what} needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
-        if cfg.keepout_at_rest is not None:
+        if cfg.keepout_at_rest is not None or cfg.closing_berth is not None:
             self._set_berth(None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0]))
         # the measured sway, for the numpy route's berth (the C step reads it from its parameters)
         self._sway = float(velocity[1]) if velocity is not None and np.isfinite(velocity[1]) else 0.0
@@ -752,6 +770,7 @@ class CBFSafetyFilter:
         p = self._params
         p[0], p[1], p[2] = x, y, yaw
         p[9] = 0.0 if velocity is None else float(velocity[1])
+        p[29] = math.nan if self._surge is None else self._surge
         p[14] = goal_xy is not None
         if goal_xy is not None:
             p[15], p[16] = goal_xy

@@ -140,6 +140,26 @@ def test_the_sway_berth_grows_toward_the_returns_the_hull_is_set_onto_only():
         replace(cfg, sway_berth_time=-1.0)
 
 
+def test_the_closing_berth_follows_the_speed_the_boat_closes_on_each_return():
+    # a boat heading east (yaw 0) at 0.6 m/s surge, sliding north at 0.2 m/s: the berth of a
+    # return ahead is base + time x 0.6, one to port base + time x 0.2, one astern or to
+    # starboard the base (never under the look-ahead radius), at most the fixed berth
+    cfg = replace(aquatic_config(), closing_berth=(0.9, 1.0), goal_relief=None)
+    points = np.array([[3.0, 0.0], [0.0, 3.0], [-3.0, 0.0], [0.0, -3.0], [3.0, 3.0]])
+    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), surge=0.6, sway=0.2, yaw=0.0)
+    diagonal = 0.9 + (0.6 + 0.2) / math.sqrt(2)
+    np.testing.assert_allclose(radii, [1.5, 1.1, 0.9, 0.9, min(diagonal, 1.5)], atol=1e-12)
+    slow = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), surge=0.3, sway=0.0, yaw=0.0)
+    np.testing.assert_allclose(slow, [1.2, 0.9, 0.9, 0.9, 0.9 + 0.3 / math.sqrt(2)], atol=1e-12)
+    # a base under the look-ahead radius is held at it; surge not measured: the full berth
+    low = replace(cfg, closing_berth=(0.0, 1.0)).lookahead_radii(points, None, surge=0.0)
+    assert np.all(low == cfg.lookahead_radius)
+    assert np.all(cfg.lookahead_radii(points, None, surge=None) == 1.5)
+    for bad in ((-0.1, 1.0), (0.9, float("nan")), (0.9,)):
+        with pytest.raises(ValueError, match="closing_berth"):
+            replace(cfg, closing_berth=bad)
+
+
 def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():
     # a goal 0.6 m from a wall: the relieved look-ahead rows let the boat's centre onto the
     # goal's disc beside the wall, and the footprint's rows (0.35 m from the hull's side) too

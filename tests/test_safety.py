@@ -456,13 +456,20 @@ def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
 
 
 @pytest.mark.parametrize(
-    "robot", ["turtlebot3", "aquatic_drone", "aquatic_drone_speed_berth", "aquatic_drone_sway_berth"]
+    "robot",
+    [
+        "turtlebot3",
+        "aquatic_drone",
+        "aquatic_drone_speed_berth",
+        "aquatic_drone_sway_berth",
+        "aquatic_drone_closing_berth",
+    ],
 )
 def test_the_compiled_step_agrees_with_the_numpy_route(robot):
     """Rows built and solved in one C call (safety/_cbfqp.c) against the numpy rows and the same
     exact QP: random poses, returns near and far (sector minima and every ray), unsafe areas,
-    the boat's footprint, berth (fixed, growing with the measured surge, or with the sway toward
-    each return), goal relief, drift margin and measured sway."""
+    the boat's footprint, berth (fixed, growing with the measured surge, with the sway toward
+    each return, or with the speed it closes on each), goal relief, drift margin and measured sway."""
     from safenav.safety import aquatic_config
 
     robot, _, berth = robot.partition("_drone")
@@ -472,6 +479,8 @@ def test_the_compiled_step_agrees_with_the_numpy_route(robot):
         config = replace(config, keepout_at_rest=0.8, keepout_time=1.0, goal_relief=0.7)
     if berth == "_sway_berth":
         config = replace(config, lookahead_keepout=1.2, sway_berth_time=3.0, goal_relief=0.7)
+    if berth == "_closing_berth":
+        config = replace(config, closing_berth=(0.8, 1.5), sway_berth_time=1.0, goal_relief=0.7)
     rng = np.random.default_rng(7)
     statuses = set()
     for trial in range(400):
