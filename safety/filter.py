@@ -157,7 +157,8 @@ class FilterConfig:
                 number(name, getattr(self, name), strict=False)
         if self.closing_berth is not None:
             if min(pair("closing_berth", self.closing_berth)) < 0:
-                raise ValueError(f"FilterConfig.closing_berth must be (base m, time s), both >= 0, got {self.closing_berth!r}")
+                what = f"(base m, time s), both >= 0, got {self.closing_berth!r}"
+                raise ValueError(f"FilterConfig.closing_berth must be {what}")
         if self.escape is not None and not isinstance(self.escape, EscapeConfig):
             raise ValueError(f"FilterConfig.escape must be an EscapeConfig or None, got {type(self.escape).__name__}")
         if self.recovery is not None and not isinstance(self.recovery, RecoveryConfig):
