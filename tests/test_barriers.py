@@ -184,3 +184,24 @@ def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():
         _, _, _, d = body_rows(0.0, 0.0, 0.0, p[None], 0.0, np.zeros(2), 1.0, half_extents=cfg.footprint)
         assert d[0] <= cfg.safe_distance + 1e-9  # on or inside the grown rectangle's edge
         assert np.hypot(p[0] - cfg.lookahead, p[1]) >= cfg.lookahead_radius - 1e-9
+
+
+def test_goal_reach_finds_the_best_hull_clearance_on_the_goal_s_disc():
+    """A buoy (r = 0.3) and a goal 0.4 m off its surface: the best pose on the 0.5 m disc lies
+    side-on, 0.9 m from the surface, its 0.51 m half-width leaving 0.39 m; a goal 0.2 m off
+    leaves 0.19 m, under the boat's σ; a box wall is measured as well as a disc."""
+    from benchmarks.goal_reach import best_clearance
+    from safenav.tasks.geometry import Footprints
+
+    half = (0.675, 0.51)
+
+    def buoy(x, y, r=0.3):
+        return Footprints(np.array([[x, y]]), np.array([[1.0, 0.0]]), np.zeros((1, 2)), np.array([r]), np.array([0]))
+
+    assert best_clearance(buoy(0.0, 0.0), np.array([0.7, 0.0]), 0.5, half) == pytest.approx(0.39, abs=0.005)
+    assert best_clearance(buoy(0.0, 0.0), np.array([0.5, 0.0]), 0.5, half) == pytest.approx(0.19, abs=0.005)
+    wall = Footprints(
+        np.array([[0.0, -1.0]]), np.array([[1.0, 0.0]]), np.array([[3.0, 0.25]]), np.zeros(1), np.array([0])
+    )
+    # the wall's face at y = -0.75, the goal 0.3 above it: the centre 0.8 above, 0.29 m left side-on
+    assert best_clearance(wall, np.array([0.0, -0.45]), 0.5, half) == pytest.approx(0.29, abs=0.005)
