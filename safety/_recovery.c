@@ -47,7 +47,8 @@ static void allocate(double surge, double yaw, double low, double high, double t
 
 /* margins(params, pose, velocity, first, then, points, required, margins_out, shortfall_out)
  * params: tau_v, tau_omega, accel, brake, yaw_accel, sway_drag, dt, substeps, steps, hx, hy, coupled,
- *   gx, gy (the disturbance: a world-frame acceleration driving the sway), memory (its fading, s)
+ *   gx, gy (the disturbance: a world-frame acceleration driving the sway), memory (its fading, s),
+ *   cx, cy (the water current, world frame: the model runs through the water, the water carries the boat)
  * pose (x, y, yaw), velocity (u, w, r); first, then: (B, 2); points (N, 2); required (steps + 2) */
 static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_buffer params, pose, velocity, first, then, points, required, margins, shortfall;
@@ -59,7 +60,7 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   Py_ssize_t count = first.len / (Py_ssize_t)(2 * sizeof(double));
   Py_ssize_t n = points.len / (Py_ssize_t)(2 * sizeof(double));
   int substeps = (int)q[7], steps = (int)q[8];
-  if (params.len < (Py_ssize_t)(15 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
+  if (params.len < (Py_ssize_t)(17 * sizeof(double)) || pose.len < (Py_ssize_t)(3 * sizeof(double)) ||
       velocity.len < (Py_ssize_t)(3 * sizeof(double)) || then.len != first.len ||
       required.len < (Py_ssize_t)((steps + 2) * sizeof(double)) ||
       margins.len < (Py_ssize_t)(count * sizeof(double)) || shortfall.len < (Py_ssize_t)(count * sizeof(double))) {
@@ -69,7 +70,7 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   const double tau_v = q[0], tau_w = q[1], accel = q[2], brake = q[3], yaw_accel = q[4], k = q[5];
   const double h = q[6] / substeps, hx = q[9], hy = q[10];
   const int coupled = q[11] != 0.0;
-  const double gx = q[12], gy = q[13], memory = q[14];
+  const double gx = q[12], gy = q[13], memory = q[14], cx = q[15], cy = q[16];
   const int disturbed = gx != 0.0 || gy != 0.0;
   const double low = -0.5 * brake, high = 0.5 * accel, turn = yaw_accel / (high - low);
   const double *p0 = pose.buf, *v0 = velocity.buf, *f = first.buf, *t = then.buf, *pts = points.buf;
@@ -86,7 +87,8 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
   }
   double allowance = fmin(start - req[0], 0.0);
   for (Py_ssize_t b = 0; b < count; b++) {
-    double x = p0[0], y = p0[1], psi = p0[2], u = v0[0], w = v0[1], r = v0[2];
+    double x = p0[0], y = p0[1], psi = p0[2], r = v0[2];
+    double u = v0[0] - (cos(psi) * cx + sin(psi) * cy), w = v0[1] - (-sin(psi) * cx + cos(psi) * cy);
     double least = INFINITY, lack = 0.0, deepest = INFINITY;
     int touched = 0;
     for (int step = 0; step <= steps; step++) {
@@ -100,8 +102,8 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
         double c = cos(psi), s = sin(psi);
         double dw = -k * w * fabs(w) - u * r;
         if (disturbed) dw = dw + exp(-(step * substeps + sub) * h / memory) * (-s * gx + c * gy);
-        x = x + h * (c * u - s * w);
-        y = y + h * (s * u + c * w);
+        x = x + h * (c * u - s * w + cx);
+        y = y + h * (s * u + c * w + cy);
         psi = psi + h * r;
         u = u + h * du, w = w + h * dw, r = r + h * dr;
       }

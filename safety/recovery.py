@@ -85,6 +85,12 @@ class RecoveryConfig:
     # does): the boat is turned back from the edge of what the check can still get it out of
     # before the model's errors carry it over. 0 (the default): kept wherever a way out remains
     keep_margin: float = 0.0
+    # s: an observer of the water current (world frame) from the ground sway that the sway's
+    # drag cannot explain — a sway that persists when the model says the water would have damped
+    # it is the current — averaged over this window; the paths then start from the velocity
+    # through the water and drift with the current. None (the default): off
+    current_window: float | None = None
+    current_max: float = 0.5  # m/s: an estimate above this is a contact's force, not a current
 
     def __post_init__(self):
         def positive(name, value, strict=True):
@@ -105,6 +111,9 @@ class RecoveryConfig:
             positive(name, getattr(self, name), strict=False)
         if self.disturbance_window is not None:
             positive("disturbance_window", self.disturbance_window)
+        if self.current_window is not None:
+            positive("current_window", self.current_window)
+        positive("current_max", self.current_max)
         if self.unrecoverable not in ("shortfall", "margin"):
             raise ValueError(
                 f"RecoveryConfig.unrecoverable must be 'shortfall' or 'margin', got {self.unrecoverable!r}"
@@ -158,12 +167,15 @@ def predict(
     first: np.ndarray,
     then: np.ndarray,
     disturbance: tuple[float, float] = (0.0, 0.0),
+    current: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """Poses ``(B, steps + 2, 3)`` of ``B`` paths: reference ``first[b]`` for one step, then ``then[b]``.
 
-    ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)`` are where every path starts;
-    ``disturbance`` a world-frame acceleration (m/s^2) whose lateral part drives the sway,
-    fading with ``config.disturbance_memory``.
+    ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)`` (over ground) are where every path
+    starts; ``disturbance`` a world-frame acceleration (m/s^2) whose lateral part drives the sway,
+    fading with ``config.disturbance_memory``; ``current`` the water's velocity (m/s, world
+    frame): the model then runs on the velocity through the water, and the water carries the
+    boat.
     """
     lo = -np.asarray([config.accel[1], config.yaw_accel])
     hi = np.asarray([config.accel[0], config.yaw_accel])
@@ -176,8 +188,10 @@ def predict(
     x = np.full(count, float(pose[0]))
     y = np.full(count, float(pose[1]))
     psi = np.full(count, float(pose[2]))
-    u = np.full(count, float(velocity[0]))
-    w = np.full(count, float(velocity[1]))
+    cx, cy = float(current[0]), float(current[1])
+    c0, s0 = math.cos(float(pose[2])), math.sin(float(pose[2]))
+    u = np.full(count, float(velocity[0]) - (c0 * cx + s0 * cy))
+    w = np.full(count, float(velocity[1]) - (-s0 * cx + c0 * cy))
     r = np.full(count, float(velocity[2]))
     h = config.dt / config.substeps
     poses = np.empty((count, config.steps + 2, 3))
@@ -196,8 +210,8 @@ def predict(
             if gx != 0.0 or gy != 0.0:
                 fade = math.exp(-(k * config.substeps + sub) * h / config.disturbance_memory)
                 dw = dw + fade * (-s * gx + c * gy)
-            x = x + h * (c * u - s * w)
-            y = y + h * (s * u + c * w)
+            x = x + h * (c * u - s * w + cx)
+            y = y + h * (s * u + c * w + cy)
             psi = psi + h * r
             u, w, r = u + h * du, w + h * dw, r + h * dr
         poses[:, k + 1, 0], poses[:, k + 1, 1], poses[:, k + 1, 2] = x, y, psi
@@ -261,9 +275,10 @@ class RecoveryCheck:
         self._required = config.clearance + config.drift_speed * times
         model = (*config.lag, *config.accel, config.yaw_accel, config.sway_drag, config.dt, config.substeps)
         self._params = np.array(
-            [*model, config.steps, *self.half_extents, float(config.coupled), 0.0, 0.0, config.disturbance_memory],
+            [*model, config.steps, *self.half_extents, float(config.coupled), 0.0, 0.0, config.disturbance_memory]
+            + [0.0, 0.0],
             dtype=float,
-        )  # safety/_recovery.c's order; entries 12, 13: the disturbance, set per call
+        )  # safety/_recovery.c's order; entries 12, 13: the disturbance, 15, 16 the current, set per call
         self._fastest = float(np.abs(self.manoeuvres[:, 0]).max()), float(np.abs(self.manoeuvres[:, 1]).max())
         self.reset()
 
@@ -271,6 +286,8 @@ class RecoveryCheck:
         """Forget the disturbance estimate and the counters (start of an episode)."""
         self.stats = RecoveryStats()
         self.disturbance = np.zeros(2)  # world-frame acceleration (m/s^2) the sway's model lacks
+        self.current = np.zeros(2)  # the water's velocity (m/s, world frame), current_window's estimate
+        self._water_sway = 0.0  # the sway through the water, the current observer's other state
         self._previous: tuple[float, float, float, float] | None = None  # yaw, u, w, r of the last call
 
     def observe(self, yaw: float, velocity: np.ndarray) -> None:
@@ -280,7 +297,11 @@ class RecoveryCheck:
         disturbance does (``disturbance_memory``), so that what a heading no longer shows is not
         kept for ever."""
         cfg = self.config
+        if cfg.current_window is not None:
+            self._observe_current(yaw, velocity)
         if cfg.disturbance_window is None:
+            if cfg.current_window is not None:
+                self._previous = (float(yaw), *(float(value) for value in velocity))
             return
         u, w, r = (float(value) for value in velocity)
         if self._previous is not None:
@@ -298,12 +319,40 @@ class RecoveryCheck:
                 self.disturbance *= cfg.accel[1] / size
         self._previous = (float(yaw), u, w, r)
 
+    def _observe_current(self, yaw: float, velocity: np.ndarray) -> None:
+        """One step of the current observer: the ground sway is the sway through the water plus
+        the current's part across the hull; the first decays under the model's drag (and is
+        driven by the centripetal term), so a ground sway that persists is the current. The
+        innovation goes mostly to the sway through the water (a gust, a turn) and a
+        ``dt / current_window`` share of it to the current, along the hull's lateral axis only
+        (the part along the hull is seen as the heading turns)."""
+        cfg = self.config
+        u, w, r = (float(value) for value in velocity)
+        nx, ny = -math.sin(yaw), math.cos(yaw)  # the hull's lateral axis, world frame
+        if self._previous is None:
+            self._water_sway = w - (nx * self.current[0] + ny * self.current[1])
+            return
+        yaw0, u0, _, r0 = self._previous
+        water_surge = u0 - (math.cos(yaw0) * self.current[0] + math.sin(yaw0) * self.current[1])
+        ws = self._water_sway
+        h = cfg.dt / cfg.substeps
+        for _ in range(cfg.substeps):  # the sway through the water over the step, by the model
+            ws = ws + h * (-cfg.sway_drag * ws * abs(ws) - water_surge * r0)
+        innovation = w - (ws + nx * self.current[0] + ny * self.current[1])
+        gain = min(1.0, cfg.dt / cfg.current_window)
+        self._water_sway = ws + (1.0 - gain) * innovation
+        self.current += gain * innovation * np.array((nx, ny))
+        size = float(np.hypot(*self.current))
+        if size > cfg.current_max:
+            self.current *= cfg.current_max / size
+
     def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each path's least margin over its steps after the start (m; >= 0: the clearance kept),
         and its shortfall: the margin it lacks, summed over its steps (m)."""
         if self.compiled:
             margins, shortfall = np.empty(len(first)), np.empty(len(first))
             self._params[12:14] = self.disturbance
+            self._params[15:17] = self.current
             _recovery.margins(
                 self._params,
                 np.ascontiguousarray(pose, dtype=float),
@@ -316,7 +365,7 @@ class RecoveryCheck:
                 shortfall,
             )
             return margins, shortfall
-        poses = predict(self.config, pose, velocity, first, then, tuple(self.disturbance))
+        poses = predict(self.config, pose, velocity, first, then, tuple(self.disturbance), tuple(self.current))
         if not len(points):
             return np.full(len(first), np.inf), np.zeros(len(first))
         # signed: a point inside the hull's rectangle counts by its depth, so that of paths that
@@ -401,5 +450,6 @@ class RecoveryCheck:
         duration = cfg.dt * (cfg.steps + 1)
         push = u * r + float(np.hypot(*self.disturbance))  # what drives the sway against its drag
         w = max(w0, math.sqrt(push / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + push * duration
-        reach = 1.1 * math.hypot(u, w) * duration + math.hypot(*self.half_extents) + self._required[-1]
+        reach = 1.1 * (math.hypot(u, w) + float(np.hypot(*self.current))) * duration
+        reach += math.hypot(*self.half_extents) + self._required[-1]
         return bool(np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]).min() > reach)

@@ -239,8 +239,11 @@ def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
         assert np.array_equal(safe, nearest)
 
 
-@pytest.mark.parametrize("coupled, disturbed", [(False, False), (True, False), (False, True)])
-def test_the_compiled_paths_agree_with_numpy(coupled, disturbed):
+@pytest.mark.parametrize(
+    "coupled, disturbed, current",
+    [(False, False, False), (True, False, False), (False, True, False), (False, False, True)],
+)
+def test_the_compiled_paths_agree_with_numpy(coupled, disturbed, current):
     """safety/_recovery.c against the numpy reference (compiled=False) on random states and returns."""
     rng = np.random.default_rng(11)
     config = replace(CONFIG, coupled=coupled)
@@ -249,6 +252,8 @@ def test_the_compiled_paths_agree_with_numpy(coupled, disturbed):
     for _ in range(200):
         if disturbed:  # an estimate set by hand (the observer is off): both read the same
             fast.disturbance = reference.disturbance = rng.uniform(-0.4, 0.4, 2)
+        if current:
+            fast.current = reference.current = rng.uniform(-0.3, 0.3, 2)
         pose = rng.uniform([-1.0, -1.0, -math.pi], [1.0, 1.0, math.pi])
         velocity = rng.uniform([-0.5, -0.4, -1.0], [1.6, 0.4, 1.0])
         points = rng.uniform(-4.0, 4.0, (int(rng.integers(0, 40)), 2))
@@ -446,3 +451,66 @@ def test_with_no_way_out_the_margin_rule_takes_the_farthest_nearest_approach():
     assert cases > 20 and differ > 0
     with pytest.raises(ValueError, match="unrecoverable"):
         RecoveryConfig(unrecoverable="nearest")
+
+
+def test_a_current_carries_every_path_and_the_model_runs_through_the_water():
+    # a boat at rest over ground in a 0.2 m/s current to the north: it moves through the water
+    # at 0.2 m/s to the south, which the sway's drag damps, while the water carries it north
+    still = np.zeros((1, 2))
+    poses = predict(CONFIG, np.zeros(3), np.zeros(3), still, still, current=(0.0, 0.2))
+    without = predict(CONFIG, np.zeros(3), np.zeros(3), still, still)
+    assert np.allclose(without[0, :, :2], 0.0)
+    end = poses[0, -1]
+    assert 0.0 < end[1] < 0.2 * CONFIG.horizon  # on its way north, slower than the water at first
+    assert abs(end[0]) < 1e-12
+    # moving with the water (0.2 m/s over ground, none through it): carried at the current's speed
+    drifting = predict(
+        CONFIG, np.array([0.0, 0.0, math.pi / 2]), np.array([0.2, 0.0, 0.0]), still, still, current=(0.0, 0.2)
+    )
+    steps = drifting.shape[1] - 1
+    assert drifting[0, -1, 1] == pytest.approx(0.2 * CONFIG.dt * steps, abs=1e-9)
+
+
+def test_the_current_observer_finds_the_simulated_lake_s_current():
+    """The heron in a uniform 0.12 m/s current (no gusts, no field), steered round a slow circle
+    under the NMPC: the observer's estimate points within 15 degrees of the water's velocity and
+    closes most of the gap within 30 s (the sway's quadratic drag says little about a small
+    slip, so it converges slowly, the part along the hull seen as the heading turns); a boat
+    that never turns shows only the part across its hull; off, the estimate stays zero."""
+    from safenav import tasks
+    from safenav.safety.presets import set_low_level
+    from safenav.tasks import hydrodynamics
+
+    truth = np.array([0.085, -0.085])
+    estimates = {}
+    for turn in (0.3, 0.0):
+        env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"scene": "open_water", "disturbances": "calm"})
+        set_low_level(env, "nmpc")
+        env.reset()
+        hydrodynamics.set_current(env.physics.model.ptr, *truth)
+        physics = env.physics
+        on = RecoveryCheck(replace(CONFIG, current_window=1.0), HULL)
+        off = RecoveryCheck(CONFIG, HULL)
+        for _ in range(300):
+            env.step(np.array([0.6, turn]))
+            body = physics.body_velocity6()
+            velocity = np.array([body[0], body[1], body[5]])
+            for check in (on, off):
+                check.check(np.array([*physics.position(), physics.heading()]), velocity, np.zeros((0, 2)), np.zeros(2))
+        assert not off.current.any()
+        estimates[turn] = on.current.copy()
+    circling = estimates[0.3]
+    angle = math.acos(float(circling @ truth) / (np.hypot(*circling) * np.hypot(*truth)))
+    assert angle < math.radians(15) and np.hypot(*(circling - truth)) < 0.3 * np.hypot(*truth)
+    # straight on: the estimate lies across the final heading, short of the current's whole speed
+    assert np.hypot(*estimates[0.0]) < np.hypot(*truth)
+
+
+def test_a_current_estimate_is_bounded_and_its_window_checked():
+    check = RecoveryCheck(replace(CONFIG, current_window=0.1, current_max=0.2), HULL)
+    for _ in range(50):  # a sway no current explains (a contact's push): held to current_max
+        check.check(np.zeros(3), np.array([0.0, 1.0, 0.0]), np.zeros((0, 2)), np.zeros(2))
+    assert np.hypot(*check.current) == pytest.approx(0.2)
+    for field, value in (("current_window", 0.0), ("current_max", -1.0)):
+        with pytest.raises(ValueError, match=field):
+            replace(CONFIG, **{field: value})
