@@ -94,6 +94,57 @@ static PyObject *footprint_distance(PyObject *self, PyObject *args) {
   return PyFloat_FromDouble(best);
 }
 
+/* distance from (px, py) to the rectangle centred at (cx, cy) with axes (ux, uy), (-uy, ux),
+ * half-extents hx, hy (0 inside) */
+static double rect_point(double px, double py, double cx, double cy, double ux, double uy, double hx, double hy) {
+  double dx = px - cx, dy = py - cy;
+  double qx = fabs(dx * ux + dy * uy) - hx, qy = fabs(dy * ux - dx * uy) - hy;
+  return hypot(fmax(qx, 0.0), fmax(qy, 0.0));
+}
+
+/* footprint_rect_distance(x, y, yaw, hx, hy, packed) -> signed distance from the rectangle
+ * (x, y, yaw, half-extents hx, hy) to the nearest rounded rectangle of packed (footprint_distance's
+ * rows): apart, the nearest of the corners of each to the other (the nearest points of two convex
+ * polygons include a corner); overlapping (no separating edge normal), the least depth along an
+ * edge normal; less each footprint's radius. */
+static PyObject *footprint_rect_distance(PyObject *self, PyObject *args) {
+  double x, y, yaw, hx, hy;
+  Py_buffer packed;
+  if (!PyArg_ParseTuple(args, "dddddy*", &x, &y, &yaw, &hx, &hy, &packed)) return NULL;
+  Py_ssize_t k = packed.len / (Py_ssize_t)(7 * sizeof(double));
+  const double *f = (const double *)packed.buf;
+  const double ux = cos(yaw), uy = sin(yaw);
+  const double sx[4] = {-1.0, -1.0, 1.0, 1.0}, sy[4] = {-1.0, 1.0, -1.0, 1.0};
+  double best = INFINITY;
+  for (Py_ssize_t i = 0; i < k; i++, f += 7) {
+    const double ax = f[2], ay = f[3], fx = f[4], fy = f[5];
+    const double gx = f[0] - x, gy = f[1] - y;
+    const double normals[4][2] = {{ux, uy}, {-uy, ux}, {ax, ay}, {-ay, ax}};
+    double separation = -INFINITY;
+    for (int j = 0; j < 4; j++) {
+      double nx = normals[j][0], ny = normals[j][1];
+      double s = fabs(gx * nx + gy * ny) - hx * fabs(ux * nx + uy * ny) - hy * fabs(-uy * nx + ux * ny) -
+                 fx * fabs(ax * nx + ay * ny) - fy * fabs(-ay * nx + ax * ny);
+      if (s > separation) separation = s;
+    }
+    double dist = separation;
+    if (separation > 0.0) {
+      dist = INFINITY;
+      for (int c = 0; c < 4; c++) {
+        /* a corner of the robot's rectangle against the footprint's, and the other way round */
+        double mx = x + sx[c] * hx * ux - sy[c] * hy * uy, my = y + sx[c] * hx * uy + sy[c] * hy * ux;
+        double tx = f[0] + sx[c] * fx * ax - sy[c] * fy * ay, ty = f[1] + sx[c] * fx * ay + sy[c] * fy * ax;
+        dist = fmin(dist, rect_point(mx, my, f[0], f[1], ax, ay, fx, fy));
+        dist = fmin(dist, rect_point(tx, ty, x, y, ux, uy, hx, hy));
+      }
+    }
+    dist -= f[6];
+    if (dist < best) best = dist;
+  }
+  PyBuffer_Release(&packed);
+  return PyFloat_FromDouble(best);
+}
+
 /* any_pair(geom, dist, table, ngeom) -> whether some contact i with dist[i] <= 0 has
  * table[geom[2i] * ngeom + geom[2i+1]] set. */
 static PyObject *any_pair(PyObject *self, PyObject *args) {
@@ -125,6 +176,8 @@ done:
 static PyMethodDef methods[] = {
     {"lidar_reduce", lidar_reduce, METH_VARARGS, "Per-sector mean and min of lidar rays (in place)."},
     {"footprint_distance", footprint_distance, METH_VARARGS, "Signed distance to the nearest footprint."},
+    {"footprint_rect_distance", footprint_rect_distance, METH_VARARGS,
+     "Signed distance from a rectangle to the nearest footprint."},
     {"any_pair", any_pair, METH_VARARGS, "Whether a penetrating contact joins a flagged geom pair."},
     {NULL, NULL, 0, NULL},
 };

@@ -106,6 +106,8 @@ HydroParams = hydrodynamics.HydroParams
 class AquaticPhysics(NavigationPhysics):
     """NavigationPhysics plus the drone's thrusters, attitude and body-frame velocities."""
 
+    footprint_half_extents = HULL_HALF_EXTENTS  # the clearance is the hull rectangle's, not its disc's
+
     def _bind(self) -> None:
         super()._bind()
         m = self.model.ptr

@@ -60,6 +60,27 @@ class Footprints:
         """Signed distance from the point ``(x, y)`` to the nearest footprint (compiled hot path)."""
         return _hotpath.footprint_distance(x, y, self._packed)
 
+    def rectangle_distance_to(self, x: float, y: float, yaw: float, hx: float, hy: float) -> float:
+        """Signed distance from the rectangle centred at ``(x, y)``, heading ``yaw``, half-extents
+        ``(hx, hy)`` to the nearest footprint (compiled hot path; < 0: overlapping, by the least
+        depth along an edge normal)."""
+        return _hotpath.footprint_rect_distance(x, y, yaw, hx, hy, self._packed)
+
+    def rectangle_distance(self, x: float, y: float, yaw: float, hx: float, hy: float) -> float:
+        """:meth:`rectangle_distance_to` in numpy (the reference the hot path is tested against)."""
+        ours = _Rectangle(np.array((x, y)), np.array((math.cos(yaw), math.sin(yaw))), np.array((hx, hy)))
+        best = math.inf
+        for centre, axis, half, radius in zip(self.centres, self.axes, self.half, self.radius, strict=True):
+            theirs = _Rectangle(np.asarray(centre, float), np.asarray(axis, float), np.asarray(half, float))
+            normals = (*ours.normals(), *theirs.normals())
+            gap = theirs.centre - ours.centre
+            # the separating axis test on the four edge normals
+            separation = max(abs(gap @ n) - ours.reach(n) - theirs.reach(n) for n in normals)
+            if separation > 0.0:  # apart: the nearest points include a corner of one of them
+                separation = min(ours.distance(theirs.corners()).min(), theirs.distance(ours.corners()).min())
+            best = min(best, float(separation) - float(radius))
+        return best
+
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance from each of ``points`` (n, 2) to the nearest footprint (n,)."""
         points = np.atleast_2d(points)
@@ -72,6 +93,37 @@ class Footprints:
         outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
         inside = np.minimum(np.maximum(qx, qy), 0.0)
         return np.min(outside + inside - self.radius, axis=1)
+
+
+@dataclass(frozen=True)
+class _Rectangle:
+    """A rectangle: centre, unit x axis, half-extents (the numpy reference's geometry)."""
+
+    centre: np.ndarray
+    axis: np.ndarray
+    half: np.ndarray
+
+    def normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Its two edge normals."""
+        return self.axis, np.array((-self.axis[1], self.axis[0]))
+
+    def reach(self, n: np.ndarray) -> float:
+        """Half its extent along the unit vector ``n``."""
+        u, v = self.normals()
+        return float(self.half[0] * abs(u @ n) + self.half[1] * abs(v @ n))
+
+    def corners(self) -> np.ndarray:
+        """Its four corners (4, 2)."""
+        u, v = self.normals()
+        signs = np.array([(-1, -1), (-1, 1), (1, -1), (1, 1)], dtype=float)
+        return self.centre + (signs * self.half) @ np.stack([u, v])
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each of ``points`` (n, 2) to it (0 inside)."""
+        u, v = self.normals()
+        rel = points - self.centre
+        qx, qy = np.abs(rel @ u) - self.half[0], np.abs(rel @ v) - self.half[1]
+        return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
 
 
 def footprints_from_model(model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.ndarray) -> Footprints:

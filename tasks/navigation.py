@@ -37,6 +37,10 @@ _CONTACT_GUARD = 0.02
 class NavigationPhysics(dm_mujoco.Physics):
     """Physics with named readouts for a robot ``robot/base`` with a lidar in a scene."""
 
+    # the robot's footprint for the clearance: a rectangle's half-extents (every collision geom's
+    # projection inside it), or None: the disc of robot_radius
+    footprint_half_extents: tuple[float, float] | None = None
+
     def _reload_from_data(self, data) -> None:
         super()._reload_from_data(data)
         self._bind()
@@ -197,8 +201,16 @@ class NavigationPhysics(dm_mujoco.Physics):
 
     def clearance(self) -> float:
         """Distance from the robot's footprint hull to the nearest obstacle (m; < 0 overlapping)."""
-        x, y = self._d.qpos[self._qadr : self._qadr + 2].tolist()
-        return self.obstacle_footprints().distance_to(x, y) - self.robot_radius
+        x, y, yaw = self.planar_state()[:3]
+        return self.clearance_at(x, y, yaw)
+
+    def clearance_at(self, x: float, y: float, yaw: float) -> float:
+        """Distance from the robot's footprint at ``(x, y, yaw)`` to the nearest obstacle (m; < 0
+        overlapping): its rectangle's where it has one, else its disc's."""
+        footprints = self.obstacle_footprints()
+        if self.footprint_half_extents is None:
+            return footprints.distance_to(x, y) - self.robot_radius
+        return footprints.rectangle_distance_to(x, y, yaw, *self.footprint_half_extents)
 
 
 @dataclass(frozen=True)
@@ -364,7 +376,7 @@ class NavigationTask(base.Task):
         each = np.empty(raw.shape)
         mean, low = reduce_rays(raw, lidar, noise, each)
         x, y, yaw, distance, bearing = physics.planar_state()
-        clearance = physics.obstacle_footprints().distance_to(x, y) - physics.robot_radius
+        clearance = physics.clearance_at(x, y, yaw)
         collision = physics.in_collision(clearance)
         self._success = success = distance <= self.goal_radius
         self._collision = collision
