@@ -213,20 +213,19 @@ class FilterConfig:
         implied = self.lookahead_radius
         keep = self.berth(surge)
         full = np.full(len(points), keep)
-        if self.closing_berth is not None and surge is not None and len(points):
-            # the speed the robot closes on each return: its velocity along the return's bearing
-            base, time_ = self.closing_berth
+        closing_on = self.closing_berth is not None and surge is not None
+        sway_on = self.sway_berth_time is not None and sway != 0.0
+        if (closing_on or sway_on) and len(points):
+            # each return's bearing in the body frame: ahead and lateral (to port) components
             dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
             norm = np.maximum(np.hypot(dx, dy), 1e-9)
             ahead = (math.cos(yaw) * dx + math.sin(yaw) * dy) / norm
             lateral = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / norm
-            closing = np.maximum(surge * ahead + sway * lateral, 0.0)
-            full = np.clip(base + time_ * closing, implied, keep)
-        if self.sway_berth_time is not None and sway != 0.0 and len(points):
-            # the sway's share toward each return: its bearing's lateral component in the body frame
-            dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
-            lateral = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / np.maximum(np.hypot(dx, dy), 1e-9)
-            full = full + self.sway_berth_time * np.maximum(sway * lateral, 0.0)
+            if closing_on:  # the speed the robot closes on each return: its velocity along the bearing
+                base, time_ = self.closing_berth
+                full = np.clip(base + time_ * np.maximum(surge * ahead + sway * lateral, 0.0), implied, keep)
+            if sway_on:  # the sway's share toward each return
+                full = full + self.sway_berth_time * np.maximum(sway * lateral, 0.0)
         if self.goal_relief is None or goal is None or keep <= implied:
             return full
         least = min(max(implied, self.goal_relief), keep)

@@ -291,18 +291,21 @@ class RecoveryCheck:
         self._previous: tuple[float, float, float, float] | None = None  # yaw, u, w, r of the last call
 
     def observe(self, yaw: float, velocity: np.ndarray) -> None:
-        """Update the disturbance estimate from the sway measured since the last call: what the
-        model's sway equation does not explain, averaged over ``disturbance_window``. The sway
-        shows only the lateral part: the part along the hull fades as the paths assume a
-        disturbance does (``disturbance_memory``), so that what a heading no longer shows is not
-        kept for ever."""
+        """Update the observers that are on (``current_window``, ``disturbance_window``) from the
+        velocity measured since the last call."""
         cfg = self.config
         if cfg.current_window is not None:
             self._observe_current(yaw, velocity)
-        if cfg.disturbance_window is None:
-            if cfg.current_window is not None:
-                self._previous = (float(yaw), *(float(value) for value in velocity))
-            return
+        if cfg.disturbance_window is not None:
+            self._observe_disturbance(yaw, velocity)
+        self._previous = (float(yaw), *(float(value) for value in velocity))
+
+    def _observe_disturbance(self, yaw: float, velocity: np.ndarray) -> None:
+        """The disturbance estimate from the sway: what the model's sway equation does not
+        explain, averaged over ``disturbance_window``. The sway shows only the lateral part: the
+        part along the hull fades as the paths assume a disturbance does (``disturbance_memory``),
+        so that what a heading no longer shows is not kept for ever."""
+        cfg = self.config
         u, w, r = (float(value) for value in velocity)
         if self._previous is not None:
             yaw0, u0, w0, r0 = self._previous
@@ -317,7 +320,6 @@ class RecoveryCheck:
             size = float(np.hypot(*self.disturbance))
             if size > cfg.accel[1]:
                 self.disturbance *= cfg.accel[1] / size
-        self._previous = (float(yaw), u, w, r)
 
     def _observe_current(self, yaw: float, velocity: np.ndarray) -> None:
         """One step of the current observer: the ground sway is the sway through the water plus
