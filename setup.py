@@ -12,6 +12,8 @@ casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.p
 ``safenav.safety._cbfqp`` solves the CBF-QP exactly (safety/cbf_qp.py keeps Clarabel as fallback).
 ``safenav.safety._follower`` is the boundary follower's geometry (numpy references in safety/escape.py).
 ``safenav.safety._recovery`` rolls out the recovery check's paths (numpy reference in safety/recovery.py).
+``safenav.safety._enumeration`` draws the enumeration's samples and runs the policy on them (the
+torch network in safety/enumeration.py is the reference); -O3 for its vector loops.
 """
 
 import os
@@ -36,5 +38,6 @@ setup(
         Extension("safenav.safety._cbfqp", ["safety/_cbfqp.c"], extra_compile_args=["-O2"]),
         Extension("safenav.safety._follower", ["safety/_follower.c"], extra_compile_args=["-O2"]),
         Extension("safenav.safety._recovery", ["safety/_recovery.c"], extra_compile_args=["-O2"]),
+        Extension("safenav.safety._enumeration", ["safety/_enumeration.c"], extra_compile_args=["-O3"]),
     ]
 )

@@ -30,6 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from safenav.safety import _enumeration
+
 
 def _identity(x):
     return x
@@ -41,6 +43,7 @@ def _relu(x):
 
 ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: _relu, nn.Identity: _identity}
 TORCH_ACTIVATIONS = {np.tanh: torch.tanh, _relu: torch.relu, _identity: _identity}
+KERNEL_ACTIVATIONS = {_identity: 0, np.tanh: 1, _relu: 2}  # safety/_enumeration.c's codes
 
 
 @dataclass
@@ -126,6 +129,23 @@ class Network:
                     z = self._torch_acts[i](z)
         return self._clip_action(z.numpy().astype(np.float64))
 
+    def kernel_args(self, prop: Property) -> tuple[bytes, bytes, bytes]:
+        """The network and ``prop``'s condition packed for safety/_enumeration.c."""
+        widths = [self.input_dim] + [w.shape[0] for w in self.weights]
+        codes = [KERNEL_ACTIVATIONS[f] for f in self.activations]
+        dims = np.array([self.input_dim, len(self.weights), len(prop.b), *widths, *codes], dtype=np.int32)
+        out = self.output_dim
+        parts = [self.mean, self.scale, [min(self.clip_obs, float(np.finfo(np.float32).max))]]
+        for w, b in zip(self.weights, self.biases, strict=True):
+            parts += [w.ravel(), b]
+        parts += [
+            np.full(out, -np.inf) if self.low is None else self.low,
+            np.full(out, np.inf) if self.high is None else self.high,
+        ]
+        params = np.concatenate([np.asarray(p, dtype=np.float64).ravel() for p in parts]).astype(np.float32)
+        cond = np.concatenate([prop.A.ravel(), prop.b]).astype(np.float64)
+        return dims.tobytes(), params.tobytes(), cond.tobytes()
+
     def _clip_action(self, a):
         if self.low is not None:
             a = np.maximum(a, self.low)
@@ -203,6 +223,10 @@ class EnumerationConfig:
     # safety), nothing is dropped on a low fraction, and the unsafe set is what is not shown safe
     # (the accepted unsafe boxes and the undecided ones)
     reading: str = "unsafe"
+    # draw and evaluate the samples in C (safety/_enumeration.c: float32, an approximate tanh
+    # within 4e-7) and stop a box's acceptance draw at its first dissenting sample; False: numpy
+    # draws, the torch network, every sample drawn (the reference the tests hold the kernel to)
+    compiled: bool = True
 
     def __post_init__(self):
         if self.reading not in READINGS:
@@ -309,12 +333,12 @@ class EnumerationResult:
         }
 
 
-def _split(lows, highs, points, unsafe, prop_width=None):
+def _split(lows, highs, points, unsafe):
     """Two children per box by the "distr" rule, from each box's samples and their labels."""
     k, n, d = points.shape
     width = highs - lows
-    safe_width = np.where(width > 0, width, 1.0)
-    u = (points - lows[:, None, :]) / safe_width[:, None, :]
+    inverse = 1.0 / np.where(width > 0, width, 1.0)  # (a product, as the C split computes it)
+    u = (points - lows[:, None, :]) * inverse[:, None, :]
     mask = unsafe[:, :, None]
     umin = np.where(mask, u, np.inf).min(axis=1)  # boxes that get here have an unsafe sample
     umax = np.where(mask, u, -np.inf).max(axis=1)
@@ -360,6 +384,27 @@ def _split(lows, highs, points, unsafe, prop_width=None):
     return np.concatenate([lows, right_low]), np.concatenate([left_high, highs])
 
 
+def _seed(rng: np.random.Generator) -> int:
+    """A seed for the compiled draws, from the enumeration's own generator (so one seed decides all)."""
+    return int(rng.integers(1 << 63))
+
+
+def _split_compiled(lows, highs, points, unsafe):
+    """:func:`_split` in C (safety/_enumeration.c), the same rule in the same arithmetic order."""
+    k, d = lows.shape
+    out_lo, out_hi = np.empty((2 * k, d)), np.empty((2 * k, d))
+    _enumeration.split(
+        d,
+        np.ascontiguousarray(lows, dtype=np.float64),
+        np.ascontiguousarray(highs, dtype=np.float64),
+        np.ascontiguousarray(points, dtype=np.float32),
+        np.ascontiguousarray(unsafe, dtype=bool),
+        out_lo,
+        out_hi,
+    )
+    return out_lo, out_hi
+
+
 def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig | None = None) -> EnumerationResult:
     """Enumerate the regions of ``prop``'s box where ``network``'s action is unsafe."""
     config = config or EnumerationConfig()
@@ -372,7 +417,6 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
         )
     rng = np.random.default_rng(config.seed)
     start = time.perf_counter()
-    prop_width = prop.high - prop.low
     lows, highs = prop.low[None, :].copy(), prop.high[None, :].copy()
     found_lo, found_hi, found_proven = [], [], []
     safe_lo, safe_hi = [], []
@@ -383,7 +427,15 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
     m = min(n, config.screen) if config.screen else n
     per_pass = max(1, config.chunk // m)  # boxes whose samples go through one forward pass
 
+    kernel = network.kernel_args(prop) if config.compiled else None
+
     def unsafe_at(lo, hi, count):
+        if kernel is not None:
+            points = np.empty((len(lo), count, d), dtype=np.float32)
+            flags = np.empty((len(lo), count), dtype=np.uint8)
+            _enumeration.draw(*kernel, np.ascontiguousarray(lo), np.ascontiguousarray(hi), count,
+                              _seed(rng), points, flags)  # fmt: skip
+            return points, flags.view(bool)
         lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
         points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
         flat = points.reshape(-1, d)
@@ -391,6 +443,27 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
         )
         return points, (margins > 0).reshape(len(lo), count)
+
+    def more_like(lo, hi, count, unsafe, points=None, flags=None):
+        """``count`` more samples per box, all of them labelled ``unsafe``?  (agree, drawn): how many
+        agreed and how many were drawn; the compiled draw stops at a box's first dissenter, once
+        the first ``keep`` are drawn: those replace ``points``/``flags`` (``(k, keep, d)``,
+        ``(k, keep)``) where given, for the split of a box that failed."""
+        if kernel is not None:
+            keep = 0 if points is None else points.shape[1]
+            p = np.zeros((len(lo), 0, d), np.float32) if points is None else np.ascontiguousarray(points)
+            f = np.zeros((len(lo), 0), np.uint8) if flags is None else np.ascontiguousarray(flags, dtype=np.uint8)
+            drawn, agree = np.empty(len(lo), np.int64), np.empty(len(lo), np.int64)
+            _enumeration.until(*kernel, np.ascontiguousarray(lo), np.ascontiguousarray(hi), count, _seed(rng),
+                               int(unsafe), keep, p, f, drawn, agree)  # fmt: skip
+            if points is not None:
+                points[...], flags[...] = p, f.view(bool)
+            return agree, drawn
+        more_points, more = unsafe_at(lo, hi, count)
+        if points is not None:
+            take = points.shape[1]
+            points[...], flags[...] = more_points[:, :take], more[:, :take]
+        return (more if unsafe else ~more).sum(axis=1), np.full(len(lo), count)
 
     while len(lows):
         over_time = config.time_budget is not None and time.perf_counter() - start > config.time_budget
@@ -421,9 +494,9 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             accept = fraction == 1.0
             if m < n and accept.any():  # only candidates for acceptance need every sample
                 idx = np.flatnonzero(accept)
-                _, more = unsafe_at(lo[idx], hi[idx], n - m)
-                fraction[idx] = (m + more.sum(axis=1)) / n
-                accept[idx] = more.all(axis=1)
+                agree, drawn = more_like(lo[idx], hi[idx], n - m, True)
+                fraction[idx] = (m + agree) / (m + drawn)
+                accept[idx] = agree == n - m
             found_lo.append(lo[accept])
             found_hi.append(hi[accept])
             found_proven.append(np.zeros(int(accept.sum()), dtype=bool))
@@ -431,12 +504,13 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
                 safe = fraction == 0.0
                 if m < n and safe.any():
                     idx = np.flatnonzero(safe)
-                    more_points, more = unsafe_at(lo[idx], hi[idx], n - m)
-                    fraction[idx] = more.sum(axis=1) / n
-                    safe[idx] = ~more.any(axis=1)
                     # where only the later samples met unsafe points, the split reads those
                     take = min(m, n - m)
-                    points[idx, :take], unsafe[idx, :take] = more_points[:, :take], more[:, :take]
+                    sub_points, sub_flags = points[idx, :take], unsafe[idx, :take]
+                    agree, drawn = more_like(lo[idx], hi[idx], n - m, False, sub_points, sub_flags)
+                    points[idx, :take], unsafe[idx, :take] = sub_points, sub_flags
+                    fraction[idx] = (drawn - agree) / (m + drawn)
+                    safe[idx] = agree == n - m
                 safe_lo.append(lo[safe])
                 safe_hi.append(hi[safe])
                 go_on = ~accept & ~safe
@@ -447,7 +521,8 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
                 open_hi.append(hi[go_on])
                 open_frac.append(fraction[go_on])
             elif go_on.any():
-                c_lo, c_hi = _split(lo[go_on], hi[go_on], points[go_on], unsafe[go_on], prop_width)
+                split = _split if kernel is None else _split_compiled
+                c_lo, c_hi = split(lo[go_on], hi[go_on], points[go_on], unsafe[go_on])
                 children_lo.append(c_lo)
                 children_hi.append(c_hi)
         if last or not children_lo:

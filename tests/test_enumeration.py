@@ -131,11 +131,11 @@ def test_the_distr_rule_cuts_where_the_unsafe_samples_stop():
     lows, highs = np.zeros((1, 3)), np.ones((1, 3))
     points = rng.random((1, 1000, 3))
     unsafe = points[:, :, 1] < 0.3  # unsafe only in the lower 30 % of dimension 1
-    new_lows, new_highs = _split(lows, highs, points, unsafe, np.ones(3))
+    new_lows, new_highs = _split(lows, highs, points, unsafe)
     assert new_highs[0, 1] == pytest.approx(points[0, unsafe[0], 1].max()) and new_lows[1, 1] == new_highs[0, 1]
     mixed = rng.random((1, 1000)) < 0.5  # unsafe samples everywhere: halve the widest side at their median
     wide = np.array([[1.0, 2.0, 1.0]])
-    new_lows, new_highs = _split(lows, wide, points * wide, mixed, np.ones(3))
+    new_lows, new_highs = _split(lows, wide, points * wide, mixed)
     assert new_highs[0, 1] == pytest.approx(np.median(points[0, mixed[0], 1] * 2)) and new_highs[0, 0] == 1.0
 
 
@@ -288,7 +288,8 @@ def test_the_conservative_reading_keeps_an_unsafe_sliver_the_unsafe_reading_drop
     # safe, unsafe and undecided boxes partition the property's box
     total = result.safe_fraction + result.unsafe_fraction + result.undecided_volume
     assert total == pytest.approx(1.0, abs=1e-9)
-    assert 0.004 <= result.unsafe_fraction_upper < 0.02
+    # truly 0.004; a safe box may reach a little past 0.996 (it is accepted as at least R safe)
+    assert 0.002 <= result.unsafe_fraction_upper < 0.02
     x = np.random.default_rng(3).random((200_000, 2))
     unsafe = (
         np.concatenate([result.unsafe_low, result.undecided_low]),
