@@ -1,10 +1,17 @@
-"""Enumeration speed: milliseconds per box, safenav's own loop one box at a time vs batched, screened, IBP.
+"""Enumeration speed: milliseconds per box, from safenav's loop one box at a time to the compiled default.
 
-The "one box at a time" variant is safenav's enumeration with the screen and the interval bounds
-off and one box per forward pass. The published algorithm itself runs beside them as
-benchmarks/eprove_reference.py transcribes it (safenav's code, not the authors', which is not in
-the project), at the default's samples, depth, p_min and box budget: ``per_box_speedup_vs_reference``
-and the undecided share each leaves (``undecided_fraction_ours`` / ``_reference``).
+The numpy variants run the torch network (``compiled=False``): "one box at a time" is safenav's
+enumeration with the screen and the interval bounds off and one box per forward pass, then
+batched, screened, with interval bounds (the default until the compiled sampling came). The
+compiled ones draw and evaluate in safety/_enumeration.c, without and with inheritance (a child's
+screen starts with its parent's points inside it: the default). The published algorithm itself
+runs beside them as benchmarks/eprove_reference.py transcribes it (safenav's code, not the
+authors', which is not in the project), at the default's samples, depth, p_min and box budget,
+evaluating the network as published, with the deep-learning framework (torch, float32):
+``per_box_speedup_vs_reference`` and the undecided share each leaves (``undecided_fraction_ours``
+/ ``_reference``). So that the algorithm's share of the speed-up shows apart from the kernel's,
+the published algorithm also runs with safenav's compiled network evaluation
+(``per_box_speedup_vs_reference_on_kernel``).
 
 The workload is real: a TurtleBot3 PPO policy trained here for ``--train-steps`` (seed 0, the
 TrainConfig defaults on open_room), and approach properties built from the unsafe pairs of
@@ -31,11 +38,14 @@ import numpy as np
 VARIANTS = {
     # name: EnumerationConfig overrides
     # safenav's loop in ε-ProVe's shape (every sample, no bounds, one box per pass): not the reference code
-    "one_box_at_a_time": {"screen": 0, "chunk": 3500, "interval_bounds": False},
-    "batched": {"screen": 0, "interval_bounds": False},
-    "batched_screened": {"interval_bounds": False},
-    "batched_screened_ibp": {},
+    "one_box_at_a_time": {"screen": 0, "chunk": 3500, "interval_bounds": False, "compiled": False},
+    "batched": {"screen": 0, "interval_bounds": False, "compiled": False},
+    "batched_screened": {"interval_bounds": False, "compiled": False},
+    "batched_screened_ibp": {"compiled": False},
+    "compiled": {"inherit": False},
+    "compiled_inherit": {},  # the default
 }
+DEFAULT = "compiled_inherit"
 
 
 def main() -> None:
@@ -48,6 +58,7 @@ def main() -> None:
     from benchmarks.eprove_reference import eprove
     from safenav.agents.policy_file import load_policy
     from safenav.agents.train import TrainConfig, train
+    from safenav.safety import _enumeration
     from safenav.safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
     from safenav.safety.presets import config_for_task
     from safenav.safety.properties import properties_from_pairs
@@ -85,28 +96,51 @@ def main() -> None:
         figures["speedup_batched_screened_ibp_over_one_at_a_time"] = (
             figures["one_box_at_a_time_ms_per_box"] / figures["batched_screened_ibp_ms_per_box"]
         )
-        # ε-ProVe's algorithm as published (benchmarks/eprove_reference.py: safenav's transcription,
-        # one node at a time) at the default's n, depth, p_min and box budget, no coverage stop
-        ours = EnumerationConfig(max_boxes=args.boxes)
-        t0 = time.perf_counter()
-        ref = [
-            eprove(lambda x, p=p: p.margin(network(x)), p.low, p.high, samples=ours.samples,
-                   max_depth=ours.max_depth, p_min=ours.p_min, coverage=None, max_nodes=args.boxes)
-            for p in hard
-        ]  # fmt: skip
-        seconds = time.perf_counter() - t0
-        ref_boxes = sum(r.nodes for r in ref)
-        figures["reference_ms_per_box"] = 1e3 * seconds / max(ref_boxes, 1)
-        figures["reference_boxes"] = ref_boxes
-        fast = figures["batched_screened_ibp_ms_per_box"]
-        figures["per_box_speedup_vs_reference"] = figures["reference_ms_per_box"] / fast
-        figures["undecided_fraction_reference"] = float(
-            np.mean([_share(r.undecided_low, r.undecided_high, p) for r, p in zip(ref, hard, strict=True)])
+        figures["speedup_default_over_one_at_a_time"] = (
+            figures["one_box_at_a_time_ms_per_box"] / figures[f"{DEFAULT}_ms_per_box"]
         )
+        # ε-ProVe's algorithm as published (benchmarks/eprove_reference.py: safenav's transcription,
+        # one node at a time) at the default's n, depth, p_min and box budget, no coverage stop;
+        # the network evaluated as published (torch), then by safenav's compiled kernel
+        ours = EnumerationConfig(max_boxes=args.boxes)
+
+        def kernel_margin(p):
+            args_ = network.kernel_args(p)
+
+            def margin(x):
+                out = np.empty(len(x))
+                _enumeration.margins(*args_, np.ascontiguousarray(x, dtype=np.float32), out)
+                return out
+
+            return margin
+
+        for label, margin_of in (("reference", lambda p: lambda x: p.margin(network(x))),
+                                 ("reference_on_kernel", kernel_margin)):  # fmt: skip
+            t0 = time.perf_counter()
+            ref = [
+                eprove(margin_of(p), p.low, p.high, samples=ours.samples, max_depth=ours.max_depth,
+                       p_min=ours.p_min, coverage=None, max_nodes=args.boxes)
+                for p in hard
+            ]  # fmt: skip
+            seconds = time.perf_counter() - t0
+            ref_boxes = sum(r.nodes for r in ref)
+            figures[f"{label}_ms_per_box"] = 1e3 * seconds / max(ref_boxes, 1)
+            figures[f"{label}_boxes"] = ref_boxes
+            print(f"{label:24s} {ref_boxes:7d} boxes  {figures[f'{label}_ms_per_box']:7.3f} ms/box", flush=True)
+            if label == "reference":
+                figures["undecided_fraction_reference"] = float(
+                    np.mean([_share(r.undecided_low, r.undecided_high, p) for r, p in zip(ref, hard, strict=True)])
+                )
+        fast = figures[f"{DEFAULT}_ms_per_box"]
+        figures["per_box_speedup_vs_reference"] = figures["reference_ms_per_box"] / fast
+        figures["per_box_speedup_vs_reference_on_kernel"] = figures["reference_on_kernel_ms_per_box"] / fast
         figures["undecided_fraction_ours"] = float(
             np.mean([enumerate_unsafe(network, p, ours).undecided_volume for p in hard])
         )
-        print(f"{'reference (transcribed)':24s} {ref_boxes:7d} boxes  {figures['reference_ms_per_box']:7.3f} ms/box")
+        numpy_path = EnumerationConfig(max_boxes=args.boxes, compiled=False)
+        figures["undecided_fraction_numpy_path"] = float(
+            np.mean([enumerate_unsafe(network, p, numpy_path).undecided_volume for p in hard])
+        )
         rng = np.random.default_rng(0)
         centre = pairs[rng.integers(len(pairs), size=10_000)]
         width = rng.uniform(0, 0.2, size=centre.shape)
@@ -133,7 +167,10 @@ def main() -> None:
         )
     for key in (
         "speedup_batched_screened_ibp_over_one_at_a_time",
+        "speedup_default_over_one_at_a_time",
         "per_box_speedup_vs_reference",
+        "per_box_speedup_vs_reference_on_kernel",
+        "undecided_fraction_numpy_path",
         "undecided_fraction_ours",
         "undecided_fraction_reference",
         "ibp_ms_per_10k_boxes",

@@ -23,6 +23,7 @@
 
 #define BLOCK 32 /* samples per pass through the layers: 4 vectors of 8 floats */
 #define MAX_LAYERS 16
+#define MAX_CUTS 8 /* sides in which a child may differ from its parent (a split cuts one) */
 
 typedef float v8 __attribute__((vector_size(32)));
 typedef int32_t v8i __attribute__((vector_size(32)));
@@ -258,17 +259,25 @@ static void work_close(Work *w) {
 
 /* BLOCK points of box (lo32, w32) into w->x (d x BLOCK) and, if points, rows of points (n x d)
  * for the first n; then their margins into w->g */
+/* BLOCK uniform points of the box (lo32, w32) into x (d x BLOCK): the order in which a box's
+ * points come from its seed, which inherit() replays */
 MULTIVERSION
-static void sample_block(Work *w, Rng *rng, float *points, int n) {
-  int d = w->net.d;
+static void fill_block(Rng *rng, const float *lo32, const float *w32, int d, float *x) {
   for (int i = 0; i < d; i++) {
-    v8 *xi = (v8 *)(w->x + (size_t)i * BLOCK);
+    v8 *xi = (v8 *)(x + (size_t)i * BLOCK);
     for (int q = 0; q < BLOCK / 8; q++) {
       v8 u;
       rng_uniform8(rng, &u);
-      xi[q] = w->lo32[i] + w->w32[i] * u;
+      xi[q] = lo32[i] + w32[i] * u;
     }
   }
+}
+
+/* BLOCK points of the current box into w->x and, if points, rows of points (n x d) for the first
+ * n; then their margins into w->g */
+static void sample_block(Work *w, Rng *rng, float *points, int n) {
+  int d = w->net.d;
+  fill_block(rng, w->lo32, w->w32, d, w->x);
   if (points)
     for (int s = 0; s < n; s++)
       for (int i = 0; i < d; i++) points[(size_t)s * d + i] = w->x[(size_t)i * BLOCK + s];
@@ -285,89 +294,207 @@ static int check_boxes(const Py_buffer *lo, const Py_buffer *hi, int d, Py_ssize
   return 0;
 }
 
-static void box_start(Work *w, const double *lo, const double *hi) {
-  for (int i = 0; i < w->net.d; i++) {
-    w->lo32[i] = (float)lo[i];
-    w->w32[i] = (float)(hi[i] - lo[i]);
+static void box_floats(int d, const double *lo, const double *hi, float *lo32, float *w32) {
+  for (int i = 0; i < d; i++) {
+    lo32[i] = (float)lo[i];
+    w32[i] = (float)(hi[i] - lo[i]);
   }
 }
 
-/* draw(dims, params, cond, lo, hi, count, seed, points, unsafe): count uniform points in each box
- * into points (k, count, d) float32 and whether each is unsafe into unsafe (k, count) uint8 */
+static void box_start(Work *w, const double *lo, const double *hi) { box_floats(w->net.d, lo, hi, w->lo32, w->w32); }
+
+static int check_seeds(const Py_buffer *seeds, const Py_buffer *counts, Py_ssize_t k, const char *what) {
+  if (seeds->len != k * (Py_ssize_t)sizeof(uint64_t) || counts->len != k * (Py_ssize_t)sizeof(int64_t)) {
+    PyErr_Format(PyExc_ValueError, "seeds (k,) uint64 and %s (k,) int64 must match the k boxes", what);
+    return -1;
+  }
+  return 0;
+}
+
+/* draw(dims, params, cond, lo, hi, seeds, start, points, unsafe, tally): uniform points in each
+ * box b, from its own seed, into points[b, start[b]:] ((k, count, d) float32) and whether each is
+ * unsafe into unsafe[b, start[b]:] ((k, count) uint8); what is before start (inherited points)
+ * is left alone. tally (k, 2) int64: the unsafe points among the fresh ones, and among all */
 static PyObject *py_draw(PyObject *self, PyObject *args) {
-  Py_buffer dims, params, cond, lo, hi, points, unsafe;
-  int count;
-  unsigned long long seed;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*y*iKw*w*", &dims, &params, &cond, &lo, &hi, &count, &seed, &points, &unsafe))
+  Py_buffer dims, params, cond, lo, hi, seeds, start, points, unsafe, tally;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*", &dims, &params, &cond, &lo, &hi, &seeds, &start, &points,
+                        &unsafe, &tally))
     return NULL;
   Work w = {0};
   PyObject *result = NULL;
   Py_ssize_t k;
-  if (net_parse(&w.net, &dims, &params, &cond) < 0 || check_boxes(&lo, &hi, w.net.d, &k) < 0) goto done;
-  if (count < 1 || points.len != k * count * w.net.d * (Py_ssize_t)sizeof(float) || unsafe.len != k * count) {
-    PyErr_SetString(PyExc_ValueError, "points (k, count, d) float32 and unsafe (k, count) uint8 must match");
+  if (net_parse(&w.net, &dims, &params, &cond) < 0 || check_boxes(&lo, &hi, w.net.d, &k) < 0 ||
+      check_seeds(&seeds, &start, k, "start") < 0)
+    goto done;
+  Py_ssize_t count = k ? unsafe.len / k : 0;
+  if (k == 0 || unsafe.len != k * count || points.len != k * count * w.net.d * (Py_ssize_t)sizeof(float) ||
+      tally.len != 2 * k * (Py_ssize_t)sizeof(int64_t)) {
+    PyErr_SetString(PyExc_ValueError, "points (k, count, d) float32, unsafe (k, count) uint8, tally (k, 2) int64 must match");
     goto done;
   }
+  const int64_t *first = start.buf;
+  for (Py_ssize_t b = 0; b < k; b++)
+    if (first[b] < 0 || first[b] > count) {
+      PyErr_SetString(PyExc_ValueError, "start: every entry must be in [0, count]");
+      goto done;
+    }
   if (work_open(&w) < 0) goto done;
-  Rng rng;
-  rng_seed(&rng, seed);
   Py_BEGIN_ALLOW_THREADS;
   for (Py_ssize_t b = 0; b < k; b++) {
+    Rng rng;
+    rng_seed(&rng, ((const uint64_t *)seeds.buf)[b]);
     box_start(&w, (const double *)lo.buf + b * w.net.d, (const double *)hi.buf + b * w.net.d);
-    float *pts = (float *)points.buf + (size_t)b * count * w.net.d;
-    uint8_t *flags = (uint8_t *)unsafe.buf + (size_t)b * count;
-    for (int s0 = 0; s0 < count; s0 += BLOCK) {
-      int n = count - s0 < BLOCK ? count - s0 : BLOCK;
+    float *pts = (float *)points.buf + ((size_t)b * count + first[b]) * w.net.d;
+    uint8_t *flags = (uint8_t *)unsafe.buf + (size_t)b * count + first[b];
+    Py_ssize_t fresh = count - first[b];
+    int64_t fresh_unsafe = 0, all_unsafe = 0;
+    for (Py_ssize_t s0 = 0; s0 < fresh; s0 += BLOCK) {
+      int n = fresh - s0 < BLOCK ? (int)(fresh - s0) : BLOCK;
       sample_block(&w, &rng, pts + (size_t)s0 * w.net.d, n);
-      for (int s = 0; s < n; s++) flags[s0 + s] = w.g[s] > 0.0;
+      for (int s = 0; s < n; s++) fresh_unsafe += flags[s0 + s] = w.g[s] > 0.0;
     }
+    for (Py_ssize_t s = 0; s < first[b]; s++) all_unsafe += flags[s - first[b]] != 0;
+    ((int64_t *)tally.buf)[2 * b] = fresh_unsafe;
+    ((int64_t *)tally.buf)[2 * b + 1] = fresh_unsafe + all_unsafe;
   }
   Py_END_ALLOW_THREADS;
   result = Py_None;
   Py_INCREF(result);
 done:
   work_close(&w);
-  PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond);
-  PyBuffer_Release(&lo), PyBuffer_Release(&hi), PyBuffer_Release(&points), PyBuffer_Release(&unsafe);
+  PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond), PyBuffer_Release(&lo);
+  PyBuffer_Release(&hi), PyBuffer_Release(&seeds), PyBuffer_Release(&start), PyBuffer_Release(&points);
+  PyBuffer_Release(&unsafe), PyBuffer_Release(&tally);
   return result;
 }
 
-/* until(dims, params, cond, lo, hi, count, seed, want, keep, points, flags, drawn, agree):
- * draws up to count points in each box and stops at the first whose label (unsafe: 1) is not
- * want, but not before keep points are drawn; drawn[b] counts the points drawn (count where none
- * disagreed), agree[b] those that agreed; the first keep points and labels go to points
- * (k, keep, d) and flags (k, keep), for the split of a box that failed */
+/* inherit(lo, hi, parent_lo, parent_hi, parent_seed, parent_fresh, parent_offset, parent_flags, cap,
+ * points, unsafe, inherited): for each box b, the parent's parent_fresh[b] fresh points (drawn by
+ * draw() from parent_seed[b] in the parent's box, after parent_offset[b] inherited ones) are drawn
+ * again and those inside b (which the split made from the parent along one side: p >= lo where
+ * b's lo is not the parent's, p < hi where b's hi is not) go to the front of points[b] with their
+ * labels parent_flags[b, parent_offset[b] + s] ((k, m): the parent's screen labels) into
+ * unsafe[b], at most cap of them; inherited[b] counts them. No network is run. */
+static PyObject *py_inherit(PyObject *self, PyObject *args) {
+  Py_buffer lo, hi, plo, phi, pseed, pfresh, poffset, pflags, points, unsafe, inherited;
+  int d, cap;
+  if (!PyArg_ParseTuple(args, "iy*y*y*y*y*y*y*y*iw*w*w*", &d, &lo, &hi, &plo, &phi, &pseed, &pfresh, &poffset,
+                        &pflags, &cap, &points, &unsafe, &inherited))
+    return NULL;
+  PyObject *result = NULL;
+  float *x = NULL, *lo32 = NULL, *w32 = NULL;
+  Py_ssize_t k, kp;
+  if (d < 1 || check_boxes(&lo, &hi, d, &k) < 0 || check_boxes(&plo, &phi, d, &kp) < 0 ||
+      check_seeds(&pseed, &pfresh, k, "parent_fresh") < 0)
+    goto done;
+  Py_ssize_t count = k ? unsafe.len / k : 0, m = k ? pflags.len / k : 0;
+  if (k == 0 || kp != k || unsafe.len != k * count || points.len != k * count * d * (Py_ssize_t)sizeof(float) ||
+      pflags.len != k * m || inherited.len != k * (Py_ssize_t)sizeof(int64_t) ||
+      poffset.len != k * (Py_ssize_t)sizeof(int64_t) || cap < 0 || cap > count) {
+    PyErr_SetString(PyExc_ValueError,
+                    "parents (k, d), parent_flags (k, m), points (k, count, d), unsafe (k, count), inherited (k,) "
+                    "must match, 0 <= cap <= count");
+    goto done;
+  }
+  const int64_t *fresh = pfresh.buf, *offset = poffset.buf;
+  for (Py_ssize_t b = 0; b < k; b++)
+    if (fresh[b] < 0 || offset[b] < 0 || offset[b] + fresh[b] > m) {
+      PyErr_SetString(PyExc_ValueError, "parent_fresh, parent_offset: need 0 <= offset, fresh and offset + fresh <= m");
+      goto done;
+    }
+  x = aligned_alloc(64, sizeof(float) * (size_t)d * BLOCK);
+  lo32 = malloc(sizeof(float) * (size_t)d), w32 = malloc(sizeof(float) * (size_t)d);
+  if (!x || !lo32 || !w32) {
+    PyErr_NoMemory();
+    goto done;
+  }
+  Py_BEGIN_ALLOW_THREADS;
+  for (Py_ssize_t b = 0; b < k; b++) {
+    const double *cl = (const double *)lo.buf + b * d, *ch = (const double *)hi.buf + b * d;
+    const double *pl = (const double *)plo.buf + b * d, *ph = (const double *)phi.buf + b * d;
+    const uint8_t *labels = (const uint8_t *)pflags.buf + (size_t)b * m + offset[b];
+    float *out = (float *)points.buf + (size_t)b * count * d;
+    uint8_t *flags = (uint8_t *)unsafe.buf + (size_t)b * count;
+    Py_ssize_t c = 0;
+    int cuts = 0, cut_dim[2 * MAX_CUTS];
+    double cut_at[2 * MAX_CUTS];
+    int cut_below[2 * MAX_CUTS]; /* 1: the child keeps p >= at; 0: p < at */
+    for (int i = 0; i < d && cuts < 2 * MAX_CUTS; i++) {
+      if (cl[i] != pl[i]) cut_dim[cuts] = i, cut_at[cuts] = cl[i], cut_below[cuts++] = 1;
+      if (ch[i] != ph[i] && cuts < 2 * MAX_CUTS) cut_dim[cuts] = i, cut_at[cuts] = ch[i], cut_below[cuts++] = 0;
+    }
+    Rng rng;
+    rng_seed(&rng, ((const uint64_t *)pseed.buf)[b]);
+    box_floats(d, pl, ph, lo32, w32);
+    for (Py_ssize_t s0 = 0; s0 < fresh[b] && c < cap; s0 += BLOCK) {
+      fill_block(&rng, lo32, w32, d, x);
+      for (int s = 0; s < BLOCK && s0 + s < fresh[b] && c < cap; s++) {
+        int in = 1;
+        for (int j = 0; j < cuts && in; j++) {
+          double v = x[(size_t)cut_dim[j] * BLOCK + s];
+          in = cut_below[j] ? v >= cut_at[j] : v < cut_at[j];
+        }
+        if (!in) continue;
+        for (int i = 0; i < d; i++) out[(size_t)c * d + i] = x[(size_t)i * BLOCK + s];
+        flags[c++] = labels[s0 + s];
+      }
+    }
+    ((int64_t *)inherited.buf)[b] = c;
+  }
+  Py_END_ALLOW_THREADS;
+  result = Py_None;
+  Py_INCREF(result);
+done:
+  free(x), free(lo32), free(w32);
+  PyBuffer_Release(&lo), PyBuffer_Release(&hi), PyBuffer_Release(&plo), PyBuffer_Release(&phi);
+  PyBuffer_Release(&pseed), PyBuffer_Release(&pfresh), PyBuffer_Release(&poffset), PyBuffer_Release(&pflags);
+  PyBuffer_Release(&points);
+  PyBuffer_Release(&unsafe), PyBuffer_Release(&inherited);
+  return result;
+}
+
+/* until(dims, params, cond, lo, hi, counts, seeds, want, keep, points, flags, drawn, agree):
+ * draws up to counts[b] points in each box b, from its own seed, and stops at the first whose
+ * label (unsafe: 1) is not want, but not before keep points are drawn; drawn[b] counts the points
+ * drawn (counts[b] where none disagreed), agree[b] those that agreed; the first keep points and
+ * labels go to points (k, keep, d) and flags (k, keep), for the split of a box that failed */
 static PyObject *py_until(PyObject *self, PyObject *args) {
-  Py_buffer dims, params, cond, lo, hi, points, flags, drawn, agree;
-  int count, want, keep;
-  unsigned long long seed;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*y*iKiiw*w*w*w*", &dims, &params, &cond, &lo, &hi, &count, &seed, &want,
+  Py_buffer dims, params, cond, lo, hi, counts, seeds, points, flags, drawn, agree;
+  int want, keep;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*iiw*w*w*w*", &dims, &params, &cond, &lo, &hi, &counts, &seeds, &want,
                         &keep, &points, &flags, &drawn, &agree))
     return NULL;
   Work w = {0};
   PyObject *result = NULL;
   Py_ssize_t k;
-  if (net_parse(&w.net, &dims, &params, &cond) < 0 || check_boxes(&lo, &hi, w.net.d, &k) < 0) goto done;
-  if (count < 1 || keep < 0 || keep > count || points.len != k * keep * w.net.d * (Py_ssize_t)sizeof(float) ||
-      flags.len != k * keep || drawn.len != k * (Py_ssize_t)sizeof(int64_t) ||
-      agree.len != k * (Py_ssize_t)sizeof(int64_t)) {
+  if (net_parse(&w.net, &dims, &params, &cond) < 0 || check_boxes(&lo, &hi, w.net.d, &k) < 0 ||
+      check_seeds(&seeds, &counts, k, "counts") < 0)
+    goto done;
+  if (keep < 0 || points.len != k * keep * w.net.d * (Py_ssize_t)sizeof(float) || flags.len != k * keep ||
+      drawn.len != k * (Py_ssize_t)sizeof(int64_t) || agree.len != k * (Py_ssize_t)sizeof(int64_t)) {
     PyErr_SetString(PyExc_ValueError,
                     "points (k, keep, d) float32, flags (k, keep) uint8, drawn and agree (k,) int64 must match");
     goto done;
   }
+  const int64_t *count = counts.buf;
+  for (Py_ssize_t b = 0; b < k; b++)
+    if (count[b] < keep) {
+      PyErr_SetString(PyExc_ValueError, "counts: every entry must be at least keep");
+      goto done;
+    }
   if (work_open(&w) < 0) goto done;
-  Rng rng;
-  rng_seed(&rng, seed);
   Py_BEGIN_ALLOW_THREADS;
   for (Py_ssize_t b = 0; b < k; b++) {
+    Rng rng;
+    rng_seed(&rng, ((const uint64_t *)seeds.buf)[b]);
     box_start(&w, (const double *)lo.buf + b * w.net.d, (const double *)hi.buf + b * w.net.d);
     float *pts = (float *)points.buf + (size_t)b * keep * w.net.d;
     uint8_t *fl = (uint8_t *)flags.buf + (size_t)b * keep;
     int64_t n_drawn = 0, n_agree = 0;
     int stop = 0, dissent = 0;
-    for (int s0 = 0; s0 < count && !stop; s0 += BLOCK) {
-      int n = count - s0 < BLOCK ? count - s0 : BLOCK;
-      int stored = s0 < keep ? (keep - s0 < n ? keep - s0 : n) : 0;
+    for (int64_t s0 = 0; s0 < count[b] && !stop; s0 += BLOCK) {
+      int n = count[b] - s0 < BLOCK ? (int)(count[b] - s0) : BLOCK;
+      int stored = s0 < keep ? (keep - s0 < n ? (int)(keep - s0) : n) : 0;
       sample_block(&w, &rng, stored ? pts + (size_t)s0 * w.net.d : NULL, stored);
       for (int s = 0; s < n && !stop; s++) {
         int label = w.g[s] > 0.0;
@@ -389,8 +516,8 @@ static PyObject *py_until(PyObject *self, PyObject *args) {
 done:
   work_close(&w);
   PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond), PyBuffer_Release(&lo);
-  PyBuffer_Release(&hi), PyBuffer_Release(&points), PyBuffer_Release(&flags), PyBuffer_Release(&drawn);
-  PyBuffer_Release(&agree);
+  PyBuffer_Release(&hi), PyBuffer_Release(&counts), PyBuffer_Release(&seeds), PyBuffer_Release(&points);
+  PyBuffer_Release(&flags), PyBuffer_Release(&drawn), PyBuffer_Release(&agree);
   return result;
 }
 
@@ -455,61 +582,74 @@ static double select_kth(double *v, Py_ssize_t n, Py_ssize_t k) {
 }
 
 /* per side of one box: the relative coordinates' sum over all samples and over the unsafe ones,
- * and the unsafe ones' least and greatest; returns how many are unsafe. u (d) is scratch. */
+ * and the unsafe ones' least and greatest; returns how many are unsafe. The sums and extremes are
+ * taken of the coordinates and moved into the box's units once (the extremes exactly: the map is
+ * monotone; the sums to rounding, as numpy's own order of summation differs too). u: 4d scratch */
 MULTIVERSION
 static Py_ssize_t split_stats(const float *restrict p, const uint8_t *restrict un, Py_ssize_t n, int d,
                               const double *restrict lo, const double *restrict width, double *restrict umin,
                               double *restrict umax, double *restrict sum_u, double *restrict sum_all,
                               double *restrict u) {
   Py_ssize_t count = 0;
-  double inv[d];
-  for (int i = 0; i < d; i++) {
-    umin[i] = INFINITY, umax[i] = -INFINITY, sum_u[i] = 0.0, sum_all[i] = 0.0;
-    inv[i] = 1.0 / (width[i] > 0 ? width[i] : 1.0);
-  }
+  double *all = u, *bad = u + d;
+  float *least = (float *)(u + 2 * d), *most = (float *)(u + 3 * d);
+  for (int i = 0; i < d; i++) all[i] = 0.0, bad[i] = 0.0, least[i] = INFINITY, most[i] = -INFINITY;
   for (Py_ssize_t s = 0; s < n; s++) {
     const float *ps = p + (size_t)s * d;
-    for (int i = 0; i < d; i++) {
-      u[i] = ((double)ps[i] - lo[i]) * inv[i];
-      sum_all[i] += u[i];
-    }
+    for (int i = 0; i < d; i++) all[i] += ps[i];
     if (un[s]) {
       count++;
       for (int i = 0; i < d; i++) {
-        sum_u[i] += u[i];
-        umin[i] = u[i] < umin[i] ? u[i] : umin[i];
-        umax[i] = u[i] > umax[i] ? u[i] : umax[i];
+        bad[i] += ps[i];
+        least[i] = ps[i] < least[i] ? ps[i] : least[i];
+        most[i] = ps[i] > most[i] ? ps[i] : most[i];
       }
     }
+  }
+  for (int i = 0; i < d; i++) {
+    double inv = 1.0 / (width[i] > 0 ? width[i] : 1.0);
+    sum_all[i] = (all[i] - (double)n * lo[i]) * inv;
+    sum_u[i] = (bad[i] - (double)count * lo[i]) * inv;
+    umin[i] = count ? ((double)least[i] - lo[i]) * inv : INFINITY;
+    umax[i] = count ? ((double)most[i] - lo[i]) * inv : -INFINITY;
   }
   return count;
 }
 
-/* split(lows, highs, points, unsafe, out_lo, out_hi): the "distr" split of each of k boxes from
- * its n samples, the same rule and arithmetic order as safety/enumeration.py's _split (its numpy
- * reference): children (2k, d), the k left ones first */
+/* split(d, lows, highs, points, unsafe, rows, out_lo, out_hi): the "distr" split of the boxes
+ * rows (r,) of k, each from its n samples, the same rule and arithmetic order as
+ * safety/enumeration.py's _split (its numpy reference): children (2r, d), the r left ones first */
 static PyObject *py_split(PyObject *self, PyObject *args) {
-  Py_buffer lows, highs, points, unsafe, out_lo, out_hi;
+  Py_buffer lows, highs, points, unsafe, rows, out_lo, out_hi;
   int d;
-  if (!PyArg_ParseTuple(args, "iy*y*y*y*w*w*", &d, &lows, &highs, &points, &unsafe, &out_lo, &out_hi)) return NULL;
+  if (!PyArg_ParseTuple(args, "iy*y*y*y*y*w*w*", &d, &lows, &highs, &points, &unsafe, &rows, &out_lo, &out_hi))
+    return NULL;
   PyObject *result = NULL;
   double *scratch = NULL, *stats = NULL;
-  Py_ssize_t k;
+  Py_ssize_t k, r = rows.len / (Py_ssize_t)sizeof(int64_t);
   if (d < 1 || check_boxes(&lows, &highs, d, &k) < 0) goto done;
   Py_ssize_t n = k ? unsafe.len / k : 0;
-  if (k == 0 || unsafe.len != k * n || points.len != k * n * d * (Py_ssize_t)sizeof(float) ||
-      out_lo.len != 2 * lows.len || out_hi.len != 2 * lows.len || n < 1) {
-    PyErr_SetString(PyExc_ValueError, "points (k, n, d) float32, unsafe (k, n) bool, out (2k, d) float64 must match");
+  if (k == 0 || unsafe.len != k * n || points.len != k * n * d * (Py_ssize_t)sizeof(float) || n < 1 ||
+      rows.len != r * (Py_ssize_t)sizeof(int64_t) || out_lo.len != 2 * r * d * (Py_ssize_t)sizeof(double) ||
+      out_hi.len != out_lo.len) {
+    PyErr_SetString(PyExc_ValueError,
+                    "points (k, n, d) float32, unsafe (k, n) bool, rows (r,) int64, out (2r, d) float64 must match");
     goto done;
   }
-  scratch = malloc(sizeof(double) * (size_t)(n > d ? n : d));
+  for (Py_ssize_t j = 0; j < r; j++)
+    if (((const int64_t *)rows.buf)[j] < 0 || ((const int64_t *)rows.buf)[j] >= k) {
+      PyErr_SetString(PyExc_ValueError, "rows: every entry must index one of the k boxes");
+      goto done;
+    }
+  scratch = malloc(sizeof(double) * (size_t)(n > 4 * d ? n : 4 * d));
   stats = malloc(sizeof(double) * (size_t)d * 5);
   if (!scratch || !stats) {
     PyErr_NoMemory();
     goto done;
   }
   double *umin = stats, *umax = stats + d, *sum_u = stats + 2 * d, *sum_all = stats + 3 * d, *width = stats + 4 * d;
-  for (Py_ssize_t b = 0; b < k; b++) {
+  for (Py_ssize_t j = 0; j < r; j++) {
+    Py_ssize_t b = ((const int64_t *)rows.buf)[j];
     const double *lo = (const double *)lows.buf + b * d, *hi = (const double *)highs.buf + b * d;
     const float *p = (const float *)points.buf + (size_t)b * n * d;
     const uint8_t *un = (const uint8_t *)unsafe.buf + (size_t)b * n;
@@ -551,8 +691,8 @@ static PyObject *py_split(PyObject *self, PyObject *args) {
       cut = cut < 0.05 ? 0.05 : (cut > 0.95 ? 0.95 : cut);
     }
     double at = lo[dim] + cut * width[dim];
-    double *left_lo = (double *)out_lo.buf + b * d, *left_hi = (double *)out_hi.buf + b * d;
-    double *right_lo = (double *)out_lo.buf + (k + b) * d, *right_hi = (double *)out_hi.buf + (k + b) * d;
+    double *left_lo = (double *)out_lo.buf + j * d, *left_hi = (double *)out_hi.buf + j * d;
+    double *right_lo = (double *)out_lo.buf + (r + j) * d, *right_hi = (double *)out_hi.buf + (r + j) * d;
     memcpy(left_lo, lo, sizeof(double) * d), memcpy(left_hi, hi, sizeof(double) * d);
     memcpy(right_lo, lo, sizeof(double) * d), memcpy(right_hi, hi, sizeof(double) * d);
     left_hi[dim] = at, right_lo[dim] = at;
@@ -562,12 +702,13 @@ static PyObject *py_split(PyObject *self, PyObject *args) {
 done:
   free(scratch), free(stats);
   PyBuffer_Release(&lows), PyBuffer_Release(&highs), PyBuffer_Release(&points), PyBuffer_Release(&unsafe);
-  PyBuffer_Release(&out_lo), PyBuffer_Release(&out_hi);
+  PyBuffer_Release(&rows), PyBuffer_Release(&out_lo), PyBuffer_Release(&out_hi);
   return result;
 }
 
 static PyMethodDef methods[] = {
     {"draw", py_draw, METH_VARARGS, "Uniform points in boxes and whether each is unsafe."},
+    {"inherit", py_inherit, METH_VARARGS, "A parent's points that lie in each child, drawn again from its seed."},
     {"until", py_until, METH_VARARGS, "Points in boxes until one's label is not the one wanted."},
     {"split", py_split, METH_VARARGS, "The distr split of boxes from their samples."},
     {"margins", py_margins, METH_VARARGS, "The property's margin at each input row."},

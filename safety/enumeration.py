@@ -227,6 +227,10 @@ class EnumerationConfig:
     # within 4e-7) and stop a box's acceptance draw at its first dissenting sample; False: numpy
     # draws, the torch network, every sample drawn (the reference the tests hold the kernel to)
     compiled: bool = True
+    # compiled only: a child's screen starts with its parent's fresh screen points that lie in it
+    # (at most half of it; the rest drawn fresh): fewer samples per box, the same split statistics
+    # (acceptance still counts n fresh samples, and fractions only the fresh ones)
+    inherit: bool = True
 
     def __post_init__(self):
         if self.reading not in READINGS:
@@ -384,21 +388,65 @@ def _split(lows, highs, points, unsafe):
     return np.concatenate([lows, right_low]), np.concatenate([left_high, highs])
 
 
-def _seed(rng: np.random.Generator) -> int:
-    """A seed for the compiled draws, from the enumeration's own generator (so one seed decides all)."""
-    return int(rng.integers(1 << 63))
+@dataclass
+class _Parents:
+    """Per frontier box, what its parent's screen left it: the parent's box and seed, how many of
+    its screen points were drawn fresh from that seed after how many inherited ones, and its
+    screen's labels (``flags[offset : offset + fresh]`` are the fresh points', in the order the
+    seed draws them)."""
+
+    low: np.ndarray  # (k, d)
+    high: np.ndarray
+    seed: np.ndarray  # (k,) uint64
+    fresh: np.ndarray  # (k,) int64; 0: nothing to inherit
+    offset: np.ndarray  # (k,) int64
+    flags: np.ndarray  # (k, m) uint8
+
+    FIELDS = ("low", "high", "seed", "fresh", "offset", "flags")
+
+    @classmethod
+    def none(cls, k: int, d: int, m: int) -> _Parents:
+        """Boxes with nothing to inherit."""
+        zeros = np.zeros(k, np.int64)
+        return cls(np.zeros((k, d)), np.zeros((k, d)), np.zeros(k, np.uint64), zeros, zeros, np.zeros((k, m), np.uint8))
+
+    def take(self, which) -> _Parents:
+        """The rows ``which`` (a mask, indices or a slice)."""
+        return _Parents(*(getattr(self, f)[which] for f in self.FIELDS))
+
+    def twice(self) -> _Parents:
+        """Each row for both children of a split, in the order the split returns them."""
+        return _Parents.join([self, self])
+
+    @staticmethod
+    def join(parts: list[_Parents]) -> _Parents:
+        """Rows of several, in order."""
+        return _Parents(*(np.concatenate([getattr(p, f) for p in parts]) for f in _Parents.FIELDS))
+
+    def arrays(self) -> tuple:
+        """The C-contiguous arrays safety/_enumeration.c's ``inherit`` reads."""
+        return tuple(np.ascontiguousarray(getattr(self, f)) for f in self.FIELDS)
 
 
-def _split_compiled(lows, highs, points, unsafe):
-    """:func:`_split` in C (safety/_enumeration.c), the same rule in the same arithmetic order."""
+def _seeds(rng: np.random.Generator, k: int) -> np.ndarray:
+    """One seed per box for the compiled draws, from the enumeration's own generator (so its seed
+    decides everything, and a box's points can be drawn again from its seed)."""
+    return rng.integers(0, 1 << 63, size=k, dtype=np.uint64)
+
+
+def _split_compiled(lows, highs, points, unsafe, rows=None):
+    """:func:`_split` in C (safety/_enumeration.c), the same rule in the same arithmetic order;
+    ``rows``: split only those boxes (indices), reading the arrays in place."""
     k, d = lows.shape
-    out_lo, out_hi = np.empty((2 * k, d)), np.empty((2 * k, d))
+    rows = np.arange(k, dtype=np.int64) if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
+    out_lo, out_hi = np.empty((2 * len(rows), d)), np.empty((2 * len(rows), d))
     _enumeration.split(
         d,
         np.ascontiguousarray(lows, dtype=np.float64),
         np.ascontiguousarray(highs, dtype=np.float64),
         np.ascontiguousarray(points, dtype=np.float32),
         np.ascontiguousarray(unsafe, dtype=bool),
+        rows,
         out_lo,
         out_hi,
     )
@@ -425,27 +473,42 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
     examined, depth, stopped = 0, 0, "done"
     n = config.samples
     m = min(n, config.screen) if config.screen else n
-    per_pass = max(1, config.chunk // m)  # boxes whose samples go through one forward pass
+    # boxes whose samples go through one forward pass (compiled: one call, which runs in blocks of 32)
+    per_pass = max(1, (config.chunk if not config.compiled else 4 * config.chunk) // m)
 
     kernel = network.kernel_args(prop) if config.compiled else None
+    inherit = kernel is not None and config.inherit
+    # the compiled path hands each child the parent's fresh screen points that lie in it (drawn
+    # again from the parent's seed): the parent's box, seed, fresh count and the labels of those
+    # points, per frontier box; a root has none
+    parents = _Parents.none(1, d, m)
 
-    def unsafe_at(lo, hi, count):
-        if kernel is not None:
-            points = np.empty((len(lo), count, d), dtype=np.float32)
-            flags = np.empty((len(lo), count), dtype=np.uint8)
-            _enumeration.draw(*kernel, np.ascontiguousarray(lo), np.ascontiguousarray(hi), count,
-                              _seed(rng), points, flags)  # fmt: skip
-            return points, flags.view(bool)
-        lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
-        points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
-        flat = points.reshape(-1, d)
-        margins = np.concatenate(
-            [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
-        )
-        return points, (margins > 0).reshape(len(lo), count)
+    def screen(lo, hi, parent):
+        """The first ``m`` samples of each box, the inherited ones first: points, labels, seeds,
+        how many were inherited, and how many are unsafe (fresh, all)."""
+        if kernel is None:
+            lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
+            points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), m, d), dtype=np.float32)
+            flat = points.reshape(-1, d)
+            margins = np.concatenate(
+                [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
+            )
+            unsafe = (margins > 0).reshape(len(lo), m)
+            count = unsafe.sum(axis=1)
+            return points, unsafe, None, np.zeros(len(lo), np.int64), np.stack([count, count], axis=1)
+        k = len(lo)
+        points, flags = np.empty((k, m, d), dtype=np.float32), np.empty((k, m), dtype=np.uint8)
+        inherited = np.zeros(k, dtype=np.int64)
+        lo, hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+        if inherit and parent.fresh.any():  # at most half inherited: fractions read the fresh ones
+            _enumeration.inherit(d, lo, hi, *parent.arrays(), m // 2, points, flags, inherited)
+        seeds = _seeds(rng, k)
+        tally = np.empty((k, 2), dtype=np.int64)
+        _enumeration.draw(*kernel, lo, hi, seeds, inherited, points, flags, tally)
+        return points, flags, seeds, inherited, tally
 
-    def more_like(lo, hi, count, unsafe, points=None, flags=None):
-        """``count`` more samples per box, all of them labelled ``unsafe``?  (agree, drawn): how many
+    def more_like(lo, hi, counts, unsafe, points=None, flags=None):
+        """``counts`` more samples per box, all of them labelled ``unsafe``?  (agree, drawn): how many
         agreed and how many were drawn; the compiled draw stops at a box's first dissenter, once
         the first ``keep`` are drawn: those replace ``points``/``flags`` (``(k, keep, d)``,
         ``(k, keep)``) where given, for the split of a box that failed."""
@@ -454,12 +517,20 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             p = np.zeros((len(lo), 0, d), np.float32) if points is None else np.ascontiguousarray(points)
             f = np.zeros((len(lo), 0), np.uint8) if flags is None else np.ascontiguousarray(flags, dtype=np.uint8)
             drawn, agree = np.empty(len(lo), np.int64), np.empty(len(lo), np.int64)
-            _enumeration.until(*kernel, np.ascontiguousarray(lo), np.ascontiguousarray(hi), count, _seed(rng),
+            counts = np.ascontiguousarray(counts, dtype=np.int64)
+            seeds = _seeds(rng, len(lo))
+            _enumeration.until(*kernel, np.ascontiguousarray(lo), np.ascontiguousarray(hi), counts, seeds,
                                int(unsafe), keep, p, f, drawn, agree)  # fmt: skip
             if points is not None:
                 points[...], flags[...] = p, f.view(bool)
             return agree, drawn
-        more_points, more = unsafe_at(lo, hi, count)
+        count = int(counts[0])  # the reference draws the same number for every box
+        lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
+        more_points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
+        flat = more_points.reshape(-1, d)
+        more = np.concatenate(
+            [prop.margin(network(flat[i : i + config.chunk])) > 0 for i in range(0, len(flat), config.chunk)]
+        ).reshape(len(lo), count)
         if points is not None:
             take = points.shape[1]
             points[...], flags[...] = more_points[:, :take], more[:, :take]
@@ -484,33 +555,38 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             if conservative:
                 safe_lo.append(lows[g_hi <= 0])
                 safe_hi.append(highs[g_hi <= 0])
-            lows, highs = lows[keep], highs[keep]
+            lows, highs, parents = lows[keep], highs[keep], parents.take(keep)
         last = depth >= config.max_depth
-        children_lo, children_hi = [], []
+        children_lo, children_hi, children_parents = [], [], []
         for s in range(0, len(lows), per_pass):
             lo, hi = lows[s : s + per_pass], highs[s : s + per_pass]
-            points, unsafe = unsafe_at(lo, hi, m)
-            fraction = unsafe.mean(axis=1)
-            accept = fraction == 1.0
-            if m < n and accept.any():  # only candidates for acceptance need every sample
-                idx = np.flatnonzero(accept)
-                agree, drawn = more_like(lo[idx], hi[idx], n - m, True)
-                fraction[idx] = (m + agree) / (m + drawn)
-                accept[idx] = agree == n - m
+            points, flags, seeds, inherited, tally = screen(lo, hi, parents.take(slice(s, s + per_pass)))
+            unsafe = flags.view(bool)
+            fresh, fresh_unsafe = m - inherited, tally[:, 0]
+            fraction = fresh_unsafe / fresh  # the fresh samples' share: the inherited ones are not a fair sample
+            accept = tally[:, 1] == m  # every screen sample unsafe, the inherited ones too
+            need = n - fresh  # acceptance counts fresh samples only: n of them
+            replaced = np.zeros(len(lo), dtype=bool)
+            idx = np.flatnonzero(accept & (need > 0))  # only candidates for acceptance need every sample
+            if len(idx):
+                agree, drawn = more_like(lo[idx], hi[idx], need[idx], True)
+                fraction[idx] = (fresh_unsafe[idx] + agree) / (fresh[idx] + drawn)
+                accept[idx] = agree == need[idx]
             found_lo.append(lo[accept])
             found_hi.append(hi[accept])
             found_proven.append(np.zeros(int(accept.sum()), dtype=bool))
             if conservative:  # safe only on every sample; nothing dropped on a low fraction
-                safe = fraction == 0.0
-                if m < n and safe.any():
-                    idx = np.flatnonzero(safe)
+                safe = tally[:, 1] == 0
+                idx = np.flatnonzero(safe & (need > 0))
+                if len(idx):
                     # where only the later samples met unsafe points, the split reads those
                     take = min(m, n - m)
                     sub_points, sub_flags = points[idx, :take], unsafe[idx, :take]
-                    agree, drawn = more_like(lo[idx], hi[idx], n - m, False, sub_points, sub_flags)
+                    agree, drawn = more_like(lo[idx], hi[idx], need[idx], False, sub_points, sub_flags)
                     points[idx, :take], unsafe[idx, :take] = sub_points, sub_flags
-                    fraction[idx] = (drawn - agree) / (m + drawn)
-                    safe[idx] = agree == n - m
+                    fraction[idx] = (drawn - agree) / (fresh[idx] + drawn)
+                    safe[idx] = agree == need[idx]
+                    replaced[idx] = True  # their points are no longer the ones their seed draws
                 safe_lo.append(lo[safe])
                 safe_hi.append(hi[safe])
                 go_on = ~accept & ~safe
@@ -521,13 +597,19 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
                 open_hi.append(hi[go_on])
                 open_frac.append(fraction[go_on])
             elif go_on.any():
-                split = _split if kernel is None else _split_compiled
-                c_lo, c_hi = split(lo[go_on], hi[go_on], points[go_on], unsafe[go_on])
+                if kernel is None:
+                    c_lo, c_hi = _split(lo[go_on], hi[go_on], points[go_on], unsafe[go_on])
+                else:  # the samples read where they are, not copied
+                    c_lo, c_hi = _split_compiled(lo, hi, points, unsafe, np.flatnonzero(go_on))
                 children_lo.append(c_lo)
                 children_hi.append(c_hi)
+                if inherit:  # a box whose points were replaced has none its seed would draw again
+                    own = _Parents(lo, hi, seeds, np.where(replaced, 0, fresh), inherited, flags).take(go_on)
+                    children_parents.append(own.twice())
         if last or not children_lo:
             break
         lows, highs = np.concatenate(children_lo), np.concatenate(children_hi)
+        parents = _Parents.join(children_parents) if inherit else _Parents.none(len(lows), d, m)
         depth += 1
 
     def stack(parts, shape):

@@ -87,10 +87,17 @@ def test_the_kernel_tanh_is_within_4e_7():
     assert err.max() < 4e-7
 
 
+def seeds(k, first):
+    return np.arange(first, first + k, dtype=np.uint64)
+
+
 def draw(net, prop, lo, hi, count, seed):
     points = np.empty((len(lo), count, net.input_dim), np.float32)
     flags = np.empty((len(lo), count), np.uint8)
-    _enumeration.draw(*net.kernel_args(prop), lo, hi, count, seed, points, flags)
+    tally = np.empty((len(lo), 2), np.int64)
+    start = np.zeros(len(lo), np.int64)
+    _enumeration.draw(*net.kernel_args(prop), lo, hi, seeds(len(lo), seed), start, points, flags, tally)
+    assert np.array_equal(tally[:, 0], flags.sum(axis=1)) and np.array_equal(tally[:, 1], flags.sum(axis=1))
     return points, flags.view(bool)
 
 
@@ -124,7 +131,8 @@ def test_until_stops_at_the_first_dissenter_once_the_kept_points_are_drawn():
     points = np.zeros((60, keep, 3), np.float32)
     flags = np.zeros((60, keep), np.uint8)
     drawn, agree = np.empty(60, np.int64), np.empty(60, np.int64)
-    _enumeration.until(*net.kernel_args(prop), lo, hi, count, 11, 1, keep, points, flags, drawn, agree)
+    counts = np.full(60, count, np.int64)
+    _enumeration.until(*net.kernel_args(prop), lo, hi, counts, seeds(60, 11), 1, keep, points, flags, drawn, agree)
     assert np.array_equal(flags.astype(bool), kernel_margins(net, prop, points.reshape(-1, 3)).reshape(60, keep) > 0)
     assert np.all(drawn >= keep)
     at_keep, late, full = drawn == keep, (drawn > keep) & (drawn < count), drawn == count
@@ -135,9 +143,53 @@ def test_until_stops_at_the_first_dissenter_once_the_kept_points_are_drawn():
     assert np.array_equal(agree[full] >= count - 1, np.ones(full.sum(), bool))
     # a box where every point agrees draws them all
     everywhere = Property([-1.0] * 3, [1.0] * 3, [[1.0, 0.0]], [-10.0])
-    _enumeration.until(*net.kernel_args(everywhere), lo, hi, count, 11, 1, 0,
+    _enumeration.until(*net.kernel_args(everywhere), lo, hi, counts, seeds(60, 11), 1, 0,
                        np.zeros((60, 0, 3), np.float32), np.zeros((60, 0), np.uint8), drawn, agree)  # fmt: skip
     assert np.all(drawn == count) and np.all(agree == count)
+
+
+def test_a_child_inherits_exactly_its_parent_s_fresh_points_inside_it():
+    net = random_net(4, nn.Tanh, seed=7)
+    rng = np.random.default_rng(6)
+    k, m = 8, 300
+    lo = rng.normal(size=(k, 4))
+    hi = lo + rng.uniform(0.5, 2.0, size=(k, 4))
+    prop = two_rows(net, lo[0] + (hi[0] - lo[0]) * rng.random((2000, 4)))
+    # parents: the first 40 points of each inherited from elsewhere, the rest drawn from its seed
+    start = np.full(k, 40, np.int64)
+    points = np.zeros((k, m, 4), np.float32)
+    flags = np.zeros((k, m), np.uint8)
+    flags[:, :40] = np.arange(40) % 3 == 0  # labels of points inherited from elsewhere
+    tally = np.empty((k, 2), np.int64)
+    _enumeration.draw(*net.kernel_args(prop), lo, hi, seeds(k, 3), start, points, flags, tally)
+    assert np.all(points[:, :40] == 0) and np.all(flags[:, :40] == (np.arange(40) % 3 == 0))  # left alone
+    assert np.array_equal(tally[:, 0], flags[:, 40:].sum(axis=1)) and np.array_equal(tally[:, 1], flags.sum(axis=1))
+    dim, cut = 2, 0.3
+    at = lo[:, dim] + cut * (hi[:, dim] - lo[:, dim])
+    left_hi, right_lo = hi.copy(), lo.copy()
+    left_hi[:, dim], right_lo[:, dim] = at, at
+    fresh_flags = flags[:, 40:]
+    fresh, offset = np.full(k, m - 40, np.int64), np.full(k, 40, np.int64)
+    for c_lo, c_hi, inside in (
+        (lo, left_hi, points[:, 40:, dim] < at[:, None]),
+        (right_lo, hi, points[:, 40:, dim] >= at[:, None]),
+    ):
+        for cap in (m, 25):
+            got = np.zeros((k, m, 4), np.float32)
+            got_flags = np.zeros((k, m), np.uint8)
+            inherited = np.empty(k, np.int64)
+            _enumeration.inherit(
+                4, c_lo, c_hi, lo, hi, seeds(k, 3), fresh, offset, flags, cap, got, got_flags, inherited
+            )
+            for b in range(k):
+                expect = points[b, 40:][inside[b]][:cap]
+                assert inherited[b] == len(expect) > 0
+                np.testing.assert_array_equal(got[b, : len(expect)], expect)
+                np.testing.assert_array_equal(got_flags[b, : len(expect)], fresh_flags[b][inside[b]][:cap])
+    with pytest.raises(ValueError, match="cap"):
+        _enumeration.inherit(4, lo, hi, lo, hi, seeds(k, 3), fresh, offset, flags, m + 1, got, got_flags, inherited)
+    with pytest.raises(ValueError, match="offset"):
+        _enumeration.inherit(4, lo, hi, lo, hi, seeds(k, 3), fresh, offset + 1, flags, m, got, got_flags, inherited)
 
 
 def test_the_compiled_split_is_the_numpy_split():
