@@ -17,7 +17,10 @@ The workload is real: a TurtleBot3 PPO policy trained here for ``--train-steps``
 TrainConfig defaults on open_room), and approach properties built from the unsafe pairs of
 that training (safety/properties.py). Every variant enumerates the same ``--properties``
 properties with the same box budget per property (``--boxes``), in one process with one torch
-thread; the figure is wall time over boxes examined. Also timed: interval bounds of 10,000
+thread and one BLAS thread; the figure is the least wall time of ``--repeats`` runs over boxes
+examined. The default and the published algorithm also run on two zoo policies' stored pairs
+(``per_box_speedup_zoo``: the TurtleBot3 PPO and the boat's PPOLag, seed 0), since the ratio
+moves with the workload: every accepted box takes its n fresh samples in both. Also timed: interval bounds of 10,000
 boxes, and the whole ``enumerate_policy`` pipeline on 2 workers (at most 100 properties, 10 s
 each: ``safenav enumerate --max-properties 100 --time-budget 10``).
 
@@ -42,10 +45,92 @@ VARIANTS = {
     "batched": {"screen": 0, "interval_bounds": False, "compiled": False},
     "batched_screened": {"interval_bounds": False, "compiled": False},
     "batched_screened_ibp": {"compiled": False},
-    "compiled": {"inherit": False},
+    "compiled": {"inherit": 0},
     "compiled_inherit": {},  # the default
 }
 DEFAULT = "compiled_inherit"
+
+
+ZOO_WORKLOADS = ("turtlebot3/ppo/seed0", "aquatic_drone/ppo_lag/seed0")  # beside the trained one
+
+
+def hard_properties(network, policy, pairs, count: int) -> list:
+    """The first ``count`` approach properties of the pairs that one box does not settle."""
+    from safenav.safety.enumeration import EnumerationConfig, enumerate_unsafe
+    from safenav.safety.presets import config_for_task
+    from safenav.safety.properties import properties_from_pairs
+    from safenav.unsafe_area_jobs import range_limits
+
+    props = properties_from_pairs(
+        pairs, config_for_task(policy.metadata["task"]), range_limits(policy.metadata), max_properties=None
+    )
+    probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
+    return props, [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][:count]
+
+
+def timed(fn, repeats: int) -> tuple[float, object]:
+    """The least wall time of ``repeats`` calls, and the last call's result."""
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def reference_runs(network, hard, boxes: int, repeats: int) -> dict:
+    """ε-ProVe's algorithm as published (benchmarks/eprove_reference.py: safenav's transcription,
+    one node at a time) at the default's n, depth, p_min and box budget, no coverage stop; the
+    network evaluated as published (torch), then by safenav's compiled kernel."""
+    from benchmarks.eprove_reference import eprove
+    from safenav.safety import _enumeration
+    from safenav.safety.enumeration import EnumerationConfig
+
+    ours = EnumerationConfig(max_boxes=boxes)
+
+    def kernel_margin(p):
+        args_ = network.kernel_args(p)
+
+        def margin(x):
+            out = np.empty(len(x))
+            _enumeration.margins(*args_, np.ascontiguousarray(x, dtype=np.float32), out)
+            return out
+
+        return margin
+
+    figures = {}
+    for label, margin_of in (("reference", lambda p: lambda x: p.margin(network(x))),
+                             ("reference_on_kernel", kernel_margin)):  # fmt: skip
+        seconds, ref = timed(
+            lambda margin_of=margin_of: [
+                eprove(margin_of(p), p.low, p.high, samples=ours.samples, max_depth=ours.max_depth,
+                       p_min=ours.p_min, coverage=None, max_nodes=boxes)
+                for p in hard
+            ],
+            repeats,
+        )  # fmt: skip
+        nodes = sum(r.nodes for r in ref)
+        figures[f"{label}_ms_per_box"] = 1e3 * seconds / max(nodes, 1)
+        figures[f"{label}_boxes"] = nodes
+        if label == "reference":
+            figures["undecided_fraction_reference"] = float(
+                np.mean([_share(r.undecided_low, r.undecided_high, p) for r, p in zip(ref, hard, strict=True)])
+            )
+    return figures
+
+
+def variant_run(network, hard, config, repeats: int) -> dict:
+    """Milliseconds per box of one configuration over the properties, and the undecided share."""
+    from safenav.safety.enumeration import enumerate_unsafe
+
+    seconds, results = timed(lambda: [enumerate_unsafe(network, p, config) for p in hard], repeats)
+    boxes = sum(r.boxes_examined for r in results)
+    return {
+        "ms_per_box": 1e3 * seconds / max(boxes, 1),
+        "boxes": boxes,
+        "undecided": float(np.mean([r.undecided_volume for r in results])),
+        "accepted_share": sum(len(r.unsafe_low) for r in results) / max(boxes, 1),
+    }
 
 
 def main() -> None:
@@ -55,19 +140,16 @@ def main() -> None:
     import torch
 
     from benchmarks.common import update_results
-    from benchmarks.eprove_reference import eprove
-    from safenav.agents.policy_file import load_policy
+    from safenav.agents.policy_file import ZOO, load_policy
     from safenav.agents.train import TrainConfig, train
-    from safenav.safety import _enumeration
-    from safenav.safety.enumeration import EnumerationConfig, Network, enumerate_unsafe
-    from safenav.safety.presets import config_for_task
-    from safenav.safety.properties import properties_from_pairs
-    from safenav.unsafe_area_jobs import enumerate_policy, range_limits
+    from safenav.safety.enumeration import EnumerationConfig, Network
+    from safenav.unsafe_area_jobs import enumerate_policy
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--properties", type=int, default=10)
     parser.add_argument("--boxes", type=int, default=1000, help="box budget per property and variant")
     parser.add_argument("--train-steps", type=int, default=60_000)
+    parser.add_argument("--repeats", type=int, default=2, help="timings are the least of this many runs")
     args = parser.parse_args()
     torch.set_num_threads(1)
     figures: dict = {}
@@ -78,69 +160,50 @@ def main() -> None:
         policy = load_policy(policy_path)
         network = Network.from_policy(policy)
         pairs = np.load(Path(tmp) / "run" / "unsafe_pairs.npz")["obs"]
-        props = properties_from_pairs(
-            pairs, config_for_task(policy.metadata["task"]), range_limits(policy.metadata), max_properties=None
-        )
-        # the properties that need splitting: those a single box does not settle
-        probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
-        hard = [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][: args.properties]
+        props, hard = hard_properties(network, policy, pairs, args.properties)
         figures.update(unsafe_pairs=len(pairs), properties_total=len(props), properties_timed=len(hard))
         for name, overrides in VARIANTS.items():
-            config = EnumerationConfig(max_boxes=args.boxes, **overrides)
-            t0 = time.perf_counter()
-            boxes = sum(enumerate_unsafe(network, p, config).boxes_examined for p in hard)
-            seconds = time.perf_counter() - t0
-            figures[f"{name}_ms_per_box"] = 1e3 * seconds / max(boxes, 1)
-            figures[f"{name}_boxes"] = boxes
-            print(f"{name:24s} {boxes:7d} boxes  {figures[f'{name}_ms_per_box']:7.3f} ms/box", flush=True)
+            run = variant_run(network, hard, EnumerationConfig(max_boxes=args.boxes, **overrides), args.repeats)
+            figures[f"{name}_ms_per_box"], figures[f"{name}_boxes"] = run["ms_per_box"], run["boxes"]
+            print(f"{name:24s} {run['boxes']:7d} boxes  {run['ms_per_box']:7.3f} ms/box", flush=True)
+            if name == DEFAULT:
+                figures["undecided_fraction_ours"] = run["undecided"]
+            if name == "batched_screened_ibp":
+                figures["undecided_fraction_numpy_path"] = run["undecided"]
         figures["speedup_batched_screened_ibp_over_one_at_a_time"] = (
             figures["one_box_at_a_time_ms_per_box"] / figures["batched_screened_ibp_ms_per_box"]
         )
         figures["speedup_default_over_one_at_a_time"] = (
             figures["one_box_at_a_time_ms_per_box"] / figures[f"{DEFAULT}_ms_per_box"]
         )
-        # ε-ProVe's algorithm as published (benchmarks/eprove_reference.py: safenav's transcription,
-        # one node at a time) at the default's n, depth, p_min and box budget, no coverage stop;
-        # the network evaluated as published (torch), then by safenav's compiled kernel
-        ours = EnumerationConfig(max_boxes=args.boxes)
-
-        def kernel_margin(p):
-            args_ = network.kernel_args(p)
-
-            def margin(x):
-                out = np.empty(len(x))
-                _enumeration.margins(*args_, np.ascontiguousarray(x, dtype=np.float32), out)
-                return out
-
-            return margin
-
-        for label, margin_of in (("reference", lambda p: lambda x: p.margin(network(x))),
-                                 ("reference_on_kernel", kernel_margin)):  # fmt: skip
-            t0 = time.perf_counter()
-            ref = [
-                eprove(margin_of(p), p.low, p.high, samples=ours.samples, max_depth=ours.max_depth,
-                       p_min=ours.p_min, coverage=None, max_nodes=args.boxes)
-                for p in hard
-            ]  # fmt: skip
-            seconds = time.perf_counter() - t0
-            ref_boxes = sum(r.nodes for r in ref)
-            figures[f"{label}_ms_per_box"] = 1e3 * seconds / max(ref_boxes, 1)
-            figures[f"{label}_boxes"] = ref_boxes
-            print(f"{label:24s} {ref_boxes:7d} boxes  {figures[f'{label}_ms_per_box']:7.3f} ms/box", flush=True)
-            if label == "reference":
-                figures["undecided_fraction_reference"] = float(
-                    np.mean([_share(r.undecided_low, r.undecided_high, p) for r, p in zip(ref, hard, strict=True)])
-                )
+        figures.update(reference_runs(network, hard, args.boxes, args.repeats))
+        for label in ("reference", "reference_on_kernel"):
+            print(f"{label:24s} {figures[label + '_boxes']:7d} boxes  {figures[label + '_ms_per_box']:7.3f} ms/box")
         fast = figures[f"{DEFAULT}_ms_per_box"]
         figures["per_box_speedup_vs_reference"] = figures["reference_ms_per_box"] / fast
         figures["per_box_speedup_vs_reference_on_kernel"] = figures["reference_on_kernel_ms_per_box"] / fast
-        figures["undecided_fraction_ours"] = float(
-            np.mean([enumerate_unsafe(network, p, ours).undecided_volume for p in hard])
-        )
-        numpy_path = EnumerationConfig(max_boxes=args.boxes, compiled=False)
-        figures["undecided_fraction_numpy_path"] = float(
-            np.mean([enumerate_unsafe(network, p, numpy_path).undecided_volume for p in hard])
-        )
+        # the same comparison on zoo policies: how it moves with the workload (the share of boxes
+        # accepted: each takes n fresh samples, the floor of the cost per box)
+        workloads = {}
+        for entry in ZOO_WORKLOADS:
+            zoo_policy = load_policy(ZOO / f"{entry}.pt")
+            zoo_net = Network.from_policy(zoo_policy)
+            zoo_pairs = np.load(ZOO / f"{entry}.pairs.npz")["obs"]
+            _, zoo_hard = hard_properties(zoo_net, zoo_policy, zoo_pairs, args.properties)
+            ours = variant_run(zoo_net, zoo_hard, EnumerationConfig(max_boxes=args.boxes), args.repeats)
+            ref = reference_runs(zoo_net, zoo_hard, args.boxes, args.repeats)
+            workloads[entry] = {
+                "ms_per_box": ours["ms_per_box"],
+                "reference_ms_per_box": ref["reference_ms_per_box"],
+                "reference_on_kernel_ms_per_box": ref["reference_on_kernel_ms_per_box"],
+                "per_box_speedup_vs_reference": ref["reference_ms_per_box"] / ours["ms_per_box"],
+                "per_box_speedup_vs_reference_on_kernel": ref["reference_on_kernel_ms_per_box"] / ours["ms_per_box"],
+                "undecided_fraction_ours": ours["undecided"],
+                "undecided_fraction_reference": ref["undecided_fraction_reference"],
+                "accepted_share": ours["accepted_share"],
+            }
+            print(f"zoo:{entry:26s} " + "  ".join(f"{k} {v:.3f}" for k, v in workloads[entry].items()), flush=True)
+        figures["per_box_speedup_zoo"] = workloads
         rng = np.random.default_rng(0)
         centre = pairs[rng.integers(len(pairs), size=10_000)]
         width = rng.uniform(0, 0.2, size=centre.shape)

@@ -340,6 +340,10 @@ def _worker_init() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
+    # numpy's OpenBLAS, loaded before the fork, keeps the thread count it read then
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)

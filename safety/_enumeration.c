@@ -369,12 +369,13 @@ done:
 }
 
 /* inherit(lo, hi, parent_lo, parent_hi, parent_seed, parent_fresh, parent_offset, parent_flags, cap,
- * points, unsafe, inherited): for each box b, the parent's parent_fresh[b] fresh points (drawn by
- * draw() from parent_seed[b] in the parent's box, after parent_offset[b] inherited ones) are drawn
- * again and those inside b (which the split made from the parent along one side: p >= lo where
- * b's lo is not the parent's, p < hi where b's hi is not) go to the front of points[b] with their
- * labels parent_flags[b, parent_offset[b] + s] ((k, m): the parent's screen labels) into
- * unsafe[b], at most cap of them; inherited[b] counts them. No network is run. */
+ * points, unsafe, inherited): for each box b, an ancestor's parent_fresh[b] fresh points (drawn by
+ * draw() from parent_seed[b] in the ancestor's box, after parent_offset[b] inherited ones) are
+ * drawn again and those inside b (which splits made from the ancestor: p >= lo where b's lo is
+ * not the ancestor's, p < hi where b's hi is not) are appended to points[b] after the
+ * inherited[b] already there, with their labels parent_flags[b, parent_offset[b] + s] ((k, m):
+ * the ancestor's screen labels) into unsafe[b], until cap; inherited[b] counts them all. No
+ * network is run. */
 static PyObject *py_inherit(PyObject *self, PyObject *args) {
   Py_buffer lo, hi, plo, phi, pseed, pfresh, poffset, pflags, points, unsafe, inherited;
   int d, cap;
@@ -396,12 +397,17 @@ static PyObject *py_inherit(PyObject *self, PyObject *args) {
                     "must match, 0 <= cap <= count");
     goto done;
   }
-  const int64_t *fresh = pfresh.buf, *offset = poffset.buf;
-  for (Py_ssize_t b = 0; b < k; b++)
+  const int64_t *fresh = pfresh.buf, *offset = poffset.buf, *already = inherited.buf;
+  for (Py_ssize_t b = 0; b < k; b++) {
     if (fresh[b] < 0 || offset[b] < 0 || offset[b] + fresh[b] > m) {
       PyErr_SetString(PyExc_ValueError, "parent_fresh, parent_offset: need 0 <= offset, fresh and offset + fresh <= m");
       goto done;
     }
+    if (already[b] < 0 || already[b] > cap) {
+      PyErr_SetString(PyExc_ValueError, "inherited: every entry must be in [0, cap] (the points already there)");
+      goto done;
+    }
+  }
   x = aligned_alloc(64, sizeof(float) * (size_t)d * BLOCK);
   lo32 = malloc(sizeof(float) * (size_t)d), w32 = malloc(sizeof(float) * (size_t)d);
   if (!x || !lo32 || !w32) {
@@ -415,7 +421,7 @@ static PyObject *py_inherit(PyObject *self, PyObject *args) {
     const uint8_t *labels = (const uint8_t *)pflags.buf + (size_t)b * m + offset[b];
     float *out = (float *)points.buf + (size_t)b * count * d;
     uint8_t *flags = (uint8_t *)unsafe.buf + (size_t)b * count;
-    Py_ssize_t c = 0;
+    Py_ssize_t c = ((int64_t *)inherited.buf)[b];
     int cuts = 0, cut_dim[2 * MAX_CUTS];
     double cut_at[2 * MAX_CUTS];
     int cut_below[2 * MAX_CUTS]; /* 1: the child keeps p >= at; 0: p < at */
@@ -717,4 +723,11 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_enumeration", NULL, -1, methods};
 
-PyMODINIT_FUNC PyInit__enumeration(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__enumeration(void) {
+  PyObject *m = PyModule_Create(&module);
+  if (m && PyModule_AddIntConstant(m, "BLOCK", BLOCK) < 0) {
+    Py_DECREF(m);
+    return NULL;
+  }
+  return m;
+}

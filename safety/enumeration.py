@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from threadpoolctl import ThreadpoolController
 from torch import nn
 
 from safenav.safety import _enumeration
@@ -227,10 +228,11 @@ class EnumerationConfig:
     # within 4e-7) and stop a box's acceptance draw at its first dissenting sample; False: numpy
     # draws, the torch network, every sample drawn (the reference the tests hold the kernel to)
     compiled: bool = True
-    # compiled only: a child's screen starts with its parent's fresh screen points that lie in it
-    # (at most half of it; the rest drawn fresh): fewer samples per box, the same split statistics
-    # (acceptance still counts n fresh samples, and fractions only the fresh ones)
-    inherit: bool = True
+    # compiled only: a child's screen starts with the fresh screen points of its last ``inherit``
+    # ancestors (parent, grandparent, ...) that lie in it (at most half of it; the rest drawn
+    # fresh): fewer samples per box, the same split statistics (acceptance still counts n fresh
+    # samples, and fractions only the fresh ones); 0: none
+    inherit: int = 2
 
     def __post_init__(self):
         if self.reading not in READINGS:
@@ -239,6 +241,8 @@ class EnumerationConfig:
             raise ValueError("need 0 < R < 1, samples >= 1, 0 <= p_min < 1, max_depth >= 0")
         if self.screen < 0 or self.chunk < 1:
             raise ValueError("need screen >= 0 and chunk >= 1")
+        if isinstance(self.inherit, bool) or not isinstance(self.inherit, int) or self.inherit < 0:
+            raise ValueError(f"inherit must be a whole number of generations >= 0, got {self.inherit!r}")
         if not 0 <= self.max_undecided <= 1:
             raise ValueError(f"max_undecided must be in [0, 1], got {self.max_undecided}")
 
@@ -453,8 +457,30 @@ def _split_compiled(lows, highs, points, unsafe, rows=None):
     return out_lo, out_hi
 
 
+_THREADPOOLS: ThreadpoolController | None = None
+
+
+def _one_blas_thread():
+    """numpy's BLAS held to one thread while an enumeration runs (a context manager).
+
+    The enumeration runs in one thread (parallel work goes to processes, one per core: `safenav
+    enumerate --workers`); the interval bounds' products would otherwise wake OpenBLAS's other
+    threads, which then spin beside the compiled sampling, on a 2-core machine here 10 % of its
+    speed (0.17 against 0.157 ms a box, benchmarks/enumeration_bench.py's workload).
+    """
+    global _THREADPOOLS
+    if _THREADPOOLS is None:
+        _THREADPOOLS = ThreadpoolController()
+    return _THREADPOOLS.limit(limits=1, user_api="blas")
+
+
 def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig | None = None) -> EnumerationResult:
     """Enumerate the regions of ``prop``'s box where ``network``'s action is unsafe."""
+    with _one_blas_thread():
+        return _enumerate(network, prop, config)
+
+
+def _enumerate(network: Network, prop: Property, config: EnumerationConfig | None) -> EnumerationResult:
     config = config or EnumerationConfig()
     d = network.input_dim
     if prop.low.shape != (d,):
@@ -477,13 +503,13 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
     per_pass = max(1, (config.chunk if not config.compiled else 4 * config.chunk) // m)
 
     kernel = network.kernel_args(prop) if config.compiled else None
-    inherit = kernel is not None and config.inherit
-    # the compiled path hands each child the parent's fresh screen points that lie in it (drawn
-    # again from the parent's seed): the parent's box, seed, fresh count and the labels of those
-    # points, per frontier box; a root has none
-    parents = _Parents.none(1, d, m)
+    generations = config.inherit if kernel is not None else 0
+    # the compiled path hands each child its ancestors' fresh screen points that lie in it (drawn
+    # again from their seeds): per generation and frontier box, the ancestor's box, seed, fresh
+    # count and screen labels; a root has none
+    ancestors = [_Parents.none(1, d, m) for _ in range(generations)]
 
-    def screen(lo, hi, parent):
+    def screen(lo, hi, lineage):
         """The first ``m`` samples of each box, the inherited ones first: points, labels, seeds,
         how many were inherited, and how many are unsafe (fresh, all)."""
         if kernel is None:
@@ -500,8 +526,12 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
         points, flags = np.empty((k, m, d), dtype=np.float32), np.empty((k, m), dtype=np.uint8)
         inherited = np.zeros(k, dtype=np.int64)
         lo, hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
-        if inherit and parent.fresh.any():  # at most half inherited: fractions read the fresh ones
-            _enumeration.inherit(d, lo, hi, *parent.arrays(), m // 2, points, flags, inherited)
+        for ancestor in lineage:  # at most half inherited: fractions read the fresh ones
+            if ancestor.fresh.any():
+                _enumeration.inherit(d, lo, hi, *ancestor.arrays(), m // 2, points, flags, inherited)
+        # fewer inherited, so that the fresh ones fill whole blocks of the kernel's (none evaluated in vain)
+        short = -(m - inherited) % _enumeration.BLOCK
+        inherited = np.where(inherited >= short, inherited - short, inherited)
         seeds = _seeds(rng, k)
         tally = np.empty((k, 2), dtype=np.int64)
         _enumeration.draw(*kernel, lo, hi, seeds, inherited, points, flags, tally)
@@ -555,12 +585,13 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
             if conservative:
                 safe_lo.append(lows[g_hi <= 0])
                 safe_hi.append(highs[g_hi <= 0])
-            lows, highs, parents = lows[keep], highs[keep], parents.take(keep)
+            lows, highs, ancestors = lows[keep], highs[keep], [a.take(keep) for a in ancestors]
         last = depth >= config.max_depth
-        children_lo, children_hi, children_parents = [], [], []
+        children_lo, children_hi, children_ancestors = [], [], []
         for s in range(0, len(lows), per_pass):
             lo, hi = lows[s : s + per_pass], highs[s : s + per_pass]
-            points, flags, seeds, inherited, tally = screen(lo, hi, parents.take(slice(s, s + per_pass)))
+            lineage = [a.take(slice(s, s + per_pass)) for a in ancestors]
+            points, flags, seeds, inherited, tally = screen(lo, hi, lineage)
             unsafe = flags.view(bool)
             fresh, fresh_unsafe = m - inherited, tally[:, 0]
             fraction = fresh_unsafe / fresh  # the fresh samples' share: the inherited ones are not a fair sample
@@ -603,13 +634,14 @@ def enumerate_unsafe(network: Network, prop: Property, config: EnumerationConfig
                     c_lo, c_hi = _split_compiled(lo, hi, points, unsafe, np.flatnonzero(go_on))
                 children_lo.append(c_lo)
                 children_hi.append(c_hi)
-                if inherit:  # a box whose points were replaced has none its seed would draw again
-                    own = _Parents(lo, hi, seeds, np.where(replaced, 0, fresh), inherited, flags).take(go_on)
-                    children_parents.append(own.twice())
+                if generations:  # a box whose points were replaced has none its seed would draw again
+                    own = _Parents(lo, hi, seeds, np.where(replaced, 0, fresh), inherited, flags)
+                    lineage = [own, *lineage][:generations]
+                    children_ancestors.append([a.take(go_on).twice() for a in lineage])
         if last or not children_lo:
             break
         lows, highs = np.concatenate(children_lo), np.concatenate(children_hi)
-        parents = _Parents.join(children_parents) if inherit else _Parents.none(len(lows), d, m)
+        ancestors = [_Parents.join([c[g] for c in children_ancestors]) for g in range(generations)]
         depth += 1
 
     def stack(parts, shape):

@@ -177,7 +177,7 @@ def test_a_child_inherits_exactly_its_parent_s_fresh_points_inside_it():
         for cap in (m, 25):
             got = np.zeros((k, m, 4), np.float32)
             got_flags = np.zeros((k, m), np.uint8)
-            inherited = np.empty(k, np.int64)
+            inherited = np.zeros(k, np.int64)
             _enumeration.inherit(
                 4, c_lo, c_hi, lo, hi, seeds(k, 3), fresh, offset, flags, cap, got, got_flags, inherited
             )
@@ -186,6 +186,14 @@ def test_a_child_inherits_exactly_its_parent_s_fresh_points_inside_it():
                 assert inherited[b] == len(expect) > 0
                 np.testing.assert_array_equal(got[b, : len(expect)], expect)
                 np.testing.assert_array_equal(got_flags[b, : len(expect)], fresh_flags[b][inside[b]][:cap])
+    # a second ancestor's points go after those already there, up to the cap
+    inherited = np.full(k, 5, np.int64)
+    got[:, :5] = 7.0
+    _enumeration.inherit(4, lo, left_hi, lo, hi, seeds(k, 3), fresh, offset, flags, 30, got, got_flags, inherited)
+    assert np.all(inherited == 30) and np.all(got[:, :5] == 7.0)
+    left = points[0, 40:][points[0, 40:, dim] < at[0]]
+    np.testing.assert_array_equal(got[0, 5:30], left[:25])
+    inherited[:] = 0
     with pytest.raises(ValueError, match="cap"):
         _enumeration.inherit(4, lo, hi, lo, hi, seeds(k, 3), fresh, offset, flags, m + 1, got, got_flags, inherited)
     with pytest.raises(ValueError, match="offset"):
@@ -214,7 +222,8 @@ def test_the_compiled_split_is_the_numpy_split():
         np.testing.assert_array_equal(a_hi, b_hi)
 
 
-def test_compiled_and_reference_enumerations_find_the_same_set():
+@pytest.mark.parametrize("inherit", [0, 1, 2])
+def test_compiled_and_reference_enumerations_find_the_same_set(inherit):
     """x0 + x1 > 0.6 on the unit square: unsafe area 0.08, both ways within sampling error."""
     mlp = nn.Sequential(nn.Linear(2, 1))
     with torch.no_grad():
@@ -223,7 +232,7 @@ def test_compiled_and_reference_enumerations_find_the_same_set():
     net = Network.from_sequential(mlp)
     prop = Property([0.0, 0.0], [1.0, 1.0], [[1.0]], [1.6])
     results = [
-        enumerate_unsafe(net, prop, EnumerationConfig(interval_bounds=False, max_depth=14, compiled=c))
+        enumerate_unsafe(net, prop, EnumerationConfig(interval_bounds=False, max_depth=14, compiled=c, inherit=inherit))
         for c in (True, False)
     ]
     for r in results:
@@ -233,6 +242,31 @@ def test_compiled_and_reference_enumerations_find_the_same_set():
             box = lo + (hi - lo) * x[:4000]
             assert np.mean(box.sum(axis=1) > 0.6) >= 0.995
     assert results[0].unsafe_fraction == pytest.approx(results[1].unsafe_fraction, abs=0.01)
+
+
+def test_inheritance_lowers_the_fresh_samples_a_box_costs(monkeypatch):
+    """With inheritance a box draws fewer fresh samples and finds the same set; without, all 500."""
+    drawn = []
+    real = _enumeration.draw
+
+    def counting(*args):
+        start, unsafe = args[6], args[8]
+        drawn.append(int((unsafe.shape[1] - start).sum()) / len(start))
+        return real(*args)
+
+    monkeypatch.setattr(_enumeration, "draw", counting)
+    net = random_net(4, nn.Tanh, seed=8)
+    x = np.random.default_rng(7).uniform(-1, 1, size=(4000, 4))
+    prop = two_rows(net, x)
+    fresh, results = {}, {}
+    for generations in (0, 2):
+        drawn.clear()
+        results[generations] = enumerate_unsafe(net, prop, EnumerationConfig(max_boxes=600, inherit=generations))
+        fresh[generations] = np.mean(drawn)
+    assert fresh[0] == 500 and fresh[2] < 400
+    assert results[2].unsafe_fraction == pytest.approx(results[0].unsafe_fraction, abs=0.05)
+    with pytest.raises(ValueError, match="inherit"):
+        EnumerationConfig(inherit=True)
 
 
 def test_packed_networks_that_do_not_match_are_refused():
