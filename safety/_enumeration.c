@@ -21,6 +21,13 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* release every buffer a call parsed */
+static void release_buffers(Py_buffer *const *bufs, size_t n) {
+  for (size_t i = 0; i < n; i++) PyBuffer_Release(bufs[i]);
+}
+#define RELEASE(...) \
+  release_buffers((Py_buffer *const[]){__VA_ARGS__}, sizeof((Py_buffer *const[]){__VA_ARGS__}) / sizeof(Py_buffer *))
+
 #define BLOCK 32 /* samples per pass through the layers: 4 vectors of 8 floats */
 #define MAX_LAYERS 16
 #define MAX_CUTS 8 /* sides in which a child may differ from its parent (a split cuts one) */
@@ -358,13 +365,10 @@ static PyObject *py_draw(PyObject *self, PyObject *args) {
     ((int64_t *)tally.buf)[2 * b + 1] = fresh_unsafe + all_unsafe;
   }
   Py_END_ALLOW_THREADS;
-  result = Py_None;
-  Py_INCREF(result);
+  result = Py_NewRef(Py_None);
 done:
   work_close(&w);
-  PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond), PyBuffer_Release(&lo);
-  PyBuffer_Release(&hi), PyBuffer_Release(&seeds), PyBuffer_Release(&start), PyBuffer_Release(&points);
-  PyBuffer_Release(&unsafe), PyBuffer_Release(&tally);
+  RELEASE(&dims, &params, &cond, &lo, &hi, &seeds, &start, &points, &unsafe, &tally);
   return result;
 }
 
@@ -448,14 +452,10 @@ static PyObject *py_inherit(PyObject *self, PyObject *args) {
     ((int64_t *)inherited.buf)[b] = c;
   }
   Py_END_ALLOW_THREADS;
-  result = Py_None;
-  Py_INCREF(result);
+  result = Py_NewRef(Py_None);
 done:
   free(x), free(lo32), free(w32);
-  PyBuffer_Release(&lo), PyBuffer_Release(&hi), PyBuffer_Release(&plo), PyBuffer_Release(&phi);
-  PyBuffer_Release(&pseed), PyBuffer_Release(&pfresh), PyBuffer_Release(&poffset), PyBuffer_Release(&pflags);
-  PyBuffer_Release(&points);
-  PyBuffer_Release(&unsafe), PyBuffer_Release(&inherited);
+  RELEASE(&lo, &hi, &plo, &phi, &pseed, &pfresh, &poffset, &pflags, &points, &unsafe, &inherited);
   return result;
 }
 
@@ -517,13 +517,10 @@ static PyObject *py_until(PyObject *self, PyObject *args) {
     ((int64_t *)agree.buf)[b] = n_agree;
   }
   Py_END_ALLOW_THREADS;
-  result = Py_None;
-  Py_INCREF(result);
+  result = Py_NewRef(Py_None);
 done:
   work_close(&w);
-  PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond), PyBuffer_Release(&lo);
-  PyBuffer_Release(&hi), PyBuffer_Release(&counts), PyBuffer_Release(&seeds), PyBuffer_Release(&points);
-  PyBuffer_Release(&flags), PyBuffer_Release(&drawn), PyBuffer_Release(&agree);
+  RELEASE(&dims, &params, &cond, &lo, &hi, &counts, &seeds, &points, &flags, &drawn, &agree);
   return result;
 }
 
@@ -552,12 +549,10 @@ static PyObject *py_margins(PyObject *self, PyObject *args) {
     block_margins(&w.net, w.x, w.buf0, w.buf1, w.g);
     for (Py_ssize_t s = 0; s < m; s++) g[s0 + s] = w.g[s];
   }
-  result = Py_None;
-  Py_INCREF(result);
+  result = Py_NewRef(Py_None);
 done:
   work_close(&w);
-  PyBuffer_Release(&dims), PyBuffer_Release(&params), PyBuffer_Release(&cond), PyBuffer_Release(&x);
-  PyBuffer_Release(&out);
+  RELEASE(&dims, &params, &cond, &x, &out);
   return result;
 }
 
@@ -703,12 +698,10 @@ static PyObject *py_split(PyObject *self, PyObject *args) {
     memcpy(right_lo, lo, sizeof(double) * d), memcpy(right_hi, hi, sizeof(double) * d);
     left_hi[dim] = at, right_lo[dim] = at;
   }
-  result = Py_None;
-  Py_INCREF(result);
+  result = Py_NewRef(Py_None);
 done:
   free(scratch), free(stats);
-  PyBuffer_Release(&lows), PyBuffer_Release(&highs), PyBuffer_Release(&points), PyBuffer_Release(&unsafe);
-  PyBuffer_Release(&rows), PyBuffer_Release(&out_lo), PyBuffer_Release(&out_hi);
+  RELEASE(&lows, &highs, &points, &unsafe, &rows, &out_lo, &out_hi);
   return result;
 }
 
