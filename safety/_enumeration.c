@@ -110,6 +110,50 @@ static int net_parse(Net *net, const Py_buffer *dims, const Py_buffer *params, c
   return 0;
 }
 
+/* tanh of n floats (n a multiple of 8) in place: a rational approximation on [-9, 9] (odd 13 /
+ * even 6 degree; error < 4e-7 against float64 tanh), the input clamped to that range first */
+#define TANH_RATIONAL(x)                                                       \
+  do {                                                                         \
+    v8 x2 = x * x;                                                             \
+    v8 p = x2 * -2.76076847742355e-16f + 2.00018790482477e-13f;                \
+    p = p * x2 + -8.60467152213735e-11f;                                       \
+    p = p * x2 + 5.12229709037114e-08f;                                        \
+    p = p * x2 + 1.48572235717979e-05f;                                        \
+    p = p * x2 + 6.37261928875436e-04f;                                        \
+    p = p * x2 + 4.89352455891786e-03f;                                        \
+    v8 q = x2 * 1.19825839466702e-06f + 1.18534705686654e-04f;                 \
+    q = q * x2 + 2.26843463243900e-03f;                                        \
+    q = q * x2 + 4.89352518554385e-03f;                                        \
+    x = x * p / q;                                                             \
+  } while (0)
+
+static void tanh_generic(float *y, int n) {
+  v8 *v = (v8 *)y;
+  const v8 top = {9, 9, 9, 9, 9, 9, 9, 9}, bottom = -top;
+  for (int k = 0; k < n / 8; k++) {
+    v8 x = v[k];
+    x = blend(x > top, top, x);
+    x = blend(x < bottom, bottom, x);
+    TANH_RATIONAL(x);
+    v[k] = x;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+/* the same with AVX2's min and max for the clamp (the masks cost a third of the time) */
+__attribute__((target("avx2,fma"))) static void tanh_avx2(float *y, int n) {
+  const __m256 top = _mm256_set1_ps(9.0f), bottom = _mm256_set1_ps(-9.0f);
+  for (int k = 0; k < n; k += 8) {
+    v8 x = (v8)_mm256_max_ps(_mm256_min_ps(_mm256_load_ps(y + k), top), bottom);
+    TANH_RATIONAL(x);
+    _mm256_store_ps(y + k, (__m256)x);
+  }
+}
+#endif
+
+static void (*tanh_block)(float *, int) = tanh_generic; /* tanh_avx2 where the CPU has it (module init) */
+
 /* y (out x BLOCK) = act(W x + b), x (in x BLOCK); four outputs by half a block at a time (eight
  * chains of FMAs, two loads and four broadcasts for eight of them: 94 % of this CPU's FMA peak
  * against 76 % for two outputs by the whole block), the rest two and one at a time */
@@ -158,30 +202,12 @@ static void dense(const float *W, const float *b, int in, int out, const float *
     v8 *y0 = (v8 *)(y + (size_t)o * BLOCK);
     y0[0] = a0 + b[o], y0[1] = a1 + b[o], y0[2] = a2 + b[o], y0[3] = a3 + b[o];
   }
-  int n = out * BLOCK / 8;
-  v8 *v = (v8 *)y;
-  if (act == ACT_TANH) {
-    /* rational approximation of tanh on [-9, 9] (odd 13/even 6 degree), error < 4e-7 */
-    const v8 top = {9, 9, 9, 9, 9, 9, 9, 9}, bottom = -top;
-    for (int k = 0; k < n; k++) {
-      v8 x = v[k];
-      x = blend(x > top, top, x);
-      x = blend(x < bottom, bottom, x);
-      v8 x2 = x * x;
-      v8 p = x2 * -2.76076847742355e-16f + 2.00018790482477e-13f;
-      p = p * x2 + -8.60467152213735e-11f;
-      p = p * x2 + 5.12229709037114e-08f;
-      p = p * x2 + 1.48572235717979e-05f;
-      p = p * x2 + 6.37261928875436e-04f;
-      p = p * x2 + 4.89352455891786e-03f;
-      v8 q = x2 * 1.19825839466702e-06f + 1.18534705686654e-04f;
-      q = q * x2 + 2.26843463243900e-03f;
-      q = q * x2 + 4.89352518554385e-03f;
-      v[k] = x * p / q;
-    }
-  } else if (act == ACT_RELU) {
+  if (act == ACT_TANH)
+    tanh_block(y, out * BLOCK);
+  else if (act == ACT_RELU) {
+    v8 *v = (v8 *)y;
     const v8 zero = {0};
-    for (int k = 0; k < n; k++) v[k] = blend(v[k] > zero, v[k], zero);
+    for (int k = 0; k < out * BLOCK / 8; k++) v[k] = blend(v[k] > zero, v[k], zero);
   }
 }
 
@@ -724,7 +750,27 @@ done:
   return result;
 }
 
+/* the AVX2 tanh where the CPU has it and on, else the generic one; whether it is the AVX2 one */
+static int select_tanh(int on) {
+  tanh_block = tanh_generic;
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (on && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) tanh_block = tanh_avx2;
+  return tanh_block == tanh_avx2;
+#else
+  return 0;
+#endif
+}
+
+/* vector_path(on) -> whether the AVX2 tanh is in use after the call (the tests hold both paths
+ * to float64: on=False selects the generic one) */
+static PyObject *py_vector_path(PyObject *self, PyObject *args) {
+  int on;
+  if (!PyArg_ParseTuple(args, "p", &on)) return NULL;
+  return PyBool_FromLong(select_tanh(on));
+}
+
 static PyMethodDef methods[] = {
+    {"vector_path", py_vector_path, METH_VARARGS, "Choose the AVX2 tanh (where there is one) or the generic one."},
     {"draw", py_draw, METH_VARARGS, "Uniform points in boxes and whether each is unsafe."},
     {"inherit", py_inherit, METH_VARARGS, "A parent's points that lie in each child, drawn again from its seed."},
     {"until", py_until, METH_VARARGS, "Points in boxes until one's label is not the one wanted."},
@@ -736,6 +782,10 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_enumeration", NULL, -1, methods};
 
 PyMODINIT_FUNC PyInit__enumeration(void) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+#endif
+  select_tanh(1);
   PyObject *m = PyModule_Create(&module);
   if (m && PyModule_AddIntConstant(m, "BLOCK", BLOCK) < 0) {
     Py_DECREF(m);

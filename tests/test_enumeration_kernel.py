@@ -78,7 +78,10 @@ def test_the_kernel_margins_are_the_float64_network_s(act, hidden):
     assert 0.1 < np.mean(got > 0) < 0.9
 
 
-def test_the_kernel_tanh_is_within_4e_7():
+@pytest.mark.parametrize("vector", [True, False])
+def test_the_kernel_tanh_is_within_4e_7(vector):
+    """Both the AVX2 path (where the CPU has one) and the generic one."""
+    _enumeration.vector_path(vector)
     mlp = nn.Sequential(nn.Linear(1, 1), nn.Tanh(), nn.Linear(1, 1))
     with torch.no_grad():
         for layer in (mlp[0], mlp[2]):
@@ -87,7 +90,10 @@ def test_the_kernel_tanh_is_within_4e_7():
     net = Network.from_sequential(mlp)
     prop = Property([-12.0], [12.0], [[1.0]], [0.0])
     x = np.linspace(-12, 12, 200_001, dtype=np.float32)[:, None]
-    err = np.abs(kernel_margins(net, prop, x) - np.tanh(x[:, 0].astype(np.float64)))
+    try:
+        err = np.abs(kernel_margins(net, prop, x) - np.tanh(x[:, 0].astype(np.float64)))
+    finally:
+        _enumeration.vector_path(True)
     assert err.max() < 4e-7
 
 
