@@ -45,6 +45,7 @@ def _relu(x):
 ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: _relu, nn.Identity: _identity}
 TORCH_ACTIVATIONS = {np.tanh: torch.tanh, _relu: torch.relu, _identity: _identity}
 KERNEL_ACTIVATIONS = {_identity: 0, np.tanh: 1, _relu: 2}  # safety/_enumeration.c's codes
+KERNEL_MAX_LAYERS = 16  # its MAX_LAYERS
 
 
 @dataclass
@@ -132,6 +133,11 @@ class Network:
 
     def kernel_args(self, prop: Property) -> tuple[bytes, bytes, bytes]:
         """The network and ``prop``'s condition packed for safety/_enumeration.c."""
+        if len(self.weights) > KERNEL_MAX_LAYERS:
+            raise ValueError(
+                f"the compiled sampling takes at most {KERNEL_MAX_LAYERS} Linear layers, the network has "
+                f"{len(self.weights)}: enumerate it with EnumerationConfig(compiled=False)"
+            )
         widths = [self.input_dim] + [w.shape[0] for w in self.weights]
         codes = [KERNEL_ACTIVATIONS[f] for f in self.activations]
         dims = np.array([self.input_dim, len(self.weights), len(prop.b), *widths, *codes], dtype=np.int32)

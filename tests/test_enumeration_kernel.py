@@ -295,3 +295,6 @@ def test_packed_networks_that_do_not_match_are_refused():
         _enumeration.margins(bad.tobytes(), params, cond, x, out)
     with pytest.raises(ValueError, match="x"):
         _enumeration.margins(dims, params, cond, np.zeros((4, 2), np.float32), out)
+    deep = Network.from_sequential(nn.Sequential(*[nn.Linear(3, 3) for _ in range(17)]))
+    with pytest.raises(ValueError, match="compiled=False"):
+        enumerate_unsafe(deep, Property([-1.0] * 3, [1.0] * 3, [[1.0, 0.0, 0.0]], [0.0]))
