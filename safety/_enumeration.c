@@ -1,18 +1,20 @@
 /* The enumeration's sampling in C (safety/enumeration.py): uniform points in boxes, the policy's
- * MLP on them in float32, and the property's margin, fused per block of samples.
+ * MLP on them in float32, and the property's margin, fused per block of samples; the "distr"
+ * split of boxes from their samples; and the points a child inherits from its ancestors.
  *
- * In torch the forward pass of a 64 x 64 tanh policy costs about 0.6 us a sample here, two
- * thirds of it tanh, and the enumeration spends most of its time there. Here a block of 32
- * samples goes through each layer as eight independent accumulator chains (GCC/clang vector
- * types, compiled for AVX2 + FMA where the CPU has it, plain SSE2 otherwise), tanh is a rational
- * approximation (error below 4e-7 against float64 tanh, which the tests hold it to), and the
- * points are drawn by xoshiro128++ from a seed the caller draws from its numpy generator. The
- * network the tests compare against is safety/enumeration.py's Network.__call__ (torch).
+ * In torch the forward pass of a 64 x 64 tanh policy costs 0.6-0.8 us a sample here, two thirds
+ * of it tanh, and the enumeration spent most of its time there. Here a block of 32 samples goes
+ * through each layer four outputs by half a block at a time, eight independent chains of FMAs
+ * (GCC/clang vector types, compiled for AVX2 + FMA where the CPU has it, plain SSE2 otherwise),
+ * tanh is a rational approximation (error below 4e-7 against float64 tanh, which the tests hold
+ * it to), and the points are drawn by xoshiro128++ from a seed per box that the caller draws from
+ * its numpy generator. The network the tests compare against is safety/enumeration.py's
+ * Network.__call__ (torch), the split its _split (numpy).
  *
- * The network arrives packed (Network._packed): dims int32 [d, layers, rows, widths..., acts...],
- * params float32 [mean (d), scale (d), clip_obs, per layer W (out x in, row-major) and b, action
- * low (out), high (out)], cond float64 [A (rows x out), b (rows)]. A sample is unsafe where
- * min_j (A a - b)_j > 0, a = clip(mlp(clip((x - mean) * scale, +-clip_obs)), low, high). */
+ * The network arrives packed (Network.kernel_args): dims int32 [d, layers, rows, widths...,
+ * acts...], params float32 [mean (d), scale (d), clip_obs, per layer W (out x in, row-major) and
+ * b, action low (out), high (out)], cond float64 [A (rows x out), b (rows)]. A sample is unsafe
+ * where min_j (A a - b)_j > 0, a = clip(mlp(clip((x - mean) * scale, +-clip_obs)), low, high). */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -30,7 +32,7 @@ static void release_buffers(Py_buffer *const *bufs, size_t n) {
 
 #define BLOCK 32 /* samples per pass through the layers: 4 vectors of 8 floats */
 #define MAX_LAYERS 16
-#define MAX_CUTS 8 /* sides in which a child may differ from its parent (a split cuts one) */
+#define MAX_CUTS 8 /* sides in which a box may differ from an ancestor (each split cuts one) */
 
 typedef float v8 __attribute__((vector_size(32)));
 typedef int32_t v8i __attribute__((vector_size(32)));
