@@ -55,7 +55,7 @@ ZOO_WORKLOADS = ("turtlebot3/ppo/seed0", "aquatic_drone/ppo_lag/seed0")  # besid
 
 
 def hard_properties(network, policy, pairs, count: int) -> list:
-    """The first ``count`` approach properties of the pairs that one box does not settle."""
+    """All approach properties of the pairs, and the first ``count`` of them that one box does not settle."""
     from safenav.safety.enumeration import EnumerationConfig, enumerate_unsafe
     from safenav.safety.presets import config_for_task
     from safenav.safety.properties import properties_from_pairs

@@ -505,27 +505,30 @@ def _enumerate(network: Network, prop: Property, config: EnumerationConfig | Non
     examined, depth, stopped = 0, 0, "done"
     n = config.samples
     m = min(n, config.screen) if config.screen else n
-    # boxes whose samples go through one forward pass (compiled: one call, which runs in blocks of 32)
-    per_pass = max(1, (config.chunk if not config.compiled else 4 * config.chunk) // m)
-
     kernel = network.kernel_args(prop) if config.compiled else None
+    # boxes whose samples go through one forward pass (compiled: one call, which runs in blocks of 32)
+    per_pass = max(1, (config.chunk if kernel is None else 4 * config.chunk) // m)
     generations = config.inherit if kernel is not None else 0
     # the compiled path hands each child its ancestors' fresh screen points that lie in it (drawn
     # again from their seeds): per generation and frontier box, the ancestor's box, seed, fresh
     # count and screen labels; a root has none
     ancestors = [_Parents.none(1, d, m) for _ in range(generations)]
 
+    def reference_draw(lo, hi, count):
+        """``count`` numpy-drawn points per box and whether each is unsafe, by the torch network."""
+        lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
+        points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
+        flat = points.reshape(-1, d)
+        margins = np.concatenate(
+            [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
+        )
+        return points, (margins > 0).reshape(len(lo), count)
+
     def screen(lo, hi, lineage):
         """The first ``m`` samples of each box, the inherited ones first: points, labels, seeds,
         how many were inherited, and how many are unsafe (fresh, all)."""
         if kernel is None:
-            lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
-            points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), m, d), dtype=np.float32)
-            flat = points.reshape(-1, d)
-            margins = np.concatenate(
-                [prop.margin(network(flat[i : i + config.chunk])) for i in range(0, len(flat), config.chunk)]
-            )
-            unsafe = (margins > 0).reshape(len(lo), m)
+            points, unsafe = reference_draw(lo, hi, m)
             count = unsafe.sum(axis=1)
             return points, unsafe, None, np.zeros(len(lo), np.int64), np.stack([count, count], axis=1)
         k = len(lo)
@@ -561,12 +564,7 @@ def _enumerate(network: Network, prop: Property, config: EnumerationConfig | Non
                 points[...], flags[...] = p, f.view(bool)
             return agree, drawn
         count = int(counts[0])  # the reference draws the same number for every box
-        lo32, width32 = lo.astype(np.float32), (hi - lo).astype(np.float32)
-        more_points = lo32[:, None, :] + width32[:, None, :] * rng.random((len(lo), count, d), dtype=np.float32)
-        flat = more_points.reshape(-1, d)
-        more = np.concatenate(
-            [prop.margin(network(flat[i : i + config.chunk])) > 0 for i in range(0, len(flat), config.chunk)]
-        ).reshape(len(lo), count)
+        more_points, more = reference_draw(lo, hi, count)
         if points is not None:
             take = points.shape[1]
             points[...], flags[...] = more_points[:, :take], more[:, :take]
