@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import gymnasium
@@ -48,6 +48,8 @@ class TrainConfig:
     # the policy acts in [-1, 1] per dimension, rescaled to the task's bounds: SB3's Gaussian
     # starts at std 1 whatever the units, which on v in [0, 0.22] m/s is noise of 4x the range
     unit_actions: bool = True
+    # keyword arguments of the task (tasks.load's task_kwargs), e.g. {"reverse": True}
+    task_kwargs: dict = field(default_factory=dict)
 
     def __post_init__(self):
         from safenav.tasks.checks import InputError, flag, number
@@ -68,11 +70,13 @@ class TrainConfig:
         for width in self.hidden:
             number("hidden layer width", width, low=1, high=4096, integer=True)
         flag("unit_actions", self.unit_actions)
+        if not (isinstance(self.task_kwargs, dict) and all(isinstance(k, str) for k in self.task_kwargs)):
+            raise InputError(f"task_kwargs must be a dict of keyword arguments, got {self.task_kwargs!r}")
 
 
 #: fields added after runs were made, with the value those runs used: a run folder whose
 #: config predates a field is read as having had the old behaviour
-LEGACY_VALUES = {"unit_actions": False}
+LEGACY_VALUES = {"unit_actions": False, "task_kwargs": {}}
 
 
 def _gym_ids() -> dict[tuple[str, str], str]:
@@ -85,7 +89,9 @@ def _make_env(cfg: TrainConfig, rank: int):
     from safenav.agents.wrappers import CostPenaltyWrapper
 
     def make():
-        kwargs = {"scene": cfg.scene} if cfg.scene else {}
+        kwargs = dict(cfg.task_kwargs)
+        if cfg.scene:
+            kwargs["scene"] = cfg.scene
         if cfg.time_limit is not None:
             kwargs["time_limit"] = cfg.time_limit
         env = gymnasium.make(_gym_ids()[(cfg.domain, cfg.task)], **kwargs)
@@ -110,7 +116,7 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
 
     from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
     from safenav.agents.callbacks import EpisodeStatsCallback, RunStatusCallback, read_status, write_status
-    from safenav.agents.checkpoints import CheckpointCallback, latest_checkpoint, load_checkpoint
+    from safenav.agents.checkpoints import CheckpointCallback, latest_checkpoint, load_checkpoint, save_checkpoint
     from safenav.agents.unsafe_pairs import UnsafePairLogger
     from safenav.tasks.provenance import git_commit, version
 
@@ -177,6 +183,9 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         ]
     )
     model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+    # the last rollout ends past the last periodic checkpoint: without this one a finished run
+    # started again would resume from that checkpoint and export another policy
+    save_checkpoint(model, venv, run_dir, record)
     return export_policy(model, venv, cfg, run_dir / "policy.pt")
 
 

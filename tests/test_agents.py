@@ -661,3 +661,25 @@ def test_a_run_folder_from_before_unit_actions_reads_as_the_old_behaviour(tmp_pa
     assert load_policy(train(old, tmp_path / "run")).metadata["steps"] == 1024
     with pytest.raises(ValueError, match="another config"):
         train(TrainConfig(steps=1024, checkpoint_every=512, **SMALL), tmp_path / "run")
+
+
+def test_task_kwargs_reach_the_training_task_and_a_run_of_others_is_refused(tmp_path):
+    from safenav.tasks.checks import InputError
+
+    cfg = TrainConfig(steps=512, checkpoint_every=512, task_kwargs={"reverse": True}, **SMALL)
+    policy = load_policy(train(cfg, tmp_path / "run"))
+    np.testing.assert_allclose(policy.low, [-0.22, -2.84], atol=1e-6)  # reverse: v down to -0.22 m/s
+    with pytest.raises(ValueError, match="another config"):
+        train(TrainConfig(steps=512, checkpoint_every=512, **SMALL), tmp_path / "run")
+    with pytest.raises(InputError, match="task_kwargs"):
+        TrainConfig(task_kwargs=[("reverse", True)])
+
+
+def test_a_finished_run_started_again_exports_the_same_policy(tmp_path):
+    # 1,024 steps with a checkpoint every 768: the last rollout ends past the last periodic one
+    cfg = TrainConfig(steps=1024, checkpoint_every=768, **SMALL)
+    first = load_policy(train(cfg, tmp_path / "run"))
+    again = load_policy(train(cfg, tmp_path / "run"))
+    assert again.metadata["steps"] == first.metadata["steps"] == 1024
+    for a, b in zip(first.actor.state_dict().values(), again.actor.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
