@@ -49,7 +49,7 @@ class TrainConfig:
     # starts at std 1 whatever the units, which on v in [0, 0.22] m/s is noise of 4x the range
     unit_actions: bool = True
     # keyword arguments of the task (tasks.load's task_kwargs), e.g. {"reverse": True}
-    task_kwargs: dict = field(default_factory=dict)
+    task_kwargs: dict = field(default_factory=dict, hash=False)  # configs are dict keys: hashed without it
 
     def __post_init__(self):
         from safenav.tasks.checks import InputError, flag, number

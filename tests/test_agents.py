@@ -683,3 +683,8 @@ def test_a_finished_run_started_again_exports_the_same_policy(tmp_path):
     assert again.metadata["steps"] == first.metadata["steps"] == 1024
     for a, b in zip(first.actor.state_dict().values(), again.actor.state_dict().values(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_train_configs_with_task_kwargs_are_dict_keys():
+    plain, backing = TrainConfig(), TrainConfig(task_kwargs={"reverse": True})
+    assert len({plain: 0, backing: 1}) == 2 and plain != backing
