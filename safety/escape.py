@@ -99,6 +99,8 @@ class EscapeConfig:
     # ... unless the robot stood still meanwhile (moved less than still_distance from where the
     # window began): a policy frozen short of an obstacle, any distance away, is taken over too
     still_distance: float = 0.05  # m (0: never)
+    # steps the still test looks back over, at most idle_window (None: the whole idle window)
+    still_window: int | None = None
     heading_gain: float = 2.0  # rad/s per rad of heading error
     distance_gain: float = 3.0  # rad of heading correction per metre of distance error
     max_correction: float = 1.0  # rad
@@ -186,6 +188,8 @@ class EscapeConfig:
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
         number("EscapeConfig.stall_steps", self.stall_steps, low=1, high=self.stall_window, integer=True)
         number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
+        if self.still_window is not None:
+            number("EscapeConfig.still_window", self.still_window, low=1, high=self.idle_window, integer=True)
         number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
         number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
@@ -701,10 +705,11 @@ class BoundaryFollower:
         return not bool(np.any(blocking))
 
     def _still(self) -> bool:
-        """The robot stayed within ``still_distance`` of where the idle window began."""
+        """Over the idle window's last ``still_window`` steps the robot stayed within
+        ``still_distance`` of where they began (a full idle window is needed first)."""
         if not self.config.still_distance or len(self._idle_path) < self._idle_path.maxlen:
             return False
-        path = np.asarray(self._idle_path)
+        path = np.asarray(self._idle_path)[-(self.config.still_window or len(self._idle_path)) :]
         return bool(np.max(np.hypot(*(path - path[0]).T)) < self.config.still_distance)
 
     def _no_headway(self) -> bool:

@@ -95,6 +95,7 @@ def aquatic_config(**overrides) -> FilterConfig:
             idle_progress=0.5,
             idle_reach=4.0,
             still_distance=0.5,  # the boat's "stuck" radius: drift moves a stopped boat
+            still_window=100,  # ... over 10 s, as the harness counts a stuck episode
             corridor=aquatic_drone.HULL_HALF_EXTENTS[1] + BOAT_SIGMA,  # the hull's half-width + sigma
             leave_margin=0.5,
             leave_check_range=3.0,

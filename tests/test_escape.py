@@ -533,3 +533,27 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
     never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, reverse_speed=0.0)
     stall(never, escape)
     assert never.following and not never.homing
+
+
+@pytest.mark.parametrize("still_window", [None, 100])
+def test_the_still_test_looks_back_over_still_window_steps(still_window):
+    """A boat drifting 1.2 m over the first half of a 200-step idle window and 0.3 m over the
+    second, nothing in sight, its goal no nearer: still over the last 100 steps (the harness's
+    10 s), not over the whole window; open homing takes it over only in the first reading."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    escape = replace(aquatic_config().escape, still_window=still_window)
+    assert escape.idle_window == 200
+    follower, nothing, action = BoundaryFollower(escape), np.zeros((0, 2)), None
+    for k in range(escape.idle_window):
+        x = -0.012 * k if k < 100 else -1.2 - 0.003 * (k - 100)  # away from the goal, slower
+        action = follower.update(x, 0.0, 0.0, 10.0 - x, 0.0, nothing, np.zeros(2))
+    assert (action is not None and follower.homing) == (still_window == 100)
+
+
+def test_still_window_is_checked():
+    with pytest.raises(ValueError, match="still_window"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, idle_window=50, still_window=60)
