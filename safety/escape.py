@@ -15,8 +15,9 @@ straight way to the goal is free, then hand control back.
   ``engage_distance`` — or, whatever the filter did, when the goal came less than
   ``idle_progress`` closer over the last ``idle_window`` steps with a return within
   ``idle_reach``, or with the robot kept within ``still_distance`` of one spot meanwhile (over
-  the window's last ``still_window`` steps), at any distance (a policy caught in a local minimum of its own, or frozen short of an obstacle: the
-  follower first drives to the nearest boundary); the
+  the window's last ``still_window`` steps), at any distance (a policy caught in a local
+  minimum of its own, or frozen short of an obstacle: the follower first drives to the nearest
+  boundary); the
   *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
   points nearer the goal, or, entered at the boundary, the one toward an opening (see *pass*)
   found from a point up to ``gap_search`` along the boundary (a robot stalled beside a door);

@@ -539,7 +539,7 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
 def test_the_still_test_looks_back_over_still_window_steps(still_window):
     """A boat drifting 1.2 m over the first half of a 200-step idle window and 0.3 m over the
     second, nothing in sight, its goal no nearer: still over the last 100 steps (the harness's
-    10 s), not over the whole window; open homing takes it over only in the first reading."""
+    10 s), not over the whole window: open homing takes it over with still_window 100 only."""
     from dataclasses import replace
 
     from safenav.safety.escape import BoundaryFollower
