@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from safenav import assets
@@ -36,6 +37,30 @@ _positive = _number(float, 0, low_open=True)
 _non_negative = _number(float, 0)
 _fraction = _number(float, 0, high=1)
 _seconds = _number(float, 0, low_open=True, unit="seconds")
+
+
+def _json_object(text: str) -> dict:
+    """An argparse type: a JSON object, the keyword arguments of a task."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(
+            f"expected a JSON object such as '{{\"reverse\": true}}', got {text!r} ({err.msg})"
+        ) from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object such as '{{\"reverse\": true}}', got {text!r}")
+    return value
+
+
+def _check_task_kwargs(domain: str, task: str, scene: str | None, task_kwargs: dict) -> None:
+    """Build the task once with ``task_kwargs`` so that a wrong one is named now, not in a worker."""
+    from safenav import tasks
+
+    kwargs = {**task_kwargs, **({"scene": scene} if scene else {})}
+    try:
+        tasks.load(domain, task, task_kwargs=kwargs)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"--task-kwargs {json.dumps(task_kwargs)} for {domain}/{task}: {err}") from None
 
 
 def _out_dir(path: str | Path, flag: str = "--out") -> Path:
@@ -144,11 +169,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from safenav.eval.suites import Suite
 
     if args.policies is None and args.suites is None and not args.areas:
+        if args.task_kwargs:
+            raise ValueError("--task-kwargs needs --policies or --suites (the zoo's table plays its own tasks)")
         return _eval_zoo(args)
     args.policies = args.policies or ["goal_seeker"]
     args.suites = args.suites or list(DEFAULT_SUITES)
     args.episodes = 100 if args.episodes is None else args.episodes
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
+    if args.task_kwargs:
+        suites = tuple(replace(s, task_kwargs=dict(args.task_kwargs)) for s in suites)
+        for s in suites:
+            _check_task_kwargs(s.domain, s.task, s.scene, s.task_kwargs)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     areas = []
     for item in args.areas:
@@ -215,6 +246,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         for name in ("n_envs", "learning_rate", "penalty", "cost_limit", "checkpoint_every")
         if getattr(args, name) is not None
     }
+    if args.task_kwargs:
+        _check_task_kwargs(domain, task, args.scene, args.task_kwargs)
+        settings["task_kwargs"] = args.task_kwargs
     configs = [
         TrainConfig(domain=domain, task=task, scene=args.scene, algo=algo, seed=seed, steps=args.steps, **settings)
         for algo in args.algo
@@ -421,6 +455,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="nmpc",
         help="the boat's thrust controller in every row: NMPC (the paper's) or the PI tracker (faster)",
     )
+    p.add_argument(
+        "--task-kwargs",
+        type=_json_object,
+        default=None,
+        help="keyword arguments of every suite's task, as JSON (e.g. '{\"reverse\": true}' for a policy trained so)",
+    )
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("train", help="train a policy on stable-baselines3 (ppo, ppo_penalty, ppo_lag); reruns resume")
     p.add_argument("--task", default="turtlebot3/goal", help="domain/task (default: %(default)s)")
@@ -455,6 +495,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_int,
         default=None,
         help=f"steps between checkpoints (default: {defaults.checkpoint_every})",
+    )
+    p.add_argument(
+        "--task-kwargs",
+        type=_json_object,
+        default=None,
+        help="keyword arguments of the task, as JSON (e.g. '{\"reverse\": true}': a TurtleBot3 that may back up)",
     )
     p.add_argument("--out", default="runs/train", help="runs folder (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

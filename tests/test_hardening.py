@@ -269,3 +269,43 @@ def test_the_pool_waits_for_its_workers_without_spinning():
     cpu = time.process_time()
     assert sorted(r for _, r in completed(_sleep, [(0.5,), (0.5,)], workers=2)) == [0.5, 0.5]
     assert time.process_time() - cpu < 0.5
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["eval", "--task-kwargs", "[1]"], "--task-kwargs: expected a JSON object"),
+        (["train", "--task-kwargs", "{reverse: true}"], "--task-kwargs: expected a JSON object"),
+    ],
+)
+def test_task_kwargs_that_are_not_a_json_object_are_refused(argv, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2 and message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--task-kwargs", '{"revers": true}', "--out", "OUT"], "unexpected keyword argument 'revers'"),
+        (["train", "--task-kwargs", '{"reverse": 1}', "--out", "OUT"], "reverse must be True or False"),
+        (
+            ["eval", "--policies", "goal_seeker", "--suites", "turtlebot3/goal:open_room", "--task-kwargs", '{"x": 1}'],
+            "unexpected keyword argument 'x'",
+        ),
+        (["eval", "--task-kwargs", '{"reverse": true}'], "needs --policies or --suites"),
+    ],
+)
+def test_task_kwargs_the_task_refuses_are_named_before_anything_runs(tmp_path, argv, message, capsys):
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    assert main([*argv, *([] if "--out" in argv else ["--out", str(tmp_path / "out")])]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not list((tmp_path / "out").glob("**/*.jsonl")) and not list((tmp_path / "out").glob("**/config.json"))
+
+
+def test_eval_plays_its_suites_with_the_task_kwargs(tmp_path):
+    argv = ["eval", "--policies", "goal_seeker", "--suites", "turtlebot3/goal:open_room", "--episodes", "1"]
+    assert main([*argv, "--filter", "off", "--task-kwargs", '{"reverse": true}', "--out", str(tmp_path)]) == 0
+    header = json.loads((tmp_path / "results.jsonl").read_text().splitlines()[0])
+    assert header["config"]["suites"][0]["task_kwargs"] == {"reverse": True}
