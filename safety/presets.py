@@ -86,7 +86,7 @@ def aquatic_config(**overrides) -> FilterConfig:
         recovery=RecoveryConfig.for_boat(HydroParams(), BoatModelParams(), keep_margin=0.1),
         escape=EscapeConfig(
             follow_distance=2.0,
-            follow_speed=1.0,
+            follow_speed=0.6,
             heading_gain=0.6,
             stall_window=30,
             stall_steps=24,
