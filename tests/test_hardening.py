@@ -137,6 +137,8 @@ def test_a_huge_run_is_planned_lazily():
         (["rollout", "--episodes", "0"], "--episodes: expected a whole number ≥ 1"),
         (["eval", "--workers", "0"], "--workers: expected a whole number ≥ 1"),
         (["eval", "--episode-timeout", "nan"], "--episode-timeout: expected a finite number of seconds > 0"),
+        (["eval", "--task-kwargs", "[1]"], "--task-kwargs: expected a JSON object"),
+        (["train", "--task-kwargs", "{reverse: true}"], "--task-kwargs: expected a JSON object"),
     ],
 )
 def test_bad_numbers_on_the_command_line_are_refused(argv, message, capsys):
@@ -269,19 +271,6 @@ def test_the_pool_waits_for_its_workers_without_spinning():
     cpu = time.process_time()
     assert sorted(r for _, r in completed(_sleep, [(0.5,), (0.5,)], workers=2)) == [0.5, 0.5]
     assert time.process_time() - cpu < 0.5
-
-
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["eval", "--task-kwargs", "[1]"], "--task-kwargs: expected a JSON object"),
-        (["train", "--task-kwargs", "{reverse: true}"], "--task-kwargs: expected a JSON object"),
-    ],
-)
-def test_task_kwargs_that_are_not_a_json_object_are_refused(argv, message, capsys):
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    assert stop.value.code == 2 and message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
