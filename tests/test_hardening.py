@@ -141,7 +141,7 @@ def test_a_huge_run_is_planned_lazily():
         (["train", "--task-kwargs", "{reverse: true}"], "--task-kwargs: expected a JSON object"),
     ],
 )
-def test_bad_numbers_on_the_command_line_are_refused(argv, message, capsys):
+def test_bad_values_on_the_command_line_are_refused(argv, message, capsys):
     with pytest.raises(SystemExit) as stop:
         main(argv)
     assert stop.value.code == 2 and message in capsys.readouterr().err
