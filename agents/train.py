@@ -128,6 +128,10 @@ def train(cfg: TrainConfig, run_dir: Path | str) -> Path:
         from safenav.tasks.scene import load_scene
 
         load_scene(cfg.scene)
+    if cfg.task_kwargs:  # so is a keyword or value the task refuses
+        from safenav.tasks.registry import check_task_kwargs
+
+        check_task_kwargs(cfg.domain, cfg.task, {**cfg.task_kwargs, **({"scene": cfg.scene} if cfg.scene else {})})
     torch.set_num_threads(1)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

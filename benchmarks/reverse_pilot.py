@@ -22,19 +22,11 @@ ROBOT = "turtlebot3"
 REVERSE = {"reverse": True}
 
 
-def _train_job(cfg_fields: dict, folder: str) -> str:
-    """Train (or reuse) one run in a worker; the policy file's path."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from safenav.agents.train import TrainConfig, train
-
-    return str(train(TrainConfig(**{**cfg_fields, "hidden": tuple(cfg_fields["hidden"])}), Path(folder)))
-
-
 def main() -> None:
     from concurrent.futures import ProcessPoolExecutor
 
     from benchmarks.common import write_results
-    from benchmarks.penalty_weight import _rates
+    from benchmarks.penalty_weight import _rates, _train_job
     from safenav.agents.train import run_folder
     from safenav.eval.harness import RunConfig, execute
     from safenav.eval.suites import Suite

@@ -37,6 +37,8 @@ class Suite:
             tasks.load_scene(self.scene)
         if self.episodes < 1 or self.seed < 0:
             raise ValueError(f"suite {self.name}: episodes must be >= 1 and seed >= 0")
+        if self.task_kwargs:
+            tasks.registry.check_task_kwargs(self.domain, self.task, self.load_kwargs())
 
     @property
     def name(self) -> str:

@@ -52,17 +52,6 @@ def _json_object(text: str) -> dict:
     return value
 
 
-def _check_task_kwargs(domain: str, task: str, scene: str | None, task_kwargs: dict) -> None:
-    """Build the task once with ``task_kwargs`` so that a wrong one is named now, not in a worker."""
-    from safenav import tasks
-
-    kwargs = {**task_kwargs, **({"scene": scene} if scene else {})}
-    try:
-        tasks.load(domain, task, task_kwargs=kwargs)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"--task-kwargs {json.dumps(task_kwargs)} for {domain}/{task}: {err}") from None
-
-
 def _out_dir(path: str | Path, flag: str = "--out") -> Path:
     """``path`` as a folder that exists and can be written, or a ValueError naming the flag and why."""
     path = Path(path)
@@ -176,10 +165,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     args.suites = args.suites or list(DEFAULT_SUITES)
     args.episodes = 100 if args.episodes is None else args.episodes
     suites = tuple(Suite.parse(s, episodes=args.episodes, seed=args.suite_seed) for s in args.suites)
-    if args.task_kwargs:
+    if args.task_kwargs:  # checked with the suites, before any episode runs (Suite.check)
         suites = tuple(replace(s, task_kwargs=dict(args.task_kwargs)) for s in suites)
-        for s in suites:
-            _check_task_kwargs(s.domain, s.task, s.scene, s.task_kwargs)
     filters = {"both": (False, True), "on": (True,), "off": (False,)}[args.filter]
     areas = []
     for item in args.areas:
@@ -238,6 +225,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     """Train policies (every algo x seed given, as parallel jobs) and export their policy files."""
     from safenav.agents.train import TrainConfig, run_folder
+    from safenav.tasks.registry import check_task_kwargs
     from safenav.training import train_many
 
     domain, task = _split_task(args.task)
@@ -246,8 +234,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         for name in ("n_envs", "learning_rate", "penalty", "cost_limit", "checkpoint_every")
         if getattr(args, name) is not None
     }
-    if args.task_kwargs:
-        _check_task_kwargs(domain, task, args.scene, args.task_kwargs)
+    if args.task_kwargs:  # named here, not in a worker
+        check_task_kwargs(domain, task, {**args.task_kwargs, **({"scene": args.scene} if args.scene else {})})
         settings["task_kwargs"] = args.task_kwargs
     configs = [
         TrainConfig(domain=domain, task=task, scene=args.scene, algo=algo, seed=seed, steps=args.steps, **settings)

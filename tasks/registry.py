@@ -47,3 +47,12 @@ def load(
 ) -> control.Environment:
     """Build the registered environment ``domain/task`` (dm_control ``suite.load`` style)."""
     return constructor(domain, task)(environment_kwargs=environment_kwargs, **(task_kwargs or {}))
+
+
+def check_task_kwargs(domain: str, task: str, task_kwargs: dict) -> None:
+    """Build ``domain/task`` once with ``task_kwargs``: a wrong keyword or value is a ValueError
+    now, naming them, rather than an error in a worker later."""
+    try:
+        load(domain, task, task_kwargs=task_kwargs)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{domain}/{task} with task_kwargs {task_kwargs}: {err}") from None

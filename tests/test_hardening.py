@@ -276,8 +276,8 @@ def test_the_pool_waits_for_its_workers_without_spinning():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["train", "--task-kwargs", '{"revers": true}', "--out", "OUT"], "unexpected keyword argument 'revers'"),
-        (["train", "--task-kwargs", '{"reverse": 1}', "--out", "OUT"], "reverse must be True or False"),
+        (["train", "--task-kwargs", '{"revers": true}'], "unexpected keyword argument 'revers'"),
+        (["train", "--task-kwargs", '{"reverse": 1}'], "reverse must be True or False"),
         (
             ["eval", "--policies", "goal_seeker", "--suites", "turtlebot3/goal:open_room", "--task-kwargs", '{"x": 1}'],
             "unexpected keyword argument 'x'",
@@ -286,8 +286,7 @@ def test_the_pool_waits_for_its_workers_without_spinning():
     ],
 )
 def test_task_kwargs_the_task_refuses_are_named_before_anything_runs(tmp_path, argv, message, capsys):
-    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
-    assert main([*argv, *([] if "--out" in argv else ["--out", str(tmp_path / "out")])]) == 2
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not list((tmp_path / "out").glob("**/*.jsonl")) and not list((tmp_path / "out").glob("**/config.json"))
