@@ -98,7 +98,8 @@ class EscapeConfig:
     idle_progress: float = 0.1  # ... by this much (m), or the policy is in a local minimum
     idle_reach: float = 1.0  # m: only with a return this near (a policy out in the open is its own)
     # ... unless the robot stood still meanwhile (moved less than still_distance from where the
-    # window began): a policy frozen short of an obstacle, any distance away, is taken over too
+    # window's last still_window steps began): a policy frozen short of an obstacle, any distance
+    # away, is taken over too
     still_distance: float = 0.05  # m (0: never)
     # steps the still test looks back over, at most idle_window (None: the whole idle window)
     still_window: int | None = None
