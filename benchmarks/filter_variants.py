@@ -112,6 +112,7 @@ def play_filtered(env, policy: str, index: int) -> dict:
         "collision_steps": int(s["collision_steps"]),
         "stuck": bool(not s["success"] and traj.displacement(10.0) < env.task.stuck_distance),
         "follow_steps": int(env.safety_filter.stats.follow_steps),
+        "passes": int(env.safety_filter.stats.passes),
     }
 
 

@@ -65,24 +65,26 @@ static PyObject *py_clear(PyObject *self, PyObject *args) {
 }
 
 /* gap(points, x, y, yaw, goal_distance, goal_bearing, side, guard, offsets, corridor,
- *     gap_range, leave_margin, cross) -> the heading through an opening, or None
+ *     gap_range, leave_margin, cross, exit_clearance) -> the heading through an opening, or None
  * escape.py's BoundaryFollower._gap: of the headings goal heading + offsets[j] whose corridor
  * end is leave_margin closer to the goal than guard (the caller's: the farther of the hit and
  * the robot's own distance) and that lie within acos(cross) of square
  * into the followed side, one whose corridor (corridor half-wide, from -corridor to
  * gap_range + corridor along it) holds no return and has returns ahead on both sides within
- * 2 corridor; of those the squarest (the first of equals, in the offsets' order). */
+ * 2 corridor and none within exit_clearance of the corridor's far end (0: no such check); of
+ * those the squarest (the first of equals, in the offsets' order). */
 static PyObject *py_gap(PyObject *self, PyObject *args) {
   Py_buffer points, offsets;
-  double x, y, yaw, goal_distance, goal_bearing, side, guard, corridor, range, margin, cross;
-  if (!PyArg_ParseTuple(args, "y*dddddddy*dddd", &points, &x, &y, &yaw, &goal_distance, &goal_bearing, &side,
-                        &guard, &offsets, &corridor, &range, &margin, &cross))
+  double x, y, yaw, goal_distance, goal_bearing, side, guard, corridor, range, margin, cross, exit;
+  if (!PyArg_ParseTuple(args, "y*dddddddy*ddddd", &points, &x, &y, &yaw, &goal_distance, &goal_bearing, &side,
+                        &guard, &offsets, &corridor, &range, &margin, &cross, &exit))
     return NULL;
   Py_ssize_t n = point_count(&points), m = offsets.len / (Py_ssize_t)sizeof(double);
   PyObject *result = NULL;
   if (n >= 0) {
     const double *p = points.buf, *off = offsets.buf;
     double into = yaw + side * M_PI / 2.0, reach2 = (range + corridor) * (range + corridor) + 4.0 * corridor * corridor;
+    double exit2 = exit * exit, far = (range + exit) * (range + exit);
     double best_square = -INFINITY, best_heading = NAN;
     for (Py_ssize_t j = 0; j < m; j++) {
       double ex = goal_distance - range * cos(off[j]), ey = -range * sin(off[j]);
@@ -92,8 +94,12 @@ static PyObject *py_gap(PyObject *self, PyObject *args) {
       double c = cos(heading), s = sin(heading);
       int blocked = 0, left = 0, right = 0;
       for (Py_ssize_t i = 0; i < n && !blocked; i++) {
-        double rx = p[2 * i] - x, ry = p[2 * i + 1] - y;
-        if (!(rx * rx + ry * ry < reach2)) continue; /* too far to be in the corridor or beside it */
+        double rx = p[2 * i] - x, ry = p[2 * i + 1] - y, r2 = rx * rx + ry * ry;
+        if (exit > 0.0 && r2 < far) { /* near the far end, where the layer hands back */
+          double dx = rx - range * c, dy = ry - range * s;
+          if (dx * dx + dy * dy < exit2) blocked = 1;
+        }
+        if (blocked || !(r2 < reach2)) continue; /* too far to be in the corridor or beside it */
         double along = c * rx + s * ry, lateral = c * ry - s * rx; /* > 0: to the left */
         if (!(along > -corridor && along < range + corridor)) continue;
         if (fabs(lateral) < corridor)
@@ -150,7 +156,7 @@ static PyMethodDef methods[] = {
     {"clear", py_clear, METH_VARARGS, "clear(points, x, y, heading, length, half_width) -> bool"},
     {"gap", py_gap, METH_VARARGS,
      "gap(points, x, y, yaw, goal_distance, goal_bearing, side, guard, offsets, corridor, gap_range, "
-     "leave_margin, cross) -> heading or None"},
+     "leave_margin, cross, exit_clearance) -> heading or None"},
     {"arc_clear", py_arc_clear, METH_VARARGS, "arc_clear(points, x, y, yaw, v, omega, steps, dt, corridor) -> bool"},
     {NULL, NULL, 0, NULL},
 };

@@ -129,6 +129,16 @@ class EscapeConfig:
     # closer to the goal than the hit (or than the robot now), is an opening (a door in the wall
     # being followed): the layer drives through it (0: never)
     gap_range: float = 0.0
+    # m: an opening's far end must have no return this near: where passing hands back, the
+    # filter's full berth must hold again (a boat left in a gap its berth closes is pinned;
+    # 0: no check)
+    gap_exit_clearance: float = 0.0
+    # m: the half-width of an opening's corridor (None: corridor); on the boat the passing berth
+    # (FilterConfig.passing_berth), so that the berth's rows leave the pass its axis
+    gap_corridor: float | None = None
+    # rad: an opening more than this off the robot's heading is not taken (a boat turning round
+    # on the spot drifts meanwhile; pi: any)
+    gap_max_turn: float = math.pi
     gap_angle: float = math.radians(60.0)  # rad
     # m along the boundary, either way from an entry at it: an opening (as gap_range's) found from a point
     # this near, reachable straight along the boundary, picks the side to follow (toward it) over
@@ -159,9 +169,18 @@ class EscapeConfig:
             object.__setattr__(self, "engage_distance", 1.25 * follow)
         if self.lost_distance is None:
             object.__setattr__(self, "lost_distance", 2.0 * follow)
+        if self.gap_corridor is None:
+            object.__setattr__(self, "gap_corridor", self.corridor)
         if self.home_distance is None:
             object.__setattr__(self, "home_distance", self.lost_distance)
-        positive = ("follow_distance", "follow_speed", "corridor", "leave_check_range", "engage_distance")
+        positive = (
+            "follow_distance",
+            "follow_speed",
+            "corridor",
+            "gap_corridor",
+            "leave_check_range",
+            "engage_distance",
+        )
         for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
         for name in (
@@ -175,6 +194,7 @@ class EscapeConfig:
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
         number("EscapeConfig.gap_angle", self.gap_angle, low=0.0, high=math.pi)
+        number("EscapeConfig.gap_max_turn", self.gap_max_turn, low=0.0, high=math.pi)
         for name in (
             "open_range",
             "flip_distance",
@@ -182,6 +202,7 @@ class EscapeConfig:
             "pass_horizon",
             "home_distance",
             "gap_range",
+            "gap_exit_clearance",
             "gap_search",
             "reverse_speed",
         ):
@@ -346,7 +367,7 @@ class BoundaryFollower:
             # after an entry at the boundary only: the hit is then where the boundary blocked the
             # way, and an end closer than it (or than here, farther along the boundary) is past it
             heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
-            if heading is not None:
+            if heading is not None and abs(math.remainder(heading - yaw, math.tau)) <= cfg.gap_max_turn:
                 return self._start_passing(x, y, yaw, heading)
         if self._steps >= cfg.min_follow_steps and self._may_leave(
             x, y, yaw, goal_distance, goal_bearing, points, nominal
@@ -455,7 +476,8 @@ class BoundaryFollower:
         half-wide, ``gap_range`` long) is free of returns, has returns ahead on both sides within
         twice that (jambs: an opening, not open water), points within 45 deg of square into the
         boundary's side (a way *along* the boundary is the following's own business) and ends
-        ``leave_margin`` closer to the goal than the farther of the hit and here; of those,
+        ``leave_margin`` closer to the goal than the farther of the hit and here, with no return
+        within ``gap_exit_clearance`` of its far end; of those,
         the squarest through the boundary, the widest way through a door. ``side``: the followed
         side (default the follower's)."""
         cfg = self.config
@@ -469,7 +491,7 @@ class BoundaryFollower:
         if self.compiled:
             return _follower.gap(
                 points, x, y, yaw, goal_distance, goal_bearing, side, guard, self._gap_offsets,
-                cfg.corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS,
+                cfg.gap_corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS, cfg.gap_exit_clearance,
             )  # fmt: skip
         offsets = self._gap_offsets
         # the goal relative to each corridor's end, in the frame of the goal's heading
@@ -484,18 +506,23 @@ class BoundaryFollower:
         if not len(tried):
             return None
         rel = points - (x, y)
+        c, s = np.cos(headings[tried]), np.sin(headings[tried])
+        exit_ok = np.ones(len(tried), bool)
+        if cfg.gap_exit_clearance > 0:  # the far end, where passing hands back, clear of every return
+            ends = cfg.gap_range * np.stack([c, s], axis=1)
+            gaps = rel[None, :, :] - ends[:, None, :]
+            exit_ok = ~(np.einsum("kij,kij->ki", gaps, gaps) < cfg.gap_exit_clearance**2).any(axis=1)
         # only returns that can lie in a corridor or beside it matter
-        rel = rel[np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + cfg.corridor) ** 2 + 4.0 * cfg.corridor**2]
+        rel = rel[np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + cfg.gap_corridor) ** 2 + 4.0 * cfg.gap_corridor**2]
         if not len(rel):
             return None  # no jambs: open floor
-        c, s = np.cos(headings[tried]), np.sin(headings[tried])
         along = c[:, None] * rel[None, :, 0] + s[:, None] * rel[None, :, 1]
         side = c[:, None] * rel[None, :, 1] - s[:, None] * rel[None, :, 0]  # > 0: to the left
-        reach = (along > -cfg.corridor) & (along < cfg.gap_range + cfg.corridor)
-        open_ = ~(reach & (np.abs(side) < cfg.corridor)).any(axis=1)
-        flank = (along > 0) & reach & (np.abs(side) < 2.0 * cfg.corridor)
+        reach = (along > -cfg.gap_corridor) & (along < cfg.gap_range + cfg.gap_corridor)
+        open_ = ~(reach & (np.abs(side) < cfg.gap_corridor)).any(axis=1)
+        flank = (along > 0) & reach & (np.abs(side) < 2.0 * cfg.gap_corridor)
         open_ &= (flank & (side > 0)).any(axis=1) & (flank & (side < 0)).any(axis=1)
-        hits = tried[open_]
+        hits = tried[open_ & exit_ok]
         return float(headings[hits[np.argmax(square[hits])]]) if len(hits) else None
 
     def _start_passing(self, x, y, yaw, heading) -> np.ndarray:
@@ -537,7 +564,16 @@ class BoundaryFollower:
             self._positions.clear()
             return self._follow(x, y, yaw, points)
         # square up before driving in: a door leaves a few centimetres either side
-        return self._steer(yaw, self._pass_heading + self._centring(x, y, points), PASS_ALIGN)
+        if cfg.gap_exit_clearance > 0:
+            # hold the corridor's axis, found free, so that the pass ends at the far end whose
+            # clearance was checked (drift sets a boat off it; the middle between the jambs may
+            # lie off it, and the pass would end elsewhere)
+            c, s = math.cos(self._pass_heading), math.sin(self._pass_heading)
+            offset = c * (y - self._pass_start[1]) - s * (x - self._pass_start[0])  # > 0: left of it
+            correction = max(-cfg.max_correction, min(cfg.max_correction, -cfg.distance_gain * offset))
+        else:
+            correction = self._centring(x, y, points)
+        return self._steer(yaw, self._pass_heading + correction, PASS_ALIGN)
 
     def _centring(self, x, y, points) -> float:
         """Heading correction (rad) toward the middle between the nearest returns either side of
@@ -550,7 +586,7 @@ class BoundaryFollower:
         rel = points - (x, y)
         along = rel @ (c, s)
         side = rel @ (-s, c)
-        near = (along > -cfg.corridor) & (along < cfg.gap_range) & (np.abs(side) < 2.0 * cfg.corridor)
+        near = (along > -cfg.gap_corridor) & (along < cfg.gap_range) & (np.abs(side) < 2.0 * cfg.gap_corridor)
         left, right = side[near & (side > 0)], side[near & (side < 0)]
         if not (len(left) and len(right)):
             return 0.0

@@ -31,7 +31,8 @@ the look-ahead point with the largest radius that the first implies (so it never
 state the first allows, turning on the spot included; what lets the QP steer around the return
 instead of only braking), or a wider berth (``lookahead_keepout``), longer by
 ``sway_berth_time`` seconds of the measured sway toward the return (a hull set sideways onto
-it), that may give way on the final approach to the goal (``goal_relief``). Areas act on the
+it), that may give way on the final approach to the goal (``goal_relief``) and while the
+boundary follower passes an opening (``passing_berth``). Areas act on the
 look-ahead point. Where the task
 measures the velocity (``body_velocity``), the sway enters each row, and with ``velocity_lag``
 the rows are second order on it (safety/barriers.py).
@@ -97,6 +98,11 @@ class FilterConfig:
     # (the measured surge and sway toward its bearing), at most the berth: a berth for a hull
     # that moves at a return, not for one that lies beside it. None: the berth for every return
     closing_berth: tuple[float, float] | None = None
+    # m: the look-ahead keep-out while the boundary follower drives through an opening it found
+    # (EscapeConfig.gap_range), never under what the footprint implies: a berth wider than half
+    # an opening closes it, and the footprint's rows, the guarantee, still hold there. None: the
+    # berth holds while passing too
+    passing_berth: float | None = None
     goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
     escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
     # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
@@ -152,7 +158,7 @@ class FilterConfig:
         if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
             raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
         number("keepout_time", self.keepout_time, strict=False)
-        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest", "sway_berth_time"):
+        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest", "sway_berth_time", "passing_berth"):
             if getattr(self, name) is not None:
                 number(name, getattr(self, name), strict=False)
         if self.closing_berth is not None:
@@ -183,12 +189,15 @@ class FilterConfig:
         hx, hy = self.footprint
         return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
 
-    def berth(self, surge: float | None) -> float:
+    def berth(self, surge: float | None, passing: bool = False) -> float:
         """The look-ahead point's keep-out before any goal relief: ``lookahead_keepout``, or with
         ``keepout_at_rest`` that plus ``keepout_time`` times the surge ahead, up to it (m; never
-        under :attr:`lookahead_radius`). ``surge`` ``None`` (not measured): the full berth."""
+        under :attr:`lookahead_radius`). ``surge`` ``None`` (not measured): the full berth;
+        ``passing``: the follower drives through an opening (at most ``passing_berth``)."""
         implied = self.lookahead_radius
         keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
+        if passing and self.passing_berth is not None:
+            keep = max(implied, min(keep, self.passing_berth))
         if self.keepout_at_rest is None or surge is None:
             return keep
         return max(implied, min(keep, self.keepout_at_rest + self.keepout_time * max(float(surge), 0.0)))
@@ -201,6 +210,7 @@ class FilterConfig:
         surge: float | None = None,
         sway: float = 0.0,
         yaw: float = 0.0,
+        passing: bool = False,
     ) -> np.ndarray:
         """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
         berth that steers early; never under :attr:`lookahead_radius`), with ``sway_berth_time``
@@ -209,9 +219,9 @@ class FilterConfig:
         ``max(D, d) - goal_radius`` for a return ``D`` from the goal and a robot ``d`` from it,
         what lets the look-ahead point onto the goal's disc beside the return — but never under
         ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's rows, the guarantee, are
-        never relieved. ``surge``: the measured one, for :meth:`berth`."""
+        never relieved. ``surge``, ``passing``: for :meth:`berth`."""
         implied = self.lookahead_radius
-        keep = self.berth(surge)
+        keep = self.berth(surge, passing)
         full = np.full(len(points), keep)
         closing_on = self.closing_berth is not None and surge is not None
         sway_on = self.sway_berth_time is not None and sway != 0.0
@@ -354,15 +364,15 @@ class CBFSafetyFilter:
         self._params[30:33] = (*(config.closing_berth or (0.0, -1.0)), config.lookahead_radius)
         self._params[20:28] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
 
-    def _set_berth(self, surge: float | None) -> None:
+    def _set_berth(self, surge: float | None, passing: bool = False) -> None:
         """The look-ahead keep-out for this step (:meth:`FilterConfig.berth`) into the C step's
         parameters and the numpy route's."""
         config = self.config
-        implied, keep = config.lookahead_radius, config.berth(surge)
+        implied, keep = config.lookahead_radius, config.berth(surge, passing)
         relief = config.goal_relief is not None and keep > implied
         least = min(max(implied, config.goal_relief), keep) if relief else keep
         self._params[11:14] = (keep, least, float(relief))
-        self._berth, self._surge = keep, surge
+        self._berth, self._surge, self._passing = keep, surge, passing
 
     def set_safe_distance(self, safe_distance: float | None) -> None:
         """σ, the distance kept between every return and the footprint (m); ``None``: the one this
@@ -446,6 +456,8 @@ class CBFSafetyFilter:
         self.stats = FilterStats()
         self._prev_slack, self._prev_safe, self._hard_slack = 0.0, None, 0.0
         self._sway = 0.0
+        if self._passing:  # an episode cut off while passing an opening starts with the full berth
+            self._set_berth(None)
         if self.escape is not None:
             self.escape.reset()
         if self.recovery is not None:
@@ -608,7 +620,8 @@ class CBFSafetyFilter:
             raise ValueError(f"FilterConfig.{what} needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
         if cfg.keepout_at_rest is not None or cfg.closing_berth is not None:
-            self._set_berth(None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0]))
+            surge = None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0])
+            self._set_berth(surge, self._passing)
         # the measured sway, for the numpy route's berth (the C step reads it from its parameters)
         self._sway = float(velocity[1]) if velocity is not None and np.isfinite(velocity[1]) else 0.0
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
@@ -666,12 +679,17 @@ class CBFSafetyFilter:
             esc = self.escape.config
 
             def seen() -> np.ndarray:  # built only on the steps the follower looks at the returns
-                near = every[every_range < max(esc.leave_check_range, esc.open_range)]  # no-hit rays excluded
+                # no-hit rays excluded; as far as an opening's far end is checked for returns
+                reach = max(esc.leave_check_range, esc.open_range, esc.gap_range + esc.gap_exit_clearance)
+                near = every[every_range < reach]
                 if len(areas):  # the follower goes round areas as it goes round obstacles
                     near = np.vstack([near, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
                 return near
 
             proposal = self.escape.update(x, y, yaw, goal_distance, goal_bearing, seen, nominal)
+            passing = cfg.passing_berth is not None and self.escape.passing
+            if passing != self._passing:  # the berth gives way while the follower passes an opening
+                self._set_berth(self._surge, passing)
             if proposal is not None:
                 target = self._clip(*proposal.tolist())
                 info["following"] = True
@@ -698,7 +716,13 @@ class CBFSafetyFilter:
         if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
             centres = points[distance < cfg.horizon]
             radii = cfg.lookahead_radii(
-                centres, None if goal_xy is None else np.array(goal_xy), (x, y), self._surge, self._sway, yaw
+                centres,
+                None if goal_xy is None else np.array(goal_xy),
+                (x, y),
+                self._surge,
+                self._sway,
+                yaw,
+                self._passing,
             )
             solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
         safe, sol, min_h, count = solved

@@ -398,13 +398,17 @@ def test_a_policy_backing_into_the_barrier_counts_as_blocked_only_with_stall_ast
 def test_the_compiled_geometry_agrees_with_numpy():
     """safety/_follower.c against the numpy methods (compiled=False), on random returns and poses:
     the nearest return, the corridor toward the goal, the policy's arc and the opening scan."""
+    from dataclasses import replace
+
     from safenav.safety.escape import BoundaryFollower
     from safenav.safety.presets import turtlebot3_config
 
     escape = turtlebot3_config().escape
     fast, reference = BoundaryFollower(escape), BoundaryFollower(escape, compiled=False)
+    checked = replace(escape, gap_exit_clearance=0.25)  # the opening's far end checked too
+    fast_exit, reference_exit = BoundaryFollower(checked), BoundaryFollower(checked, compiled=False)
     rng = np.random.default_rng(11)
-    found = {"gap": 0, "free": 0, "arc": 0}
+    found = {"gap": 0, "free": 0, "arc": 0, "exit": 0}
     for trial in range(600):
         n = int(rng.integers(1, 80))
         points = rng.uniform(-1.2, 1.2, (n, 2))
@@ -417,7 +421,7 @@ def test_the_compiled_geometry_agrees_with_numpy():
         goal = (rng.uniform(0.2, 3.0), rng.uniform(-np.pi, np.pi))
         action = np.array([rng.uniform(0, 0.22), rng.uniform(-2.8, 2.8) * (trial % 5 != 0)])
         side, hit = (1.0 if trial % 3 else -1.0), goal[0] + rng.uniform(-0.2, 0.8)  # the hit: nearer or farther
-        for f in (fast, reference):
+        for f in (fast, reference, fast_exit, reference_exit):
             f.side, f.hit_distance = side, hit
         assert fast._nearest(pose[0], pose[1], points) == reference._nearest(pose[0], pose[1], points)
         for reach in (0.4, 1.0):
@@ -430,8 +434,12 @@ def test_the_compiled_geometry_agrees_with_numpy():
         gap = fast._gap(*pose, *goal, points)
         assert gap == reference._gap(*pose, *goal, points)
         found["gap"] += gap is not None
+        gap_exit = fast_exit._gap(*pose, *goal, points)
+        assert gap_exit == reference_exit._gap(*pose, *goal, points)
+        found["exit"] += gap is not None and gap_exit != gap  # the far end's check changed the answer
     assert fast._nearest(0.0, 0.0, np.zeros((0, 2))) == reference._nearest(0.0, 0.0, np.zeros((0, 2)))
-    assert all(count > 20 for count in found.values()), found  # both answers of each came up
+    # both answers of each came up, and the far end's check ruled openings out
+    assert min(found["gap"], found["free"], found["arc"]) > 20 and found["exit"] > 5, found
 
 
 def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
@@ -557,3 +565,67 @@ def test_the_still_test_looks_back_over_still_window_steps(still_window):
 def test_still_window_is_checked():
     with pytest.raises(ValueError, match="still_window"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, idle_window=50, still_window=60)
+
+
+def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
+    """gap_exit_clearance: a door with a return just beyond its far end (where passing would hand
+    back with no room for the filter's full berth) is no opening, in C and in numpy, and the same
+    door with that return gone is; gap_max_turn: a door square off the robot's heading is not
+    taken by a follower that may turn at most 60 deg, and is by the preset's."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    escape = turtlebot3_config().escape
+    wall, pose = _door_wall(), (0.0, -0.17, 0.0)  # below the door, facing east along the wall
+    goal = (1.2, np.pi / 2)  # due north, beyond the wall
+    # a second wall 0.2 m past the far end, outside the corridor and its jambs' reach
+    far = np.arange(-1.0, 1.0001, 0.02)
+    beyond = np.vstack([wall, np.column_stack([far, np.full_like(far, escape.gap_range - 0.17 + 0.2)])])
+    for clearance, points, opening in ((0.0, beyond, True), (0.3, beyond, False), (0.3, wall, True)):
+        checked = replace(escape, gap_exit_clearance=clearance)
+        for compiled in (True, False):
+            follower = BoundaryFollower(checked, compiled=compiled)
+            follower.side, follower.hit_distance = 1.0, 2.0
+            assert (follower._gap(*pose, *goal, points) is not None) == opening, (clearance, compiled)
+
+    def passes(config) -> bool:  # the door test's walk above: stalled below the goal, then east
+        follower, goal = BoundaryFollower(config), np.array([-1.0, 0.6])
+
+        def polar(x, y, yaw):
+            dx, dy = goal - (x, y)
+            return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
+
+        stall = (-1.05, -0.17, np.pi / 2)
+        for _ in range(config.stall_window):
+            follower.note(0.2, 0.0)
+            follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
+        for x in np.arange(-0.95, 0.4, 0.01):
+            pose = (float(x), -0.17, 0.0)
+            follower.update(*pose, *polar(*pose), wall)
+            if follower.passing:
+                return True
+        return False
+
+    assert passes(escape)
+    assert not passes(replace(escape, gap_max_turn=np.radians(60)))
+
+
+def test_passing_holds_the_corridor_s_axis_where_no_jambs_straddle_it():
+    """With gap_exit_clearance, a robot passing an opening set 0.2 m left of the corridor's axis,
+    nothing beside it, steers right of the pass heading, back onto the axis; without, it steers
+    along the heading (the TurtleBot3's passes unchanged)."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import turtlebot3_config
+
+    def omega(escape) -> float:
+        follower = BoundaryFollower(escape)
+        follower._start_passing(0.0, 0.0, 0.0, 0.0)  # from the origin, due east
+        return float(follower.update(0.1, 0.2, 0.0, 3.0, 0.0, np.zeros((0, 2)))[1])
+
+    escape = turtlebot3_config().escape
+    assert omega(escape) == pytest.approx(0.0)
+    assert omega(replace(escape, gap_exit_clearance=0.3)) < -0.1

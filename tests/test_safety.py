@@ -604,3 +604,37 @@ def test_a_slow_boat_may_come_nearer_than_a_fast_one_berth():
         safe, _ = CBFSafetyFilter(config).certify(observation, np.array([1.0, 0.0]), body_velocity=(surge, 0, 0))
         allowed[surge] = safe[0]
     assert allowed[1.0] < 0.0 < 0.3 < allowed[0.2] < 1.0
+
+
+def test_the_berth_gives_way_while_the_follower_passes_an_opening_and_only_then():
+    # a return 1.3 m ahead of the look-ahead point: inside the boat's 1.5 m berth, outside a
+    # passing berth of 1.0 m. Asked for 0.6 m/s ahead, the filter backs the boat off; the
+    # follower driving the same action through an opening may go on, slowed; the pass over,
+    # the full berth is back
+    from safenav.safety import aquatic_config
+
+    base = replace(aquatic_config(), recovery=None)
+    config = replace(base, passing_berth=1.0, escape=replace(base.escape, gap_range=4.0))
+    assert config.berth(None) == 1.5 and config.berth(None, passing=True) == 1.0
+    assert replace(config, passing_berth=0.0).berth(None, passing=True) == config.lookahead_radius
+    assert base.berth(None, passing=True) == 1.5  # no passing berth: the berth holds
+    for bad in (-0.5, float("nan"), True):
+        with pytest.raises(ValueError, match="passing_berth"):
+            replace(config, passing_berth=bad)
+    ranges = np.full(15, 8.0)
+    ranges[0] = config.lookahead + 1.3
+    observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
+    policy = np.array([0.6, 0.0])
+    f = CBFSafetyFilter(config)
+    held, _ = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
+    f.escape._start_passing(0.0, 0.0, 0.0, 0.0)  # the follower drives due east through an opening
+    passed, info = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
+    assert info["following"] and f._berth == 1.0
+    assert held[0] < 0.0 < passed[0] < policy[0]
+    f.escape.passing = False  # the pass over (or the episode's end)
+    again, _ = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
+    assert f._berth == 1.5 and again[0] < 0.0
+    f.escape._start_passing(0.0, 0.0, 0.0, 0.0)
+    f.certify(observation, policy, body_velocity=(0.6, 0, 0))
+    f.reset()
+    assert f._berth == 1.5
