@@ -133,8 +133,8 @@ class EscapeConfig:
     # filter's full berth must hold again (a boat left in a gap its berth closes is pinned;
     # 0: no check)
     gap_exit_clearance: float = 0.0
-    # m: the half-width of an opening's corridor (None: corridor); on the boat the passing berth
-    # (FilterConfig.passing_berth), so that the berth's rows leave the pass its axis
+    # m: the half-width of an opening's corridor (None: corridor); e.g. the filter's passing berth
+    # (FilterConfig.passing_berth), so that the berth's rows leave a pass its axis
     gap_corridor: float | None = None
     # rad: an opening more than this off the robot's heading is not taken (a boat turning round
     # on the spot drifts meanwhile; pi: any)

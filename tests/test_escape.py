@@ -570,7 +570,8 @@ def test_still_window_is_checked():
 def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
     """gap_exit_clearance: a door with a return just beyond its far end (where passing would hand
     back with no room for the filter's full berth) is no opening, in C and in numpy, and the same
-    door with that return gone is; gap_max_turn: a door square off the robot's heading is not
+    door with that return gone is; gap_corridor: a corridor wider than the door finds none;
+    gap_max_turn: a door square off the robot's heading is not
     taken by a follower that may turn at most 60 deg, and is by the preset's."""
     from dataclasses import replace
 
@@ -589,6 +590,12 @@ def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
             follower = BoundaryFollower(checked, compiled=compiled)
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, points) is not None) == opening, (clearance, compiled)
+
+    for compiled in (True, False):  # gap_corridor: a corridor wider than the 0.35 m door fits no door
+        for half, opening in ((None, True), (0.16, True), (0.2, False)):
+            follower = BoundaryFollower(replace(escape, gap_corridor=half), compiled=compiled)
+            follower.side, follower.hit_distance = 1.0, 2.0
+            assert (follower._gap(*pose, *goal, wall) is not None) == opening, (half, compiled)
 
     def passes(config) -> bool:  # the door test's walk above: stalled below the goal, then east
         follower, goal = BoundaryFollower(config), np.array([-1.0, 0.6])
