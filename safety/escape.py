@@ -136,6 +136,9 @@ class EscapeConfig:
     # m: the half-width of an opening's corridor (None: corridor); e.g. the filter's passing berth
     # (FilterConfig.passing_berth), so that the berth's rows leave a pass its axis
     gap_corridor: float | None = None
+    # m: an opening is not taken with a return nearer the robot than this (the pass first turns
+    # on the spot toward it; a boat drifts meanwhile; 0: any)
+    gap_start_clearance: float = 0.0
     # rad: an opening more than this off the robot's heading is not taken (a boat turning round
     # on the spot drifts meanwhile; pi: any)
     gap_max_turn: float = math.pi
@@ -203,6 +206,7 @@ class EscapeConfig:
             "home_distance",
             "gap_range",
             "gap_exit_clearance",
+            "gap_start_clearance",
             "gap_search",
             "reverse_speed",
         ):
@@ -363,7 +367,7 @@ class BoundaryFollower:
             self._exit()
             return None
         self._steps += 1
-        if cfg.gap_range > 0 and self._may_pass:
+        if cfg.gap_range > 0 and self._may_pass and nearest >= cfg.gap_start_clearance:
             # after an entry at the boundary only: the hit is then where the boundary blocked the
             # way, and an end closer than it (or than here, farther along the boundary) is past it
             heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
