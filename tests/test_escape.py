@@ -571,8 +571,9 @@ def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
     """gap_exit_clearance: a door with a return just beyond its far end (where passing would hand
     back with no room for the filter's full berth) is no opening, in C and in numpy, and the same
     door with that return gone is; gap_corridor: a corridor wider than the door finds none;
-    gap_start_clearance: none is taken with the wall nearer than that; gap_max_turn: a door square off the robot's heading is not
-    taken by a follower that may turn at most 60 deg, and is by the preset's."""
+    gap_start_clearance: none is taken with the wall nearer than that; gap_max_turn: a door
+    square off the robot's heading is not taken by a follower that may turn at most 60 deg, and
+    is by the preset's."""
     from dataclasses import replace
 
     from safenav.safety.escape import BoundaryFollower
