@@ -225,6 +225,30 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
     assert not any(p for _, p, _ in walk(replace(turtlebot3_config().escape, gap_range=0.0)))
 
 
+def _walk_past_the_door(follower, goal=(-1.0, 0.6)):
+    """Stalled below a goal 0.77 m beyond the door wall, the door 1 m east, then driven east along
+    the wall: the follower, the side it took at the stall and where it started passing (or the
+    walk's last x)."""
+    wall, goal = _door_wall(), np.asarray(goal)
+
+    def polar(x, y, yaw):
+        dx, dy = goal - (x, y)
+        return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
+
+    stall = (-1.05, -0.17, np.pi / 2)
+    for _ in range(follower.config.stall_window):
+        follower.note(0.2, 0.0)
+        follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
+    assert follower.following
+    side = follower.side
+    for x in np.arange(-0.95, 0.4, 0.01):
+        pose = (float(x), -0.17, 0.0)
+        follower.update(*pose, *polar(*pose), wall)
+        if follower.passing:
+            break
+    return follower, side, x
+
+
 def test_a_door_whose_far_side_is_farther_from_the_goal_than_the_hit_is_passed():
     """Stalled below a goal 0.77 m beyond the wall, the door 1 m east: the door's far
     side is farther from the goal than the hit (Bug's guard would walk on past it) but closer than
@@ -232,24 +256,10 @@ def test_a_door_whose_far_side_is_farther_from_the_goal_than_the_hit_is_passed()
     from safenav.safety.escape import BoundaryFollower
     from safenav.safety.presets import turtlebot3_config
 
-    wall, goal = _door_wall(), np.array([-1.0, 0.6])
-
-    def polar(x, y, yaw):
-        dx, dy = goal - (x, y)
-        return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
-
+    goal = np.array([-1.0, 0.6])
     escape = turtlebot3_config().escape
-    follower = BoundaryFollower(escape)
-    stall = (-1.05, -0.17, np.pi / 2)  # the goal a little east of north: the tangent east
-    for _ in range(escape.stall_window):
-        follower.note(0.2, 0.0)
-        follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
-    assert follower.following and follower.side == 1.0
-    for x in np.arange(-0.95, 0.4, 0.01):
-        pose = (float(x), -0.17, 0.0)
-        follower.update(*pose, *polar(*pose), wall)
-        if follower.passing:
-            break
+    follower, side, x = _walk_past_the_door(BoundaryFollower(escape), goal)
+    assert side == 1.0  # the goal a little east of north: the tangent east
     assert follower.passing and abs(x) < 0.175
     assert np.hypot(*(goal - (0.0, escape.gap_range - 0.17))) > follower.hit_distance  # past the hit's guard
 
@@ -598,23 +608,8 @@ def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, wall) is not None) == opening, (half, compiled)
 
-    def passes(config) -> bool:  # the door test's walk above: stalled below the goal, then east
-        follower, goal = BoundaryFollower(config), np.array([-1.0, 0.6])
-
-        def polar(x, y, yaw):
-            dx, dy = goal - (x, y)
-            return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
-
-        stall = (-1.05, -0.17, np.pi / 2)
-        for _ in range(config.stall_window):
-            follower.note(0.2, 0.0)
-            follower.update(*stall, *polar(*stall), wall, np.array([0.2, 0.0]))
-        for x in np.arange(-0.95, 0.4, 0.01):
-            pose = (float(x), -0.17, 0.0)
-            follower.update(*pose, *polar(*pose), wall)
-            if follower.passing:
-                return True
-        return False
+    def passes(config) -> bool:  # the door test's walk
+        return _walk_past_the_door(BoundaryFollower(config))[0].passing
 
     assert passes(escape) and passes(replace(escape, gap_start_clearance=0.15))
     assert not passes(replace(escape, gap_max_turn=np.radians(60)))
