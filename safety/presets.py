@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 from safenav import tasks
@@ -61,7 +62,8 @@ def aquatic_config(**overrides) -> FilterConfig:
     the measured sway; a recovery check on the boat's own dynamics (after each action a
     manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
     ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
-    following out of deadlocks, homing onto a goal the policy circles, and from anywhere for a
+    following out of deadlocks (passing openings the berth closes, with the berth relieved to
+    1.2 m meanwhile), homing onto a goal the policy circles, and from anywhere for a
     policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
     check", "Leaving deadlocks")."""
     cfg = FilterConfig(
@@ -80,6 +82,9 @@ def aquatic_config(**overrides) -> FilterConfig:
         fallback_turn=0.5,
         drift_margin=0.1,
         weights=(1.0, 0.2),  # turning is cheaper than slowing: it gets around obstacles
+        # the berth gives way to 1.2 m while the follower passes an opening (docs/design.md,
+        # "passing on the boat"); the footprint's rows, the guarantee, stay
+        passing_berth=1.2,
         # the heron's constants (assets/aquatic_drone/heron.xml, the defaults of both)
         # the action kept only where a way out keeps 0.1 m to spare (docs/design.md, "The
         # recovery check": 1 colliding episode in 3,600 lake episodes against 3, no success lost)
@@ -108,6 +113,15 @@ def aquatic_config(**overrides) -> FilterConfig:
             orbit_window=200,
             home_aim=0.6,
             reverse_speed=0.3,
+            # passing openings the full berth closes: a corridor as wide as the passing berth,
+            # its far end 2 m clear of every return (where the pass hands back to the full
+            # berth), no more than 90 degrees off the heading (a boat turning on the spot
+            # drifts), and none begun with a return nearer than the follower's own distance
+            gap_range=4.0,
+            gap_corridor=1.2,
+            gap_exit_clearance=2.0,
+            gap_max_turn=math.pi / 2,
+            gap_start_clearance=2.0,
         ),
     )
     return replace(cfg, **overrides)

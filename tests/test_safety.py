@@ -613,7 +613,7 @@ def test_the_berth_gives_way_while_the_follower_passes_an_opening_and_only_then(
     # the full berth is back
     from safenav.safety import aquatic_config
 
-    base = replace(aquatic_config(), recovery=None)
+    base = replace(aquatic_config(), recovery=None, passing_berth=None)
     config = replace(base, passing_berth=1.0, escape=replace(base.escape, gap_range=4.0))
     assert config.berth(None) == 1.5 and config.berth(None, passing=True) == 1.0
     assert replace(config, passing_berth=0.0).berth(None, passing=True) == config.lookahead_radius
