@@ -30,9 +30,10 @@ straight way to the goal is free, then hand control back.
   ``leave_check_range``, or the policy's own action is passable: held for ``pass_horizon``
   seconds on the unicycle, it keeps the robot's centre ``corridor`` from every return (a door
   reached while following the wall it is in, whose jambs block any straight corridor toward a
-  goal off its axis); or when the corridor is free all the way to the goal or for
-  ``open_range`` (an opening); then the policy drives again. After an entry on idling only the
-  last, and only closer than at the hit: the policy's own action is what kept it in place.
+  goal off its axis); or when the corridor (``open_corridor`` wide, default ``corridor``) is
+  free all the way to the goal or for ``open_range`` (an opening); then the policy drives
+  again. After an entry on idling only the last, and only closer than at the hit: the policy's
+  own action is what kept it in place.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
@@ -111,6 +112,11 @@ class EscapeConfig:
     corridor: float = 0.2  # half-width (m) of the way to the goal that must be free
     leave_check_range: float = 2.0  # m: returns beyond it do not block leaving closer to the goal
     open_range: float = 4.0  # m (or to the goal) free: leave wherever the robot is
+    # m: the half-width of that long free way (None: corridor). A robot whose filter keeps a
+    # berth wider than corridor (the boat's look-ahead berth) is handed back at a gap the berth
+    # closes, stalls in its mouth and is taken over again, over and over: as wide as the berth,
+    # the way is free only where the policy can take it
+    open_corridor: float | None = None
     engage_distance: float | None = None  # m; default 1.25 x follow_distance
     lost_distance: float | None = None  # m; default 2 x follow_distance
     flip_distance: float = 0.75  # m farther from the goal than at the hit: the other side is tried
@@ -174,6 +180,8 @@ class EscapeConfig:
             object.__setattr__(self, "lost_distance", 2.0 * follow)
         if self.gap_corridor is None:
             object.__setattr__(self, "gap_corridor", self.corridor)
+        if self.open_corridor is None:
+            object.__setattr__(self, "open_corridor", self.corridor)
         if self.home_distance is None:
             object.__setattr__(self, "home_distance", self.lost_distance)
         positive = (
@@ -181,6 +189,7 @@ class EscapeConfig:
             "follow_speed",
             "corridor",
             "gap_corridor",
+            "open_corridor",
             "leave_check_range",
             "engage_distance",
         )
@@ -701,10 +710,10 @@ class BoundaryFollower:
                 or self._passable(x, y, yaw, nominal, points)
             ):
                 return True
-            return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+            return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
         # taken over for idling: its own action is what kept it there, so it gets control back
         # only closer to the goal with a long free way ahead (it would idle again at the next wall)
-        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
+        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
 
     def _passable(self, x, y, yaw, nominal, points) -> bool:
         """The policy's action, held for ``pass_horizon`` on the unicycle, moves the robot and
@@ -729,9 +738,11 @@ class BoundaryFollower:
         gaps = np.sum((poses[:, None, :] - points[None, :, :]) ** 2, axis=2)
         return bool(np.min(gaps) >= cfg.corridor**2)
 
-    def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach) -> bool:
-        """No return in the corridor toward the goal, up to ``reach`` (or the goal)."""
-        return self._clear(x, y, yaw + goal_bearing, min(goal_distance, reach), self.config.corridor, points)
+    def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach, half=None) -> bool:
+        """No return in the corridor (``half`` wide each side, default ``corridor``) toward the
+        goal, up to ``reach`` (or the goal)."""
+        half = self.config.corridor if half is None else half
+        return self._clear(x, y, yaw + goal_bearing, min(goal_distance, reach), half, points)
 
     def _clear(self, x, y, heading, length, half, points) -> bool:
         """No return ahead along ``heading`` (0 < along < ``length``) within ``half`` of its line."""

@@ -56,6 +56,7 @@ def test_escape_config_refuses_nonsense():
     with pytest.raises(ValueError, match="stall_fraction"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
     wrong = (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("open_homing", "yes"))
+    wrong = (*wrong, ("open_corridor", 0.0), ("open_corridor", float("nan")))
     for name, value in (*wrong, ("stall_astern", 1)):
         with pytest.raises(ValueError, match=name):
             EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
@@ -633,3 +634,27 @@ def test_passing_holds_the_corridor_s_axis_where_no_jambs_straddle_it():
     escape = turtlebot3_config().escape
     assert omega(escape) == pytest.approx(0.0)
     assert omega(replace(escape, gap_exit_clearance=0.3)) < -0.1
+
+
+def test_the_long_free_way_is_as_wide_as_open_corridor():
+    """A channel 2 m wide toward the goal, the robot no closer than at the hit: the boat's
+    0.86 m corridor finds the way free for open_range and hands back (the policy then meets
+    the 1.5 m berth, which closes the channel, and stalls in its mouth); with open_corridor as
+    wide as the berth it follows on. The short way closer to the goal keeps the corridor."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    escape = aquatic_config().escape
+    along = np.arange(1.0, 5.0, 0.1)
+    channel = np.vstack([np.column_stack([along, np.full_like(along, side)]) for side in (-1.0, 1.0)])
+    for compiled in (True, False):
+        for half, leaves in ((None, True), (0.95, True), (1.05, False), (1.5, False)):
+            follower = BoundaryFollower(replace(escape, open_corridor=half), compiled=compiled)
+            follower._trust_policy, follower.hit_distance = True, 5.0
+            assert follower._may_leave(0.0, 0.0, 0.0, 6.0, 0.0, channel) == leaves, (half, compiled)
+        # closer than at the hit with the short way free: Bug's rule, the corridor's width
+        follower = BoundaryFollower(replace(escape, open_corridor=1.5), compiled=compiled)
+        follower._trust_policy, follower.hit_distance = True, 7.0
+        assert follower._may_leave(0.0, 0.0, 0.0, 6.0, 0.0, channel)
