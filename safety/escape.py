@@ -33,7 +33,8 @@ straight way to the goal is free, then hand control back.
   goal off its axis); or when the corridor (``open_corridor`` wide, default ``corridor``) is
   free all the way to the goal or for ``open_range`` (an opening); then the policy drives
   again. After an entry on idling only the last, and only closer than at the hit: the policy's
-  own action is what kept it in place.
+  own action is what kept it in place; after a *relapse* (``relapse_distance``: a stall where
+  the long free way last handed back) only the first two.
   Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
   that stalls again does so closer to the goal, or after a long free run toward it (a policy
   that drives away after being handed back can still bring the robot back to an old hit);
@@ -117,6 +118,10 @@ class EscapeConfig:
     # closes, stalls in its mouth and is taken over again, over and over: as wide as the berth,
     # the way is free only where the policy can take it
     open_corridor: float | None = None
+    # m: a stall this near where the follower last handed back on that long free way is a
+    # relapse (the way was free but not to the policy: a livelock at a gap's mouth); the follow
+    # it starts hands back only by Bug's rule, closer to the goal than its hit (0: never)
+    relapse_distance: float = 0.0
     engage_distance: float | None = None  # m; default 1.25 x follow_distance
     lost_distance: float | None = None  # m; default 2 x follow_distance
     flip_distance: float = 0.75  # m farther from the goal than at the hit: the other side is tried
@@ -218,6 +223,7 @@ class EscapeConfig:
             "gap_start_clearance",
             "gap_search",
             "reverse_speed",
+            "relapse_distance",
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
@@ -274,6 +280,9 @@ class BoundaryFollower:
         self._approach_limit = self.config.open_range
         self._trust_policy = False
         self._may_pass = False  # openings are passed (gap_range) only after an entry at the boundary
+        self._open_exit: tuple[float, float] | None = None  # where the last long-free-way hand-back was
+        self._relapse = False  # this follow began with a relapse (see relapse_distance)
+        self.relapses = 0
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
@@ -361,6 +370,13 @@ class BoundaryFollower:
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
                 self._trust_policy = stalled
+                self._relapse = (
+                    stalled
+                    and cfg.relapse_distance > 0
+                    and self._open_exit is not None
+                    and math.hypot(x - self._open_exit[0], y - self._open_exit[1]) < cfg.relapse_distance
+                )
+                self.relapses += self._relapse
                 # openings are passed from the boundary only: a robot taken over idling out in
                 # the open was hit where it idled, inside a trap as often as not, with
                 # "openings" all round it; one idling at a wall is a policy creeping up to it
@@ -710,7 +726,12 @@ class BoundaryFollower:
                 or self._passable(x, y, yaw, nominal, points)
             ):
                 return True
-            return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
+            if self._relapse:
+                return False  # handed back on a free way here before, and stalled again
+            free = self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
+            if free:
+                self._open_exit = (x, y)
+            return free
         # taken over for idling: its own action is what kept it there, so it gets control back
         # only closer to the goal with a long free way ahead (it would idle again at the next wall)
         return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)

@@ -658,3 +658,43 @@ def test_the_long_free_way_is_as_wide_as_open_corridor():
         follower = BoundaryFollower(replace(escape, open_corridor=1.5), compiled=compiled)
         follower._trust_policy, follower.hit_distance = True, 7.0
         assert follower._may_leave(0.0, 0.0, 0.0, 6.0, 0.0, channel)
+
+
+def _stall_then_hold(follower, pose, goal_distance, points, hold: int) -> list[bool]:
+    """Stalled at ``pose`` (the goal due ahead), then kept there ``hold`` steps: whether the
+    follower had handed back on each."""
+    for _ in range(follower.config.stall_window):
+        follower.note(0.6, 0.0)  # the filter cut the policy's speed: a stall
+        follower.update(*pose, goal_distance, 0.0, points, np.array([0.6, 0.0]))
+    assert follower.following
+    return [follower.update(*pose, goal_distance, 0.0, points, np.array([0.6, 0.0])) is None for _ in range(hold)]
+
+
+def test_a_stall_where_the_follower_handed_back_on_a_free_way_is_a_relapse():
+    """At the mouth of a channel the boat's berth closes (2 m wide, free in its 0.86 m
+    corridor): handed back on the long free way, the policy stalls there again; with
+    relapse_distance that follow hands back only closer to the goal than its hit, without it
+    it hands back again (the livelock)."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    along = np.arange(1.0, 5.0, 0.1)
+    channel = np.vstack([np.column_stack([along, np.full_like(along, side)]) for side in (-1.0, 1.0)])
+    mouth = (0.0, 0.0, 0.0)
+    for relapse, again in ((0.0, True), (1.0, False)):
+        escape = replace(aquatic_config().escape, gap_range=0.0, relapse_distance=relapse)
+        for compiled in (True, False):
+            follower = BoundaryFollower(escape, compiled=compiled)
+            first = _stall_then_hold(follower, mouth, 6.0, channel, 15)
+            assert any(first) and follower.relapses == 0  # the first follow hands back on the free way
+            second = _stall_then_hold(follower, mouth, 6.0, channel, 15)
+            assert any(second) == again, (relapse, compiled)
+            assert follower.relapses == (0 if again else 1)
+            if not again:  # a stall elsewhere is no relapse
+                follower.reset()
+                assert any(_stall_then_hold(follower, mouth, 6.0, channel, 15))
+                assert any(_stall_then_hold(follower, (-1.2, 0.0, 0.0), 7.2, channel, 15))
+    with pytest.raises(ValueError, match="relapse_distance"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, relapse_distance=-1.0)
