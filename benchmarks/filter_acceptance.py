@@ -20,14 +20,16 @@ barriers only; the boat runs the NMPC in both rows. Results files under ``--out`
 
     python -m benchmarks.filter_acceptance [--episodes 100] [--workers 2] [--robots turtlebot3]
         [--zoo-seeds N] [--out runs/acceptance] [--raw-from benchmarks/results/filter_acceptance.json]
-        [--policies wall_hugger ...]
+        [--policies wall_hugger ...] [--keep-from benchmarks/results/filter_acceptance.json]
 
 ``--raw-from``: reuse an earlier file's raw rows (a raw episode does not depend on the filter)
 and keep its cells of the robots not run, so that one robot's filtered rows can be re-played
 after a change to its filter. ``--policies`` (with ``--raw-from``) plays only those policies'
 cells — their raw rows too where the earlier file has none — into a results file of their own,
 and keeps every other cell of the earlier file: cells added to the matrix without playing the
-others again.
+others again. ``--keep-from``: keep an earlier file's cells of the robots not run and play the
+named robots' raw rows as well as their filtered ones (both rows of a cell from one run, on one
+machine and one commit).
 """
 
 from __future__ import annotations
@@ -232,15 +234,26 @@ def main() -> None:
         default=None,
         help="play only these policies' cells (with --raw-from: the file's other cells are kept)",
     )
+    parser.add_argument(
+        "--keep-from",
+        type=Path,
+        default=None,
+        help="an earlier results file: its cells of the robots not named in --robots are kept, and "
+        "the named robots' raw and filtered rows are both played here",
+    )
     args = parser.parse_args()
     if args.policies is not None and args.raw_from is None:
         raise SystemExit("--policies adds cells to an earlier run: give it with --raw-from")
+    if args.keep_from is not None and args.raw_from is not None:
+        raise SystemExit("--keep-from plays the raw rows that --raw-from reuses: give one of them")
     t0 = time.time()
     played_at = commit()  # before the run: what the episodes ran on
     rows, previous, raw_rows = [], None, None
     if args.raw_from is not None:
         previous = json.loads(args.raw_from.read_text())
         raw_rows = {(r["robot"], r["scene"], r["policy"]): r["raw"] for r in previous["cells_detail"]}
+    elif args.keep_from is not None:
+        previous = json.loads(args.keep_from.read_text())
     for robot in args.robots:
         rows += run_robot(
             robot, args.episodes, args.workers, args.zoo_seeds, args.out, not args.lidar_only, raw_rows, args.policies
@@ -270,7 +283,7 @@ def main() -> None:
             "wall_s": wall,
             "when": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
             "note": "filtered rows played here; raw rows from the earlier results file"
-            if previous is not None
+            if raw_rows is not None
             else "raw and filtered rows played here",
         }
     figures = summary(rows)
