@@ -50,7 +50,9 @@ straight way to the goal is free, then hand control back.
   lies nearer to an obstacle than that; a learned policy deflected on its approach orbits such a
   goal at full speed, wider than it can turn) — or, with ``home_aim``, at a point that share of
   the task's success radius off the centre, away from the return nearest the goal (the goal's
-  open side); stalled by the barriers it first backs off if ``reverse_speed`` allows
+  open side), steering its heading at the aim or, with ``course_window``, its course over
+  ground (a boat set sideways crabs onto the aim); stalled by the barriers it first backs off
+  if ``reverse_speed`` allows
   (``HOMING_BACKOFFS`` times: a bow nosed up to a buoy cannot swing round in place), then follows
   the boundary, and leaving it goes back to homing (Bug's motion to the goal and boundary
   following, ``HOMING_ROUNDS`` rounds), not to the policy. Without the boat's recovery check the three
@@ -169,6 +171,10 @@ class EscapeConfig:
     # bow nosed up to a buoy beside its goal cannot swing round in place; 0: never; the robot's
     # action bounds must allow reversing)
     reverse_speed: float = 0.0
+    # steps over which homing measures its course over ground, which it then steers at its aim
+    # instead of the heading: a boat the current or its own skid sets sideways crabs toward the
+    # aim rather than being carried past it, down onto what lies beyond (0: the heading)
+    course_window: int = 0
     # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
     # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
     # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
@@ -234,6 +240,7 @@ class EscapeConfig:
             number("EscapeConfig.still_window", self.still_window, low=1, high=self.idle_window, integer=True)
         number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
         number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
+        number("EscapeConfig.course_window", self.course_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
         for name in ("open_homing", "stall_astern"):
@@ -243,6 +250,8 @@ class EscapeConfig:
 
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
+COURSE_MIN_STEP = 0.02  # m a step (0.2 m/s at 0.1 s): slower, the course over ground is noise
+COURSE_MAX_CRAB = math.pi / 4  # rad: the most that homing's course may be set off its heading
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
 GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
@@ -291,6 +300,7 @@ class BoundaryFollower:
         self._near_goal = 0  # consecutive steps within home_distance of the goal
         self._backing = 0  # steps left of homing's backing off
         self._backoffs = 0  # times this takeover's homing backed off
+        self._track: deque[tuple[float, float, float]] = deque(maxlen=self.config.course_window + 1)
         self._home_open = False  # homing a robot frozen with nothing in sight (open_homing)
         self._home_limit = math.inf  # goal distance at which homing is lost
         self._home_best = math.inf  # open homing: the nearest the goal has come
@@ -321,6 +331,7 @@ class BoundaryFollower:
         """
         cfg = self.config
         here = (x, y)
+        self._track.append((x, y, yaw))
         self._positions.append(here)
         self._recent.append(here)
         self._goal.append(goal_distance)
@@ -478,7 +489,22 @@ class BoundaryFollower:
             self._may_pass = False
             self._approach = False
             return self._follow(x, y, yaw, points)
-        return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, points))
+        return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, points) - self._crab())
+
+    def _crab(self) -> float:
+        """The course over ground less the mean heading over the last ``course_window`` steps
+        (0 before that many, or slower than ``COURSE_MIN_STEP`` a step; at most
+        ``COURSE_MAX_CRAB``): what homing takes off its heading so that the course meets its aim."""
+        cfg = self.config
+        if cfg.course_window <= 0 or len(self._track) < self._track.maxlen:
+            return 0.0
+        (x0, y0, _), (x1, y1, _) = self._track[0], self._track[-1]
+        if math.hypot(x1 - x0, y1 - y0) < COURSE_MIN_STEP * cfg.course_window:
+            return 0.0
+        yaws = np.array([pose[2] for pose in self._track])
+        mean = math.atan2(float(np.sin(yaws).mean()), float(np.cos(yaws).mean()))
+        crab = wrap_angle(math.atan2(y1 - y0, x1 - x0) - mean)
+        return max(-COURSE_MAX_CRAB, min(COURSE_MAX_CRAB, crab))
 
     def _home_heading(self, x, y, yaw, goal_distance, goal_bearing, points) -> float:
         """The heading homing drives: at the goal, or at the point ``home_aim`` of the success

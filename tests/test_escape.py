@@ -698,3 +698,38 @@ def test_a_stall_where_the_follower_handed_back_on_a_free_way_is_a_relapse():
                 assert any(_stall_then_hold(follower, (-1.2, 0.0, 0.0), 7.2, channel, 15))
     with pytest.raises(ValueError, match="relapse_distance"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, relapse_distance=-1.0)
+
+
+def test_homing_with_course_window_steers_the_course_over_ground():
+    """A boat homing on a goal due east, heading east but set 0.3 rad to starboard by the water
+    (its track over ground): with course_window it turns to port by the crab angle, so that its
+    course meets the goal; without, it holds its heading and is carried past. Slower than
+    COURSE_MIN_STEP a step, or before a window of track, the heading is steered."""
+    from dataclasses import replace
+
+    from safenav.safety.escape import COURSE_MIN_STEP, BoundaryFollower
+    from safenav.safety.presets import aquatic_config
+
+    goal, set_off = np.array([6.0, 0.0]), -0.3
+    nothing = np.zeros((0, 2))
+
+    def omegas(window: int, step: float) -> list[float]:
+        follower = BoundaryFollower(replace(aquatic_config().escape, course_window=window, home_aim=0.0))
+        follower._start_homing(open_water=6.0)
+        out = []
+        for k in range(15):
+            x, y = k * step * np.cos(set_off), k * step * np.sin(set_off)
+            d = float(np.hypot(*(goal - (x, y))))
+            bearing = float(np.arctan2(goal[1] - y, goal[0] - x))  # heading 0: the bearing itself
+            out.append(float(follower.update(x, y, 0.0, d, bearing, nothing)[1]))
+        return out
+
+    gain = aquatic_config().escape.heading_gain
+    without, with_course = omegas(0, 0.05), omegas(10, 0.05)
+    assert max(abs(w) for w in without) < 0.05  # the goal's bearing hardly moves
+    assert with_course[:10] == pytest.approx(without[:10])  # no window of track yet
+    assert with_course[-1] == pytest.approx(without[-1] + gain * 0.3, abs=0.01)  # port by the crab
+    slow = omegas(10, 0.5 * COURSE_MIN_STEP)
+    assert slow == pytest.approx(omegas(0, 0.5 * COURSE_MIN_STEP))
+    with pytest.raises(ValueError, match="course_window"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, course_window=-1)
