@@ -63,7 +63,8 @@ def aquatic_config(**overrides) -> FilterConfig:
     manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
     ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
     following out of deadlocks (passing openings the berth closes, with the berth relieved to
-    1.2 m meanwhile), homing onto a goal the policy circles, and from anywhere for a
+    1.2 m meanwhile), homing onto a goal the policy circles (its course over ground steered,
+    the boat crabbing against the drift), and from anywhere for a
     policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
     check", "Leaving deadlocks")."""
     cfg = FilterConfig(
@@ -113,6 +114,10 @@ def aquatic_config(**overrides) -> FilterConfig:
             orbit_window=200,
             home_aim=0.6,
             reverse_speed=0.3,
+            # homing steers its course over ground (over 1 s of track), not its heading: a boat
+            # the current sets sideways crabs onto its aim instead of sliding past it onto the
+            # bank beyond (docs/design.md, "Leaving deadlocks")
+            course_window=10,
             # passing openings the full berth closes: a corridor as wide as the passing berth,
             # its far end 2 m clear of every return (where the pass hands back to the full
             # berth), no more than 90 degrees off the heading (a boat turning on the spot

@@ -511,11 +511,12 @@ def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
 def test_homing_aims_at_the_open_side_of_a_goal_beside_an_obstacle():
     """The goal 3 m ahead, a return 0.6 m to its north: with home_aim and the task's success
     radius the layer steers for the goal's south side (a right turn); without either, straight
-    at the centre."""
+    at the centre (the course steered as the heading: the orbit's track, cut off by the jump to
+    the origin, is no course over ground)."""
     returns = np.array([[3.0, 0.6]])
     turns = []
     for radius, aim in ((0.5, 0.6), (0.0, 0.6), (0.5, 0.0)):
-        follower, _ = _homing_follower(goal_radius=radius, home_aim=aim)
+        follower, _ = _homing_follower(goal_radius=radius, home_aim=aim, course_window=0)
         action = follower.update(0.0, 0.0, 0.0, 3.0, 0.0, returns)
         assert follower.homing
         turns.append(float(action[1]))
