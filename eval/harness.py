@@ -71,6 +71,12 @@ class RunConfig:
         if self.areas:
             record["areas"] = {policy: _file_sha256(path) for policy, path in self.areas}
             record["area_files"] = {policy: path for policy, path in self.areas}
+        if True in self.filters:
+            # the filtered rows play the robots' presets: a changed preset is another run, not
+            # one to resume (a results file of the old one is refused, naming it)
+            record["filter_presets"] = {
+                task: _preset_sha256(task) for task in sorted({f"{s.domain}/{s.task}" for s in self.suites})
+            }
         return record
 
     def areas_for(self, policy: str) -> str | None:
@@ -91,6 +97,17 @@ class RunConfig:
     def count(self) -> int:
         """How many episodes the run has."""
         return len(self.policies) * len(self.filters) * len(self.policy_seeds) * sum(s.episodes for s in self.suites)
+
+
+def _preset_sha256(task: str) -> str:
+    """A checksum of the filter preset that the filtered rows of ``task`` (``domain/task``) play."""
+    import hashlib
+    import json
+
+    from safenav.safety.presets import config_for_task
+
+    text = json.dumps(asdict(config_for_task(task)), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _file_sha256(path: str) -> str:

@@ -122,9 +122,18 @@ def _suite(robot: str, episodes: int, scene: str | None = None, task_kwargs: dic
 
 def _play(policies, filters, suite, areas, path: Path, cfg: ReproduceConfig) -> list[dict]:
     from safenav.eval.harness import RunConfig, execute
+    from safenav.eval.records import ResultsMismatchError
 
     config = RunConfig(tuple(policies), (0,), tuple(filters), (suite,), tuple(areas), cfg.low_level)
-    return execute(config, path, workers=cfg.workers, progress=cfg.progress).records
+    try:
+        return execute(config, path, workers=cfg.workers, progress=cfg.progress).records
+    except ResultsMismatchError:
+        # an earlier run's episodes under another configuration (a changed preset, another zoo
+        # file): kept beside, not resumed, and this configuration played afresh
+        aside = path.with_name(f"{path.stem}.superseded-{time.strftime('%Y%m%dT%H%M%S')}{path.suffix}")
+        path.rename(aside)
+        print(f"{path}: another configuration's results, moved to {aside.name}; playing afresh", flush=True)
+        return execute(config, path, workers=cfg.workers, progress=cfg.progress).records
 
 
 def stuck(record: dict, robot: str) -> bool:

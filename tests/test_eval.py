@@ -60,6 +60,29 @@ def test_a_run_writes_records_and_the_paper_table(tmp_path):
     assert table.index("| goal_seeker |") < table.index("| goal_seeker+CBF |")
 
 
+def test_a_changed_filter_preset_is_another_run(tmp_path, monkeypatch):
+    """The filtered rows play the robot's preset: a results file of another preset is refused,
+    not resumed (its filtered episodes would be another filter's); raw-only runs are keyed
+    without it."""
+    from dataclasses import replace
+
+    from safenav.safety import presets
+
+    filtered = RunConfig(("goal_seeker",), (0,), (False, True), (OPEN,))
+    raw = RunConfig(("goal_seeker",), (0,), (False,), (OPEN,))
+    before = config_key(filtered.as_dict()), config_key(raw.as_dict())
+    store = ResultsStore(tmp_path / "r.jsonl", filtered.as_dict())
+    store.close()
+    original = presets.PRESETS["turtlebot3"]
+    monkeypatch.setitem(
+        presets.PRESETS, "turtlebot3", lambda **kw: replace(original(**kw), gamma=original().gamma + 0.7)
+    )
+    assert config_key(filtered.as_dict()) != before[0]
+    assert config_key(raw.as_dict()) == before[1]
+    with pytest.raises(ResultsMismatchError, match="another configuration"):
+        ResultsStore(tmp_path / "r.jsonl", filtered.as_dict())
+
+
 def test_an_area_file_is_keyed_by_its_content_not_where_it_lies(tmp_path):
     # a run in a worktree resumes from another checkout: the key holds the file's checksum only
     shipped = Path(__file__).resolve().parents[1] / "agents" / "zoo" / "turtlebot3" / "ppo" / "seed0.areas.json"

@@ -76,6 +76,24 @@ def test_reproduce_plays_every_row_writes_the_report_and_resumes(tmp_path):
     assert again["wall_s"] < result["wall_s"] and again["rows"].keys() == rows.keys()
 
 
+def test_results_of_another_configuration_are_moved_aside_and_played_afresh(tmp_path, capsys):
+    """A results file that another configuration wrote (a changed preset, another zoo file) is
+    kept beside under a new name, and the run plays its own episodes rather than failing."""
+    from safenav.eval.harness import RunConfig
+    from safenav.eval.records import ResultsStore, read_results
+    from safenav.reproduce import _play, _suite
+
+    suite = _suite("turtlebot3", 1)
+    path = tmp_path / "turtlebot3" / "main.jsonl"
+    ResultsStore(path, RunConfig(("random",), (0,), (False,), (suite,)).as_dict()).close()  # another run's
+    records = _play(("goal_seeker",), (False, True), suite, (), path, ReproduceConfig(workers=1, progress=False))
+    assert len(records) == 2 and {r["policy"] for r in records} == {"goal_seeker"}
+    (aside,) = path.parent.glob("main.superseded-*.jsonl")
+    assert read_results(aside)[0]["config"]["policies"] == ["random"]
+    assert read_results(path)[0]["config"]["policies"] == ["goal_seeker"]
+    assert "moved to" in capsys.readouterr().out
+
+
 def test_a_missing_areas_file_is_named(tmp_path):
     zoo = stand_in_zoo(tmp_path / "zoo", robots=("turtlebot3",), seeds=(0,))
     (zoo / "turtlebot3" / "ppo_lag" / "seed0.areas.json").unlink()
