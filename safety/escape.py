@@ -331,7 +331,8 @@ class BoundaryFollower:
         """
         cfg = self.config
         here = (x, y)
-        self._track.append((x, y, yaw))
+        if cfg.course_window:
+            self._track.append((x, y, yaw))
         self._positions.append(here)
         self._recent.append(here)
         self._goal.append(goal_distance)
