@@ -175,6 +175,18 @@ class EscapeConfig:
     # instead of the heading: a boat the current or its own skid sets sideways crabs toward the
     # aim rather than being carried past it, down onto what lies beyond (0: the heading)
     course_window: int = 0
+    # homing meets an obstacle on its way as Bug's motion to the goal does: a return in the
+    # corridor (``corridor`` each side) toward the goal, nearer than the goal's own disc and than
+    # leave_check_range, is a hit, and the boundary is followed at once from there — not only
+    # once the barriers have stalled the robot (a boat the current carries is never still
+    # enough to look stalled, and drives at an obstacle between it and its goal until homing's
+    # steps run out; False: the stall alone)
+    home_hit: bool = False
+    # m: with home_hit, a hit homing first steers round the obstacle rather than following it:
+    # the heading nearest the goal's (within 90 deg, HOME_DETOUR_STEP apart) whose corridor this
+    # wide each side is clear as far as the hit test looks (TangentBug's motion toward the
+    # visible boundary's end nearest the goal); none clear: the boundary is followed (0: follow)
+    home_detour: float = 0.0
     # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
     # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
     # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
@@ -230,6 +242,7 @@ class EscapeConfig:
             "gap_search",
             "reverse_speed",
             "relapse_distance",
+            "home_detour",
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
@@ -243,7 +256,7 @@ class EscapeConfig:
         number("EscapeConfig.course_window", self.course_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
         number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
-        for name in ("open_homing", "stall_astern"):
+        for name in ("open_homing", "stall_astern", "home_hit"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"EscapeConfig.{name} must be True or False, got {getattr(self, name)!r}")
 
@@ -252,6 +265,7 @@ HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 COURSE_MIN_STEP = 0.02  # m a step (0.2 m/s at 0.1 s): slower, the course over ground is noise
 COURSE_MAX_CRAB = math.pi / 4  # rad: the most that homing's course may be set off its heading
+HOME_DETOUR_STEP = math.radians(5.0)  # between the headings homing's detour tries
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
 GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg off square into the boundary
@@ -474,8 +488,16 @@ class BoundaryFollower:
             return np.array([-cfg.reverse_speed, cfg.heading_gain * error])
         full = len(self._recent) == self._recent.maxlen
         moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
-        if moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps:
-            if cfg.reverse_speed > 0 and self._backoffs < HOMING_BACKOFFS:
+        hit = False
+        if cfg.home_hit:
+            points = _resolve(points)  # built once: the hit test and the heading below use them
+            hit = self._blocked_way(x, y, yaw, goal_distance, goal_bearing, points)
+        if hit and cfg.home_detour > 0:
+            heading = self._detour(x, y, yaw, goal_distance, goal_bearing, points)
+            if heading is not None:
+                return self._steer(yaw, heading - self._crab())
+        if hit or (moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps):
+            if not hit and cfg.reverse_speed > 0 and self._backoffs < HOMING_BACKOFFS:
                 # nosed up to the barrier: back off turning toward the aim, then drive at it again
                 self._backoffs += 1
                 self._backing = cfg.stall_window
@@ -491,6 +513,29 @@ class BoundaryFollower:
             self._approach = False
             return self._follow(x, y, yaw, points)
         return self._steer(yaw, self._home_heading(x, y, yaw, goal_distance, goal_bearing, points) - self._crab())
+
+    def _blocked_way(self, x, y, yaw, goal_distance, goal_bearing, points) -> bool:
+        """A return in the corridor toward the goal short of the goal's disc (``home_hit``): an
+        obstacle between the robot and its goal, not one beside the goal, which homing's aim and
+        the filter's relief near the goal are there to reach past."""
+        cfg = self.config
+        reach = min(goal_distance - self.goal_radius, cfg.leave_check_range)
+        if reach <= 0:
+            return False
+        return not self._clear(x, y, yaw + goal_bearing, reach, cfg.corridor, points)
+
+    def _detour(self, x, y, yaw, goal_distance, goal_bearing, points) -> float | None:
+        """The heading nearest the goal's, either side, whose corridor ``home_detour`` wide is
+        clear as far as the hit test looks (None: none within 90 degrees)."""
+        cfg = self.config
+        reach = min(goal_distance - self.goal_radius, cfg.leave_check_range)
+        goal_heading = yaw + goal_bearing
+        for k in range(1, int(math.pi / 2 / HOME_DETOUR_STEP + 1e-9) + 1):
+            for sign in (1.0, -1.0):
+                heading = goal_heading + sign * k * HOME_DETOUR_STEP
+                if self._clear(x, y, heading, reach, cfg.home_detour, points):
+                    return heading
+        return None
 
     def _crab(self) -> float:
         """The course over ground less the mean heading over the last ``course_window`` steps

@@ -555,6 +555,45 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
     assert never.following and not never.homing
 
 
+def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
+    """A buoy 1.5 m ahead, the goal 4 m ahead beyond it: with home_hit and home_detour homing
+    steers round it at once, on the first heading (port, then starboard, 5 degrees apart) whose
+    corridor home_detour wide clears it; with home_hit alone it follows the boundary at once;
+    without, it drives straight at the goal (only a stall would stop it). A return beside the goal,
+    inside its disc, is no hit; a wall across the way with no clear heading is followed."""
+    from safenav.safety.escape import HOME_DETOUR_STEP
+
+    buoy = np.array([[1.2, 0.0], [1.5, -0.3], [1.5, 0.0], [1.5, 0.3], [1.8, 0.0]])
+    width = 1.2
+
+    def first(points, goal=4.0, **overrides):
+        follower, escape = _homing_follower(goal_radius=0.5, course_window=0, **overrides)
+        assert follower.homing
+        return follower, escape, follower.update(0.0, 0.0, 0.0, goal, 0.0, points)
+
+    follower, escape, action = first(buoy, home_hit=True, home_detour=width)
+    assert follower.homing and not follower.following
+    turn = float(action[1]) / escape.heading_gain  # the heading error steered
+    # the smallest multiple of the step whose corridor clears every return of the buoy
+    need = max(np.arctan2(y, x) + np.arcsin(width / np.hypot(x, y)) for x, y in buoy)
+    assert turn == pytest.approx(np.ceil(need / HOME_DETOUR_STEP - 1e-9) * HOME_DETOUR_STEP)
+    follower, _, action = first(buoy, home_hit=True)
+    assert follower.following and not follower.homing
+    follower, _, action = first(buoy)
+    assert follower.homing and abs(float(action[1])) < 1e-9 and action[0] > 0
+    beside = np.array([[2.3, 0.4], [2.5, 0.45]])  # within the disc of a goal 2.5 m ahead
+    follower, _, action = first(beside, 2.5, home_hit=True, home_detour=width)
+    assert follower.homing and action[0] > 0
+    np.testing.assert_array_equal(action, first(beside, 2.5)[2])  # as homing without the option
+    wall = np.column_stack([np.full(81, 1.0), np.linspace(-8.0, 8.0, 81)])  # nearer than the detour
+    follower, _, action = first(wall, home_hit=True, home_detour=width)
+    assert follower.following and not follower.homing
+    with pytest.raises(ValueError, match="home_detour"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_detour=-1.0)
+    with pytest.raises(ValueError, match="home_hit"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_hit=1)
+
+
 @pytest.mark.parametrize("still_window", [None, 100])
 def test_the_still_test_looks_back_over_still_window_steps(still_window):
     """A boat drifting 1.2 m over the first half of a 200-step idle window and 0.3 m over the
