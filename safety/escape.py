@@ -54,8 +54,12 @@ straight way to the goal is free, then hand control back.
   ground (a boat set sideways crabs onto the aim); stalled by the barriers it first backs off
   if ``reverse_speed`` allows
   (``HOMING_BACKOFFS`` times: a bow nosed up to a buoy cannot swing round in place), then follows
-  the boundary, and leaving it goes back to homing (Bug's motion to the goal and boundary
-  following, ``HOMING_ROUNDS`` rounds), not to the policy. Without the boat's recovery check the three
+  the boundary — or, with ``home_hit``, meets an obstacle in the corridor toward the goal as a
+  hit at once, stalled or not, and with ``home_detour`` first steers round it on the heading
+  nearest the goal's whose corridor is clear (TangentBug's motion toward the visible boundary's
+  end), following the boundary only where no heading within 90 degrees is — and leaving it
+  goes back to homing (Bug's motion to the goal and boundary following, ``HOMING_ROUNDS``
+  rounds), not to the policy. Without the boat's recovery check the three
   options traded its collisions for its successes; with it they add successes alone, and the
   boat preset has them on (docs/design.md, "Leaving deadlocks"); a policy idle and still with
   no return in sight (``open_homing``) is homed from wherever it is, for as long as the goal

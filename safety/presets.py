@@ -64,7 +64,7 @@ def aquatic_config(**overrides) -> FilterConfig:
     ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
     following out of deadlocks (passing openings the berth closes, with the berth relieved to
     1.2 m meanwhile), homing onto a goal the policy circles (its course over ground steered,
-    the boat crabbing against the drift), and from anywhere for a
+    the boat crabbing against the drift, round an obstacle in its way), and from anywhere for a
     policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
     check", "Leaving deadlocks")."""
     cfg = FilterConfig(
@@ -118,6 +118,12 @@ def aquatic_config(**overrides) -> FilterConfig:
             # the current sets sideways crabs onto its aim instead of sliding past it onto the
             # bank beyond (docs/design.md, "Leaving deadlocks")
             course_window=10,
+            # homing meets a buoy between it and its goal as a hit, not only once stalled (a boat
+            # the current carries never looks stalled), and steers round it on the nearest
+            # heading 1.2 m clear of it (the passing berth's width) before it follows the
+            # boundary (docs/design.md, "Leaving deadlocks")
+            home_hit=True,
+            home_detour=1.2,
             # passing openings the full berth closes: a corridor as wide as the passing berth,
             # its far end 2 m clear of every return (where the pass hands back to the full
             # berth), no more than 90 degrees off the heading (a boat turning on the spot

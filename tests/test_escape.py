@@ -540,7 +540,8 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
             follower.note(float(action[0]), 0.0)
         return action
 
-    follower, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400)  # three stalls' time
+    # the return lies on the way to the goal: home_hit (the preset's) would steer round it at once
+    follower, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, home_hit=False)  # three stalls' time
     assert escape.reverse_speed > 0
     for _ in range(HOMING_BACKOFFS):
         action = stall(follower, escape)
@@ -550,7 +551,7 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
         assert follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns)[0] > 0  # forward again
     stall(follower, escape)
     assert follower.following and not follower.homing
-    never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, reverse_speed=0.0)
+    never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, reverse_speed=0.0, home_hit=False)
     stall(never, escape)
     assert never.following and not never.homing
 
@@ -577,14 +578,14 @@ def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
     # the smallest multiple of the step whose corridor clears every return of the buoy
     need = max(np.arctan2(y, x) + np.arcsin(width / np.hypot(x, y)) for x, y in buoy)
     assert turn == pytest.approx(np.ceil(need / HOME_DETOUR_STEP - 1e-9) * HOME_DETOUR_STEP)
-    follower, _, action = first(buoy, home_hit=True)
+    follower, _, action = first(buoy, home_hit=True, home_detour=0.0)
     assert follower.following and not follower.homing
-    follower, _, action = first(buoy)
+    follower, _, action = first(buoy, home_hit=False)
     assert follower.homing and abs(float(action[1])) < 1e-9 and action[0] > 0
     beside = np.array([[2.3, 0.4], [2.5, 0.45]])  # within the disc of a goal 2.5 m ahead
     follower, _, action = first(beside, 2.5, home_hit=True, home_detour=width)
     assert follower.homing and action[0] > 0
-    np.testing.assert_array_equal(action, first(beside, 2.5)[2])  # as homing without the option
+    np.testing.assert_array_equal(action, first(beside, 2.5, home_hit=False)[2])  # as homing without the option
     wall = np.column_stack([np.full(81, 1.0), np.linspace(-8.0, 8.0, 81)])  # nearer than the detour
     follower, _, action = first(wall, home_hit=True, home_detour=width)
     assert follower.following and not follower.homing
