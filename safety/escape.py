@@ -22,7 +22,11 @@ straight way to the goal is free, then hand control back.
   points nearer the goal, or, entered at the boundary, the one toward an opening (see *pass*)
   found from a point up to ``gap_search`` along the boundary (a robot stalled beside a door);
 * **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
-  (turning on the spot when the tangent is far off the heading); the filter still certifies
+  (turning on the spot when the tangent is far off the heading) — or, with ``thread_width``,
+  the middle of a gap narrower than that (and than twice ``follow_distance``, no narrower than
+  twice ``gap_corridor``) between the followed boundary and a return across the way (within
+  30 degrees of the boundary's normal), flagged as ``threading`` (the filter relieves its berth
+  as when passing); the filter still certifies
   every action, so following is as safe as anything else the robot does; when no return is
   within ``lost_distance`` the boundary is lost and the policy drives again;
 * **leave** when the goal is ``leave_margin`` closer than at the hit and either the corridor to
@@ -191,6 +195,10 @@ class EscapeConfig:
     # wide each side is clear as far as the hit test looks (TangentBug's motion toward the
     # visible boundary's end nearest the goal); none clear: the boundary is followed (0: follow)
     home_detour: float = 0.0
+    # m: following a boundary with a return across the way that leaves a gap narrower than
+    # this (and than twice follow_distance), keep the gap's middle instead of follow_distance,
+    # the filter's berth relieved as when passing (threading a gap the full berth closes; 0: off)
+    thread_width: float = 0.0
     # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
     # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
     # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
@@ -247,6 +255,7 @@ class EscapeConfig:
             "reverse_speed",
             "relapse_distance",
             "home_detour",
+            "thread_width",
         ):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
@@ -269,6 +278,7 @@ HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 COURSE_MIN_STEP = 0.02  # m a step (0.2 m/s at 0.1 s): slower, the course over ground is noise
 COURSE_MAX_CRAB = math.pi / 4  # rad: the most that homing's course may be set off its heading
+THREAD_CONE = math.tan(math.radians(30.0))  # a return across the way: this near the normal
 HOME_DETOUR_STEP = math.radians(5.0)  # between the headings homing's detour tries
 GAP_STEP = math.radians(5.0)  # between the headings tried for an opening
 PASS_ALIGN = math.radians(15.0)  # heading error beyond which passing turns on the spot
@@ -296,6 +306,7 @@ class BoundaryFollower:
         self.following = False
         self.homing = False  # driving at a goal the policy circled (see home_distance)
         self.passing = False  # driving through an opening found while following (see gap_range)
+        self.threading = False  # following down the middle of a gap (see thread)
         self._pass_heading, self._pass_start, self._pass_steps = 0.0, (0.0, 0.0), 0
         self.passes = 0
         self._from_homing = 0  # rounds of homing left after following the boundary out of it
@@ -754,6 +765,7 @@ class BoundaryFollower:
 
     def _exit(self) -> None:
         self.following = False
+        self.threading = False
         self._near_goal = 0
         self._blocked.clear()
         self._recent.clear()
@@ -783,8 +795,26 @@ class BoundaryFollower:
         distance = math.hypot(*normal)
         s = self.side
         tangent = math.atan2(s * normal[0], -s * normal[1])
+        keep = cfg.follow_distance
+        self.threading = False
+        if cfg.thread_width > 0 and distance > 1e-9:
+            nx, ny = normal[0] / distance, normal[1] / distance
+            tx, ty = math.cos(tangent), math.sin(tangent)
+            rel = points - (x, y)
+            across = rel @ (nx, ny)
+            along = rel @ (tx, ty)
+            # across the way: within 45 degrees of the normal (a wall ahead, the far side of a
+            # corner, is not the other side of a gap)
+            near = (across > 0) & (np.abs(along) <= THREAD_CONE * across)
+            if np.any(near):
+                width = distance + float(across[near].min())
+                # no narrower than the passing corridor: a gap the relieved berth cannot pass
+                # either (a corner's walls converging) is followed at follow_distance
+                if 2.0 * cfg.gap_corridor <= width < min(cfg.thread_width, 2.0 * cfg.follow_distance):
+                    keep = 0.5 * width
+                    self.threading = True
         # too far: turn toward the obstacle (left when it is on the left), too close: away
-        correction = cfg.distance_gain * (distance - cfg.follow_distance)
+        correction = cfg.distance_gain * (distance - keep)
         correction = min(max(correction, -cfg.max_correction), cfg.max_correction)
         error = wrap_angle(tangent + s * correction - yaw)
         omega = cfg.heading_gain * error

@@ -687,7 +687,9 @@ class CBFSafetyFilter:
                 return near
 
             proposal = self.escape.update(x, y, yaw, goal_distance, goal_bearing, seen, nominal)
-            passing = cfg.passing_berth is not None and self.escape.passing
+            # ... and while it follows down the middle of a gap the full berth closes (thread_width)
+            relieved = self.escape.passing or (self.escape.threading and self.escape.following)
+            passing = cfg.passing_berth is not None and relieved
             if passing != self._passing:  # the berth gives way while the follower passes an opening
                 self._set_berth(self._surge, passing)
             if proposal is not None:

@@ -62,8 +62,8 @@ def aquatic_config(**overrides) -> FilterConfig:
     the measured sway; a recovery check on the boat's own dynamics (after each action a
     manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
     ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
-    following out of deadlocks (passing openings the berth closes, with the berth relieved to
-    1.2 m meanwhile), homing onto a goal the policy circles (its course over ground steered,
+    following out of deadlocks (passing openings the berth closes and threading gaps it closes,
+    with the berth relieved to 1.2 m meanwhile), homing onto a goal the policy circles (its course over ground steered,
     the boat crabbing against the drift, round an obstacle in its way), and from anywhere for a
     policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
     check", "Leaving deadlocks")."""
@@ -124,6 +124,11 @@ def aquatic_config(**overrides) -> FilterConfig:
             # boundary (docs/design.md, "Leaving deadlocks")
             home_hit=True,
             home_detour=1.2,
+            # following down the middle of a gap 2.4-3.1 m wide (the passing corridor to twice
+            # the berth) between the followed boundary and a return across the way, the berth
+            # relieved to the passing berth meanwhile: a gap the full berth closes, beside an
+            # island or between a rock and the bank (docs/design.md, "Leaving deadlocks")
+            thread_width=3.1,
             # passing openings the full berth closes: a corridor as wide as the passing berth,
             # its far end 2 m clear of every return (where the pass hands back to the full
             # berth), no more than 90 degrees off the heading (a boat turning on the spot

@@ -595,6 +595,34 @@ def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_hit=1)
 
 
+def test_following_threads_a_gap_narrower_than_thread_width_down_its_middle():
+    """Following a wall on the right (y = 0) 1.5 m off, heading east, with a buoy 1.5 m across
+    the way (a 3 m gap): with thread_width 3.1 the follower keeps the gap's middle, where it is,
+    and holds its heading, flagged as threading; without, with the gap wider than thread_width
+    or narrower than the passing corridor (2 x gap_corridor), or with the return ahead rather
+    than across (more than 30 degrees off the wall's normal: a corner's far wall), it keeps
+    follow_distance (2 m) and turns away from the wall."""
+    from safenav.safety.escape import BoundaryFollower
+
+    wall = np.column_stack([np.linspace(-6.0, 6.0, 121), np.zeros(121)])
+
+    def omega(width, across_at, y=1.5):
+        config = EscapeConfig(follow_distance=2.0, follow_speed=0.6, thread_width=width, gap_corridor=1.2)
+        follower = BoundaryFollower(config)
+        follower.following, follower.side = True, -1.0  # the wall on the right
+        action = follower._follow(0.0, y, 0.0, np.vstack([wall, across_at]))
+        return float(action[1]), follower.threading
+
+    turn, threading = omega(3.1, [0.5, 3.0])
+    assert turn == pytest.approx(0.0, abs=1e-9) and threading
+    cases = ((0.0, [0.5, 3.0], 1.5), (2.9, [0.5, 3.0], 1.5), (3.1, [1.2, 3.0], 1.5), (3.1, [0.3, 2.3], 1.15))
+    for width, buoy, y in cases:
+        turn, threading = omega(width, buoy, y)
+        assert turn > 0.5 and not threading  # away from the wall, toward its 2 m
+    with pytest.raises(ValueError, match="thread_width"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, thread_width=-1.0)
+
+
 @pytest.mark.parametrize("still_window", [None, 100])
 def test_the_still_test_looks_back_over_still_window_steps(still_window):
     """A boat drifting 1.2 m over the first half of a 200-step idle window and 0.3 m over the
