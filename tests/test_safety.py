@@ -606,6 +606,27 @@ def test_a_slow_boat_may_come_nearer_than_a_fast_one_berth():
     assert allowed[1.0] < 0.0 < 0.3 < allowed[0.2] < 1.0
 
 
+def test_the_berth_gives_way_while_the_follower_threads_a_gap():
+    """Following a boundary 1.45 m to starboard with a return 1.5 m to port (a 2.9 m gap the
+    1.5 m berth closes): with thread_width the follower threads it and the filter relieves the
+    berth to the passing berth; with thread_width 0, or after the follow, the full berth holds."""
+    from safenav.safety import aquatic_config
+
+    ranges = np.full(15, 8.0)
+    ranges[4], ranges[11] = 1.5, 1.45  # 96 and 264 degrees: port and starboard
+    observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
+    for width, berth in ((3.1, 1.2), (0.0, 1.5)):
+        base = aquatic_config(recovery=None)
+        f = CBFSafetyFilter(replace(base, escape=replace(base.escape, thread_width=width)))
+        f.escape.following, f.escape.side = True, -1.0  # the boundary to starboard
+        _, info = f.certify(observation, np.array([0.6, 0.0]), body_velocity=(0.3, 0, 0))
+        assert info["following"] and f.escape.threading == (width > 0) and f._berth == berth
+    f = CBFSafetyFilter(replace(base, escape=replace(base.escape, thread_width=3.1)))
+    f.escape.threading = True  # a flag left over from a follow that is over does not relieve it
+    f.certify(observation, np.array([0.6, 0.0]), body_velocity=(0.3, 0, 0))
+    assert f._berth == 1.5
+
+
 def test_the_berth_gives_way_while_the_follower_passes_an_opening_and_only_then():
     # a return 1.3 m ahead of the look-ahead point: inside the boat's 1.5 m berth, outside a
     # passing berth of 1.0 m. Asked for 0.6 m/s ahead, the filter backs the boat off; the
