@@ -32,7 +32,7 @@ state the first allows, turning on the spot included; what lets the QP steer aro
 instead of only braking), or a wider berth (``lookahead_keepout``), longer by
 ``sway_berth_time`` seconds of the measured sway toward the return (a hull set sideways onto
 it), that may give way on the final approach to the goal (``goal_relief``) and while the
-boundary follower passes an opening (``passing_berth``). Areas act on the
+boundary follower passes an opening or threads a gap (``passing_berth``). Areas act on the
 look-ahead point. Where the task
 measures the velocity (``body_velocity``), the sway enters each row, and with ``velocity_lag``
 the rows are second order on it (safety/barriers.py).
@@ -99,7 +99,8 @@ class FilterConfig:
     # that moves at a return, not for one that lies beside it. None: the berth for every return
     closing_berth: tuple[float, float] | None = None
     # m: the look-ahead keep-out while the boundary follower drives through an opening it found
-    # (EscapeConfig.gap_range), never under what the footprint implies: a berth wider than half
+    # (EscapeConfig.gap_range) or down the middle of a gap (EscapeConfig.thread_width), never
+    # under what the footprint implies: a berth wider than half
     # an opening closes it, and the footprint's rows, the guarantee, still hold there. None: the
     # berth holds while passing too
     passing_berth: float | None = None
