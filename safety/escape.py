@@ -195,9 +195,10 @@ class EscapeConfig:
     # wide each side is clear as far as the hit test looks (TangentBug's motion toward the
     # visible boundary's end nearest the goal); none clear: the boundary is followed (0: follow)
     home_detour: float = 0.0
-    # m: following a boundary with a return across the way that leaves a gap narrower than
-    # this (and than twice follow_distance), keep the gap's middle instead of follow_distance,
-    # the filter's berth relieved as when passing (threading a gap the full berth closes; 0: off)
+    # m: following a boundary with a return across the way (within 30 deg of its normal) that
+    # leaves a gap narrower than this (and than twice follow_distance) but at least twice
+    # gap_corridor wide, keep the gap's middle instead of follow_distance, the filter's berth
+    # relieved as when passing (threading a gap the full berth closes; 0: off)
     thread_width: float = 0.0
     # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
     # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
@@ -306,7 +307,7 @@ class BoundaryFollower:
         self.following = False
         self.homing = False  # driving at a goal the policy circled (see home_distance)
         self.passing = False  # driving through an opening found while following (see gap_range)
-        self.threading = False  # following down the middle of a gap (see thread)
+        self.threading = False  # following down the middle of a gap (see thread_width)
         self._pass_heading, self._pass_start, self._pass_steps = 0.0, (0.0, 0.0), 0
         self.passes = 0
         self._from_homing = 0  # rounds of homing left after following the boundary out of it
@@ -803,8 +804,8 @@ class BoundaryFollower:
             rel = points - (x, y)
             across = rel @ (nx, ny)
             along = rel @ (tx, ty)
-            # across the way: within 45 degrees of the normal (a wall ahead, the far side of a
-            # corner, is not the other side of a gap)
+            # across the way: within 30 degrees of the normal (THREAD_CONE; a wall ahead, the far
+            # side of a corner, is not the other side of a gap)
             near = (across > 0) & (np.abs(along) <= THREAD_CONE * across)
             if np.any(near):
                 width = distance + float(across[near].min())

@@ -63,8 +63,9 @@ def aquatic_config(**overrides) -> FilterConfig:
     manoeuvre must still keep the hull 0.15 m off every return, 0.1 m/s more per second
     ahead, with 0.1 m to spare, or the nearest manoeuvre that does replaces it); boundary
     following out of deadlocks (passing openings the berth closes and threading gaps it closes,
-    with the berth relieved to 1.2 m meanwhile), homing onto a goal the policy circles (its course over ground steered,
-    the boat crabbing against the drift, round an obstacle in its way), and from anywhere for a
+    with the berth relieved to 1.2 m meanwhile), homing onto a goal the policy circles (its
+    course over ground steered, the boat crabbing against the drift, round an obstacle in its
+    way), and from anywhere for a
     policy frozen with nothing in sight (docs/design.md, "The safe distance", "The recovery
     check", "Leaving deadlocks")."""
     cfg = FilterConfig(
