@@ -483,7 +483,8 @@ class BoundaryFollower:
         self._recent.clear()
 
     def _home(self, x, y, yaw, goal_distance, goal_bearing, points) -> np.ndarray | None:
-        """Drive at the goal; stalled by the barriers, follow the boundary instead (Bug's
+        """Drive at the goal; stalled by the barriers (or, with ``home_hit``, an obstacle in the
+        way: steer round it with ``home_detour``), follow the boundary instead (Bug's
         motion-to-goal, then boundary following); lost (the goal this far again) or out of
         steps, hand back to the policy."""
         cfg = self.config
@@ -534,17 +535,19 @@ class BoundaryFollower:
         """A return in the corridor toward the goal short of the goal's disc (``home_hit``): an
         obstacle between the robot and its goal, not one beside the goal, which homing's aim and
         the filter's relief near the goal are there to reach past."""
-        cfg = self.config
-        reach = min(goal_distance - self.goal_radius, cfg.leave_check_range)
-        if reach <= 0:
-            return False
-        return not self._clear(x, y, yaw + goal_bearing, reach, cfg.corridor, points)
+        reach = self._hit_reach(goal_distance)
+        return reach > 0 and not self._clear(x, y, yaw + goal_bearing, reach, self.config.corridor, points)
+
+    def _hit_reach(self, goal_distance: float) -> float:
+        """How far ahead homing's hit test and detour look: short of the goal's disc, and of
+        ``leave_check_range``."""
+        return min(goal_distance - self.goal_radius, self.config.leave_check_range)
 
     def _detour(self, x, y, yaw, goal_distance, goal_bearing, points) -> float | None:
         """The heading nearest the goal's, either side, whose corridor ``home_detour`` wide is
         clear as far as the hit test looks (None: none within 90 degrees)."""
         cfg = self.config
-        reach = min(goal_distance - self.goal_radius, cfg.leave_check_range)
+        reach = self._hit_reach(goal_distance)
         goal_heading = yaw + goal_bearing
         for k in range(1, int(math.pi / 2 / HOME_DETOUR_STEP + 1e-9) + 1):
             for sign in (1.0, -1.0):
