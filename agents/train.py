@@ -42,6 +42,9 @@ class TrainConfig:
     gamma: float = 0.99
     penalty: float = 0.01  # ppo_penalty: reward - penalty * reward_scale * cost (agents/wrappers.py)
     cost_limit: float = 0.0  # ppo_lag: per-episode cost limit
+    # metres: a step costs where the hull's clearance is below this, contact or not
+    # (agents/wrappers.py NearCollisionCost); 0: contact only, the paper's indicator
+    cost_margin: float = 0.0
     time_limit: float | None = 40.0
     checkpoint_every: int = 20_000
     hidden: tuple[int, ...] = (64, 64)
@@ -63,6 +66,7 @@ class TrainConfig:
         number("gamma", self.gamma, low=0.0, low_open=True, high=1.0)
         number("penalty", self.penalty, low=0.0)
         number("cost_limit", self.cost_limit, low=0.0)
+        number("cost_margin", self.cost_margin, low=0.0, high=1.0)
         if self.time_limit is not None:
             number("time_limit", self.time_limit, low=0.0, low_open=True)
         if not (isinstance(self.hidden, (tuple, list)) and self.hidden):
@@ -76,7 +80,7 @@ class TrainConfig:
 
 #: fields added after runs were made, with the value those runs used: a run folder whose
 #: config predates a field is read as having had the old behaviour
-LEGACY_VALUES = {"unit_actions": False, "task_kwargs": {}}
+LEGACY_VALUES = {"unit_actions": False, "task_kwargs": {}, "cost_margin": 0.0}
 
 
 def _gym_ids() -> dict[tuple[str, str], str]:
@@ -86,7 +90,7 @@ def _gym_ids() -> dict[tuple[str, str], str]:
 
 
 def _make_env(cfg: TrainConfig, rank: int):
-    from safenav.agents.wrappers import CostPenaltyWrapper
+    from safenav.agents.wrappers import CostPenaltyWrapper, NearCollisionCost
 
     def make():
         kwargs = dict(cfg.task_kwargs)
@@ -98,6 +102,8 @@ def _make_env(cfg: TrainConfig, rank: int):
         if cfg.unit_actions:
             shape = env.action_space.shape
             env = gymnasium.wrappers.RescaleAction(env, np.full(shape, -1, np.float32), np.full(shape, 1, np.float32))
+        if cfg.cost_margin > 0:
+            env = NearCollisionCost(env, cfg.cost_margin)
         if cfg.algo == "ppo_penalty":
             env = CostPenaltyWrapper(env, cfg.penalty)
         env.reset(seed=cfg.seed * 1000 + rank)

@@ -1,4 +1,4 @@
-"""Reward shaping for training: PPO_penalty's collision penalty as a Gymnasium wrapper."""
+"""Training signals as Gymnasium wrappers: PPO_penalty's collision penalty, the near-collision cost."""
 
 from __future__ import annotations
 
@@ -49,3 +49,31 @@ class CostPenaltyWrapper(gymnasium.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["reward_raw"] = reward
         return obs, reward - self.penalty * float(info["cost"]), terminated, truncated, info
+
+
+class NearCollisionCost(gymnasium.Wrapper):
+    """Count a step as costly when the robot is within ``margin`` metres of an obstacle.
+
+    The task's ``info["cost"]`` marks contact only. A policy learns from a cost it can see coming:
+    the TurtleBot3's lidar reads 0.12 m at contact and at a 1.5 cm gap alike, so contact cost
+    arrives without warning in the observation (docs/design.md, "PPO_penalty and
+    PPO-Lagrangian"). With a margin, the cost starts while the hull's clearance
+    (``info["clearance"]``, the footprint's distance to the nearest obstacle) is still below
+    ``margin``, where the policy can still turn away. Contact keeps counting; the task's cost
+    stays available as ``info["contact_cost"]``, and ``info["collision"]`` is untouched, so
+    evaluation counts contacts as before.
+    """
+
+    def __init__(self, env: gymnasium.Env, margin: float):
+        super().__init__(env)
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"cost margin must be a finite number of metres >= 0, got {margin}")
+        self.margin = float(margin)
+
+    def step(self, action):
+        """Step, then raise the cost to 1 wherever the clearance is below the margin."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["contact_cost"] = info["cost"]
+        if info["clearance"] < self.margin:
+            info["cost"] = 1.0
+        return obs, reward, terminated, truncated, info
