@@ -13,7 +13,7 @@ import torch
 from safenav import tasks  # noqa: F401  (registers the Gymnasium ids)
 from safenav.agents.policy_file import PolicyFileError, build_actor, load_policy, save_policy
 from safenav.agents.train import TrainConfig, train
-from safenav.agents.wrappers import CostPenaltyWrapper
+from safenav.agents.wrappers import CostPenaltyWrapper, NearCollisionCost
 from safenav.tasks.provenance import git_commit
 
 # a few hundred steps on two short-episode envs: enough to exercise every code path
@@ -42,6 +42,33 @@ def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
     for bad in ({"weight": -1.0}, {"weight": float("nan")}, {"weight": 0.01, "scale": 0.0}):
         with pytest.raises(ValueError, match="penalty"):
             CostPenaltyWrapper(base, **bad)
+
+
+def test_near_collision_cost_starts_before_contact_and_keeps_contact(tb3_env):
+    base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
+    env = NearCollisionCost(gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room"), 0.05)
+    spec = base.unwrapped.task.episode_spec(0, 0)
+    base.reset(options={"episode": spec})
+    env.reset(options={"episode": spec})
+    first_cost = first_contact = None
+    for t in range(300):
+        a = np.array([0.22, 0.0], dtype=np.float32)
+        o0, r0, *_, i0 = base.step(a)
+        o1, r1, *_, i1 = env.step(a)
+        # the wrapper changes the cost only: the same step, reward, contact flag
+        assert np.array_equal(o0, o1) and r0 == r1 and i0["collision"] == i1["collision"]
+        assert i1["contact_cost"] == i0["cost"]
+        assert i1["cost"] == (1.0 if i0["collision"] or i0["clearance"] < 0.05 else 0.0)
+        if i1["cost"] and first_cost is None:
+            first_cost = t
+        if i0["collision"] and first_contact is None:
+            first_contact = t
+    assert first_contact is not None and first_cost is not None and first_cost < first_contact
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="cost margin"):
+            NearCollisionCost(base, bad)
+    with pytest.raises(ValueError, match="cost_margin"):
+        TrainConfig(cost_margin=-1.0)
 
 
 def make_file(path, obs_dim=20):
