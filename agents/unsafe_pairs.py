@@ -18,7 +18,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 
 class UnsafePairLogger(BaseCallback):
-    """SB3 callback: collect (raw observation, action) wherever ``info["cost"] > 0``."""
+    """SB3 callback: collect (raw observation, action) wherever the step was a contact.
+
+    A contact is ``info["contact_cost"] > 0`` where a near-collision cost
+    (``TrainConfig.cost_margin``) widened ``info["cost"]``, else ``info["cost"] > 0``: the pairs
+    are the paper's unsafe pairs, collisions, whatever cost the policy trains on.
+    """
 
     def __init__(
         self,
@@ -96,7 +101,7 @@ class UnsafePairLogger(BaseCallback):
             low, high = self.action_bounds
             actions = low + (np.clip(actions, -1.0, 1.0) + 1.0) * (high - low) / 2
         for i, info in enumerate(infos):
-            if info.get("cost", 0.0) > 0:
+            if info.get("contact_cost", info.get("cost", 0.0)) > 0:
                 # the pair is the observation the action was taken on, and that action
                 self._add(self._last_raw[i], actions[i], int(self.num_timesteps), int(self._current[i]))
             if dones[i]:
