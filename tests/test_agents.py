@@ -376,7 +376,6 @@ def test_unsafe_pairs_are_bounded_deduplicated_and_tagged(tmp_path):
     assert not set(resumed["episodes"][new]) & set(data["episodes"])
 
 
-
 def test_unsafe_pairs_are_contacts_when_a_margin_widens_the_cost(tmp_path):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -394,6 +393,7 @@ def test_unsafe_pairs_are_contacts_when_a_margin_widens_the_cost(tmp_path):
     data = np.load(tmp_path / "pairs.npz")
     # steps 3, 6, 9 of each 10-step episode: 3 of 10 steps, not all of them
     assert 0 < int(data["distinct"]) <= 128 * 3 // 10 + 3 and len(data["obs"]) == int(data["distinct"])
+
 
 def test_policy_files_evaluate_by_path_and_zoo_names_fail_clearly(tmp_path):
     from safenav.eval.harness import RunConfig, execute
