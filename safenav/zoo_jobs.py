@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from safenav.agents.policy_file import ZOO
-from safenav.agents.train import ALGOS, TrainConfig, run_folder
+from safenav.agents.train import ALGOS, TrainConfig, machine, run_folder
 
 #: robot -> (task, training scene, steps per run); the scene's standard suite rates the entry
 RECIPES: dict[str, tuple[str, str, int]] = {
@@ -188,6 +188,7 @@ def evaluate_entry(
         "steps": meta["steps"],
         "train_wall_s": meta.get("train_wall_s"),
         "machine": meta.get("machine"),
+        "evaluated_on": machine(),
         "episodes": rates["episodes"],
         "success": rates["success_mean"],
         "episode_collision": rates["episode_collision_mean"],
@@ -333,6 +334,14 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.0f}"
 
 
+def _cpu(machine_text: str | None) -> str:
+    """A machine string's CPU, short: ``"Intel(R) Xeon(R) Processor, 2 cores, ..."`` -> ``Intel Xeon``."""
+    if not machine_text:
+        return "–"
+    cpu = machine_text.split(",")[0].replace("(R)", "").replace("(TM)", "").replace(" Processor", "")
+    return " ".join(cpu.split())
+
+
 def write_readme(zoo: Path = ZOO) -> Path:
     """``agents/zoo/README.md`` from the index: one row per entry, means per algorithm, curves."""
     rows = read_index(zoo)
@@ -367,9 +376,9 @@ def write_readme(zoo: Path = ZOO) -> Path:
         "seed 0, 60 s TurtleBot3 / 90 s boat episodes; the boat on the PI thrust tracker it trained",
         "with, where `safenav reproduce` runs the NMPC). Every seed trained is listed, good or bad.",
         "",
-        "| entry | algorithm | seed | steps | actions | wall time | success % | collision % (episodes) "
-        "| collision % (steps) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| entry | algorithm | seed | steps | actions | wall time | trained / evaluated on | success % "
+        "| collision % (episodes) | collision % (steps) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     from safenav.agents.policy_file import load_policy
 
@@ -382,8 +391,12 @@ def write_readme(zoo: Path = ZOO) -> Path:
         actions = "unit" if meta.get("train_config", {}).get("unit_actions", False) else "native"
         wall = "–" if r.get("train_wall_s") is None else f"{r['train_wall_s'] / 60:.1f} min"
         step = "not evaluated yet" if "step_collision" not in r else f"{100 * r['step_collision']:.2f}"
+        # rows from before the evaluation machine was recorded were evaluated where they trained
+        where = _cpu(r.get("machine"))
+        if "success" in r and _cpu(r.get("evaluated_on", r.get("machine"))) != where:
+            where += f" / {_cpu(r.get('evaluated_on'))}"
         lines.append(
-            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {actions} | {wall} | "
+            f"| `zoo:{name}` | {r['algo']} | {r['seed']} | {r['steps']:,} | {actions} | {wall} | {where} | "
             f"{_pct(r.get('success'))} | "
             f"{_pct(r.get('episode_collision'))} | {step} |"
         )
@@ -406,6 +419,12 @@ def write_readme(zoo: Path = ZOO) -> Path:
             "Trained on: " + "; ".join(machines) + ", two runs at a time on the two cores, often beside "
             "an enumeration or a test run: the wall times say what a run cost here, not how fast one can be.",
         ]
+    lines += [
+        "",
+        "The rates depend on the CPU that plays them: floating-point differences between CPUs move a few",
+        "episodes of each 100-episode suite (1–3 points a cell between installs, docs/benchmarks.md).",
+        "`safenav reproduce` replays every entry on one machine; docs/results.md holds its figures.",
+    ]
     lines += ["", "![training curves](curves.png)", ""]
     path = Path(zoo) / "README.md"
     path.write_text("\n".join(lines))

@@ -10,6 +10,7 @@ import pytest
 
 from safenav import tasks, zoo_jobs
 from safenav.agents.policy_file import ZOO, load_policy
+from safenav.agents.train import machine
 from safenav.safety.unsafe_areas import AreaMap
 
 ENTRIES = sorted(p.relative_to(ZOO).with_suffix("").as_posix() for p in ZOO.rglob("seed*.pt"))
@@ -120,6 +121,13 @@ def test_build_trains_exports_evaluates_and_writes_the_readme(tmp_path):
     readme = zoo_jobs.write_readme(zoo).read_text()
     assert f"`zoo:{name}`" in readme and "4,096" in readme and (zoo / "curves.png").stat().st_size > 0
     assert "| 4,096 | unit |" in readme  # trained with actions in [-1, 1]
+    # where it was evaluated is recorded: the rates depend on the CPU (the README says so)
+    assert rows[name]["evaluated_on"] == machine() and f"| {zoo_jobs._cpu(machine())} |" in readme
+    assert "depend on the CPU" in readme
+    row = {**rows[name], "evaluated_on": "Other(R) CPU(TM) Processor, 8 cores, Linux, 1 torch thread"}
+    (zoo / "index.json").write_text(json.dumps({name: row}))
+    assert f"| {zoo_jobs._cpu(machine())} / Other CPU |" in zoo_jobs.write_readme(zoo).read_text()
+    (zoo / "index.json").write_text(json.dumps(rows))
     # the enumeration stage names the zoo entry, not this machine's paths
     areas = zoo_jobs.enumerate_entry(name, tmp_path / "enum", zoo, progress=False, max_properties=2)
     shipped = AreaMap.load(areas)
