@@ -66,7 +66,7 @@ class TrainConfig:
         number("gamma", self.gamma, low=0.0, low_open=True, high=1.0)
         number("penalty", self.penalty, low=0.0)
         number("cost_limit", self.cost_limit, low=0.0)
-        number("cost_margin", self.cost_margin, low=0.0, high=1.0)
+        number("cost_margin", self.cost_margin, low=0.0)
         if self.time_limit is not None:
             number("time_limit", self.time_limit, low=0.0, low_open=True)
         if not (isinstance(self.hidden, (tuple, list)) and self.hidden):
