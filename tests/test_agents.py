@@ -20,12 +20,18 @@ from safenav.tasks.provenance import git_commit
 SMALL = dict(scene="open_room", n_envs=2, n_steps=256, batch_size=128, time_limit=10.0)
 
 
-def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
+def twin_envs(wrap):
+    """A bare TurtleBot3 env and a wrapped one, reset to the same episode (drive them in step)."""
     base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
-    env = CostPenaltyWrapper(gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room"), 0.01)
+    env = wrap(gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room"))
     spec = base.unwrapped.task.episode_spec(0, 0)
     base.reset(options={"episode": spec})
     env.reset(options={"episode": spec})
+    return base, env
+
+
+def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
+    base, env = twin_envs(lambda e: CostPenaltyWrapper(e, 0.01))
     saw_cost = False
     for _ in range(300):
         a = np.array([0.22, 0.0], dtype=np.float32)
@@ -45,11 +51,7 @@ def test_penalty_wrapper_subtracts_exactly_weight_times_cost(tb3_env):
 
 
 def test_near_collision_cost_starts_before_contact_and_keeps_contact(tb3_env):
-    base = gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room")
-    env = NearCollisionCost(gymnasium.make("safenav/Turtlebot3Goal-v0", scene="open_room"), 0.05)
-    spec = base.unwrapped.task.episode_spec(0, 0)
-    base.reset(options={"episode": spec})
-    env.reset(options={"episode": spec})
+    base, env = twin_envs(lambda e: NearCollisionCost(e, 0.05))
     first_cost = first_contact = None
     for t in range(300):
         a = np.array([0.22, 0.0], dtype=np.float32)
