@@ -647,6 +647,7 @@ class BoundaryFollower:
 
     def _start_passing(self, x, y, yaw, heading) -> np.ndarray:
         self.following = False
+        self.threading = False  # a flag of following: it ends with the follow
         self.passing = True
         self._pass_heading = heading
         self._pass_start = (x, y)
