@@ -10,8 +10,8 @@ made for another MuJoCo version and says how to rebuild.
 ``safenav.safety._nmpc`` is the boat's NMPC solver; it includes the prediction model that
 casadi generated into ``safety/_nmpc_model.c`` (committed; safety/nmpc_codegen.py rebuilds it).
 ``safenav.safety._cbfqp`` solves the CBF-QP exactly (safety/cbf_qp.py keeps Clarabel as fallback).
-``safenav.safety._follower`` is the boundary follower's geometry (numpy references in safety/escape.py).
-``safenav.safety._recovery`` rolls out the recovery check's paths (numpy reference in safety/recovery.py).
+``safenav.safety._follower`` is the escape supervisor's geometry (numpy references in safety/deadlock_escape.py).
+``safenav.safety._backup`` rolls out the backup check's paths (numpy reference in safety/backup_check.py).
 ``safenav.safety._enumeration`` draws the enumeration's samples and runs the policy on them (the
 torch network in safety/enumeration.py is the reference); -O3 for its vector loops.
 """
@@ -37,7 +37,7 @@ setup(
         ),
         Extension("safenav.safety._cbfqp", ["safety/_cbfqp.c"], extra_compile_args=["-O2"]),
         Extension("safenav.safety._follower", ["safety/_follower.c"], extra_compile_args=["-O2"]),
-        Extension("safenav.safety._recovery", ["safety/_recovery.c"], extra_compile_args=["-O2"]),
+        Extension("safenav.safety._backup", ["safety/_backup.c"], extra_compile_args=["-O2"]),
         Extension("safenav.safety._enumeration", ["safety/_enumeration.c"], extra_compile_args=["-O3"]),
     ]
 )

@@ -62,7 +62,7 @@ def hard_properties(network, policy, pairs, count: int) -> list:
     from safenav.unsafe_area_jobs import range_limits
 
     props = properties_from_pairs(
-        pairs, config_for_task(policy.metadata["task"]), range_limits(policy.metadata), max_properties=None
+        pairs, config_for_task(policy.metadata["task"]).filter, range_limits(policy.metadata), max_properties=None
     )
     probe = [enumerate_unsafe(network, p, EnumerationConfig(max_boxes=1)) for p in props]
     return props, [p for p, r in zip(props, probe, strict=True) if r.stopped_by == "max_boxes"][:count]

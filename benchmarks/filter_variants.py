@@ -4,13 +4,13 @@ Plays the filtered rows of the acceptance matrix's boat cells — every policy o
 ``benchmarks/filter_acceptance.py`` (the scripted ``goal_seeker`` and ``random``, the zoo with
 its unsafe regions) on the chosen scenes, the 100 standardized episodes of suite seed 0, the
 NMPC — with the boat preset changed by ``--set`` (a ``FilterConfig`` field, or
-``escape.<field>`` / ``recovery.<field>`` of its parts; values in JSON), and compares them with
+``escape.<field>`` / ``backup.<field>`` of its parts; values in JSON), and compares them with
 the filtered and raw rows of ``benchmarks/results/filter_acceptance.json`` (the preset as it
 ran there). Per-episode records under ``--out/<name>`` (a killed run resumes); the variant's
 figures to ``benchmarks/results/filter_variants.json`` under its name.
 
     python -m benchmarks.filter_variants --name berth_1.2 --set lookahead_keepout=1.2
-        [--set recovery.drift_speed=0.2 ...] [--scenes lake_buoys lake_island] [--policies random ...]
+        [--set backup.drift_speed=0.2 ...] [--scenes lake_buoys lake_island] [--policies random ...]
         [--episodes 100]
         [--workers 2] [--out runs/filter_variants]
 """
@@ -31,16 +31,16 @@ _ENVS: dict = {}
 
 
 def parse_sets(items: list[str]) -> dict:
-    """``KEY=JSON`` items as ``{"field": value, "escape": {...}, "recovery": {...}}``, checked
+    """``KEY=JSON`` items as ``{"field": value, "escape": {...}, "backup": {...}}``, checked
     against the configuration's fields (an unknown name raises, naming what is allowed)."""
-    from safenav.safety.escape import EscapeConfig
+    from safenav.safety.backup_check import BackupConfig
+    from safenav.safety.deadlock_escape import EscapeConfig
     from safenav.safety.filter import FilterConfig
-    from safenav.safety.recovery import RecoveryConfig
 
     known = {
-        None: {f.name for f in fields(FilterConfig)} - {"escape", "recovery"},
+        None: {f.name for f in fields(FilterConfig)},
         "escape": {f.name for f in fields(EscapeConfig)},
-        "recovery": {f.name for f in fields(RecoveryConfig)},
+        "backup": {f.name for f in fields(BackupConfig)},
     }
     out: dict = {}
     for item in items:
@@ -50,7 +50,7 @@ def parse_sets(items: list[str]) -> dict:
         part, _, name = key.rpartition(".") if "." in key else (None, "", key)
         if part not in known or name not in known[part]:
             allowed = sorted(known[part] if part in known else known[None])
-            raise SystemExit(f"--set {key!r}: no such field; allowed: {allowed} (and escape.*, recovery.*)")
+            raise SystemExit(f"--set {key!r}: no such field; allowed: {allowed} (and escape.*, backup.*)")
         try:
             value = json.loads(text)
         except json.JSONDecodeError:
@@ -69,11 +69,11 @@ def _env(scene: str, changes: dict):
 
         suite = Suite(ROBOT, "monitoring", scene, 100, 0)
         preset = aquatic_config()
-        overrides = {k: v for k, v in changes.items() if k not in ("escape", "recovery")}
+        overrides = {k: v for k, v in changes.items() if k not in ("escape", "backup")}
         if "escape" in changes:
             overrides["escape"] = replace(preset.escape, **changes["escape"])
-        if "recovery" in changes:
-            overrides["recovery"] = replace(preset.recovery, **changes["recovery"])
+        if "backup" in changes:
+            overrides["backup"] = replace(preset.backup, **changes["backup"])
         _ENVS[scene] = make_safe_env(suite.domain, suite.task, suite.load_kwargs(), **overrides)
     return _ENVS[scene]
 

@@ -58,7 +58,7 @@ def outline(footprints, near: np.ndarray, reach: float) -> np.ndarray:
 
 def best_clearance(footprints, goal: np.ndarray, goal_radius: float, half_extents: tuple[float, float]) -> float:
     """The largest hull-to-obstacle clearance of any pose whose centre lies on the goal's disc (m)."""
-    from safenav.safety.recovery import hull_distances
+    from safenav.safety.backup_check import hull_distances
 
     points = outline(footprints, goal, goal_radius + math.hypot(*half_extents) + 2.0)
     if not len(points):

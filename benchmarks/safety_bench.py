@@ -43,7 +43,7 @@ from safenav.safety.barriers import barrier_rows, input_matrix, lookahead_point,
 
 def qp_problems(count: int, rng: np.random.Generator) -> list[tuple]:
     env = tasks.load("turtlebot3", "goal", task_kwargs={"scene": "cluttered_room", "random": 0})
-    cfg = turtlebot3_config()
+    cfg = turtlebot3_config().filter
     problems = []
     for k in range(count):
         env.task.set_next_episode(env.task.episode_spec(7, k))

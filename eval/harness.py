@@ -50,12 +50,19 @@ class RunConfig:
     # the boat's thrust controller in every row, filtered or not (rows differ only in the filter):
     # "nmpc" (the paper's pipeline) or "pi" (the PI tracker of training, faster); TurtleBot3: unused
     low_level: str = "nmpc"
+    # which parts of the safety layer the filtered rows run (safety/layer.py's LAYERS): "full",
+    # or an ablation row ("lidar": the CBF on the lidar alone, "regions": + the policy's unsafe
+    # regions, "escape": + the escape supervisor)
+    layer: str = "full"
 
     def __post_init__(self):
+        from safenav.safety.layer import LAYERS
         from safenav.safety.presets import LOW_LEVELS
 
         if self.low_level not in LOW_LEVELS:
             raise ValueError(f"low_level={self.low_level!r}: expected one of {LOW_LEVELS}")
+        if self.layer not in LAYERS:
+            raise ValueError(f"layer={self.layer!r}: expected one of {', '.join(LAYERS)}")
 
     def as_dict(self) -> dict:
         """JSON form (the results header); an area file by its checksum (``areas``, what the
@@ -68,6 +75,8 @@ class RunConfig:
             "suites": [asdict(s) for s in self.suites],
             "low_level": self.low_level,
         }
+        if self.layer != "full":
+            record["layer"] = self.layer
         if self.areas:
             record["areas"] = {policy: _file_sha256(path) for policy, path in self.areas}
             record["area_files"] = {policy: path for policy, path in self.areas}
@@ -75,7 +84,7 @@ class RunConfig:
             # the filtered rows play the robots' presets: a changed preset is another run, not
             # one to resume (a results file of the old one is refused, naming it)
             record["filter_presets"] = {
-                task: _preset_sha256(task) for task in sorted({f"{s.domain}/{s.task}" for s in self.suites})
+                task: _preset_sha256(task, self.layer) for task in sorted({f"{s.domain}/{s.task}" for s in self.suites})
             }
         return record
 
@@ -86,7 +95,7 @@ class RunConfig:
     def episodes(self) -> Iterator[tuple]:
         """Every episode of the run, in a deterministic order, with its area file (or None); lazily."""
         return (
-            (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None, self.low_level)
+            (p, s, f, suite, i, self.areas_for(policy_name(p)) if f else None, self.low_level, self.layer)
             for suite in self.suites
             for p in self.policies
             for f in self.filters
@@ -99,14 +108,14 @@ class RunConfig:
         return len(self.policies) * len(self.filters) * len(self.policy_seeds) * sum(s.episodes for s in self.suites)
 
 
-def _preset_sha256(task: str) -> str:
-    """A checksum of the filter preset that the filtered rows of ``task`` (``domain/task``) play."""
+def _preset_sha256(task: str, layer: str = "full") -> str:
+    """A checksum of the safety-layer preset that the filtered rows of ``task`` (``domain/task``) play."""
     import hashlib
     import json
 
     from safenav.safety.presets import config_for_task
 
-    text = json.dumps(asdict(config_for_task(task)), sort_keys=True, default=str)
+    text = json.dumps(asdict(config_for_task(task, layer=layer)), sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -135,9 +144,12 @@ def policy_name(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "__name__", type(spec).__name__)
 
 
-def method_name(policy: str, filtered: bool) -> str:
-    """The paper's row label: ``X`` or ``X+CBF``."""
-    return f"{policy}+CBF" if filtered else policy
+def method_name(policy: str, filtered: bool, layer: str = "full") -> str:
+    """The paper's row label: ``X``, ``X+CBF`` (the whole layer), or ``X+CBF (lidar)`` and so on
+    for an ablation row."""
+    if not filtered:
+        return policy
+    return f"{policy}+CBF" if layer == "full" else f"{policy}+CBF ({layer})"
 
 
 def make_policy(spec: str | Callable, env, seed: int, index: int) -> Callable:
@@ -184,8 +196,8 @@ def episode_seed(policy_seed: int, index: int) -> int:
 _ENVS: dict = {}  # per worker process: environments by (suite, filtered, low level)
 
 
-def _environment(suite: Suite, filtered: bool, low_level: str = "nmpc"):
-    key = (suite.key(), filtered, low_level)
+def _environment(suite: Suite, filtered: bool, low_level: str = "nmpc", layer: str = "full"):
+    key = (suite.key(), filtered, low_level, layer if filtered else None)
     if key not in _ENVS:
         from safenav import tasks
         from safenav.safety import make_safe_env
@@ -193,7 +205,7 @@ def _environment(suite: Suite, filtered: bool, low_level: str = "nmpc"):
 
         kwargs = suite.load_kwargs()
         if filtered:
-            env = make_safe_env(suite.domain, suite.task, kwargs, low_level=low_level)
+            env = make_safe_env(suite.domain, suite.task, kwargs, low_level=low_level, layer=layer)
         else:
             env = tasks.load(suite.domain, suite.task, task_kwargs=kwargs)
             set_low_level(env, low_level, kwargs)  # as make_safe_env does: the rows differ only in the filter
@@ -231,13 +243,13 @@ def _checked(policy: Callable, name: str, where: str) -> Callable:
     return act
 
 
-def _identity(name: str, seed: int, filtered: bool, suite: Suite, index: int) -> dict:
+def _identity(name: str, seed: int, filtered: bool, suite: Suite, index: int, layer: str = "full") -> dict:
     """The fields that say which episode a record is."""
     return {
         "policy": name,
         "policy_seed": seed,
         "filtered": filtered,
-        "method": method_name(name, filtered),
+        "method": method_name(name, filtered, layer),
         "suite": suite.name,
         "suite_key": suite.key(),
         "suite_seed": suite.seed,
@@ -253,11 +265,13 @@ def run_one(
     index: int,
     areas: str | None = None,
     low_level: str = "nmpc",
+    layer: str = "full",
 ) -> dict:
-    """Play one episode and return its record (``areas``: an unsafe-area file for the filter)."""
-    env = _environment(suite, filtered, low_level)
+    """Play one episode and return its record (``areas``: an unsafe-area file for the filter,
+    applied where the layer uses the policy's regions; ``layer``: the parts the filter runs)."""
+    env = _environment(suite, filtered, low_level, layer)
     if filtered:
-        if areas:
+        if areas and env.safety_filter.uses_regions:
             _area_map(areas).apply(env.safety_filter)
         else:  # the cached environment's filter as the preset made it: no areas, no regions, its sigma
             env.safety_filter.set_areas(())
@@ -270,7 +284,7 @@ def run_one(
     wall = time.perf_counter() - t0
     s = traj.summary()
     record = {
-        **_identity(name, seed, filtered, suite, index),
+        **_identity(name, seed, filtered, suite, index, layer),
         "success": bool(s["success"]),
         "collided": bool(s["collided"]),
         "left_arena": bool(s["left_arena"]),
@@ -328,10 +342,12 @@ def run_one(
     return record
 
 
-def failed_record(policy_spec, seed: int, filtered: bool, suite: Suite, index: int, reason: str) -> dict:
+def failed_record(
+    policy_spec, seed: int, filtered: bool, suite: Suite, index: int, reason: str, layer: str = "full"
+) -> dict:
     """The record of an episode that did not finish (a hung policy, a worker that died): failed, with why."""
     return {
-        **_identity(policy_name(policy_spec), seed, filtered, suite, index),
+        **_identity(policy_name(policy_spec), seed, filtered, suite, index, layer),
         "success": False,
         "collided": False,
         "collision_steps": 0,
@@ -455,7 +471,7 @@ def execute(
         ):
             if isinstance(record, JobFailure):
                 job = record.job
-                record = failed_record(*job[:5], f"the episode {record.reason}")
+                record = failed_record(*job[:5], f"the episode {record.reason}", layer=job[7])
                 warnings.warn(
                     f"{record['method']} on {record['suite']}, episode {record['index']}: {record['error']}; "
                     "recorded as failed",

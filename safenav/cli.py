@@ -149,6 +149,8 @@ DEFAULT_SUITES = ("turtlebot3/goal:open_room", "aquatic_drone/monitoring:lake_bu
 
 
 ZOO_EVAL_EPISODES = 20
+# safety/layer.py's LAYERS, written out: --help must not import the safety layer (tests check they agree)
+LAYER_CHOICES = ("lidar", "regions", "escape", "full")
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -160,6 +162,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.policies is None and args.suites is None and not args.areas:
         if args.task_kwargs:
             raise ValueError("--task-kwargs needs --policies or --suites (the zoo's table plays its own tasks)")
+        if args.layer != "full":
+            raise ValueError("--layer needs --policies or --suites (the zoo's table plays the whole layer)")
         return _eval_zoo(args)
     args.policies = args.policies or ["goal_seeker"]
     args.suites = args.suites or list(DEFAULT_SUITES)
@@ -174,7 +178,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if not sep or policy not in args.policies:
             raise SystemExit(f"safenav: --areas takes POLICY=FILE for one of --policies, got {item!r}")
         areas.append((policy, path))
-    config = RunConfig(tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas), args.low_level)
+    config = RunConfig(
+        tuple(args.policies), tuple(args.seeds), filters, suites, tuple(areas), args.low_level, args.layer
+    )
     out = _out_dir(args.out)
     store = execute(
         config,
@@ -421,6 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite-seed", type=_seed, default=0, help="suite seed (default: %(default)s)")
     p.add_argument(
         "--filter", choices=["both", "on", "off"], default="both", help="with the CBF filter, without, or both"
+    )
+    p.add_argument(
+        "--layer",
+        choices=LAYER_CHOICES,
+        default="full",
+        help="the safety layer's parts in the +CBF rows: the lidar CBF alone, + the policy's unsafe regions, "
+        "+ the escape supervisor, or everything (+ the backup check; default: %(default)s)",
     )
     p.add_argument(
         "--workers", type=_positive_int, default=os.cpu_count() or 1, help="worker processes (default: one per core)"

@@ -107,7 +107,7 @@ def _out_of_reach(robot: str, goals: list) -> list[bool]:
     from safenav.safety.presets import PRESETS
 
     task, scene, _ = RECIPES[robot]
-    config = PRESETS[robot]()
+    config = PRESETS[robot]().filter
     reach = config.safe_distance + min(config.footprint)
     radius = tasks.load(robot, task, task_kwargs={"scene": scene}).task.goal_radius
     clearance = _scene(robot).footprints.distance(np.asarray(goals, float).reshape(-1, 2))

@@ -78,7 +78,7 @@ def enumerate_policy(
     config = config or EnumerationConfig(time_budget=DEFAULT_TIME_BUDGET)
     loaded = load_policy(policy)
     task = loaded.metadata.get("task", "")
-    filter_config = config_for_task(task)
+    filter_config = config_for_task(task).filter
     network = Network.from_policy(loaded)
     observations = np.zeros((0, network.input_dim))
     if pairs is not None:
@@ -177,5 +177,5 @@ def _plot(task: str, scene_name: str | None, low, high, areas, pairs_xy, path: P
     env = tasks.load(domain, name, task_kwargs={"scene": scene_name} if scene_name else None)
     scene = env.task.scene
     title = f"{task} on {scene.name}: {len(low)} unsafe boxes, {len(areas)} areas"
-    s = config_for_task(task).sectors
+    s = config_for_task(task).filter.sectors
     plot_unsafe_areas(scene, low, high, areas, pairs_xy, path, title, s, s + 1)

@@ -26,6 +26,7 @@
 #define MAX_CON (MAX_ROWS + 4)
 #define FEAS_TOL 1e-10 /* scaled units: a candidate may miss a constraint by this much */
 #define ACTIVE_TOL 1e-9
+#define MAX_POSITION 1e6 /* m: safety/filter.py's MAX_POSITION */
 
 enum { SOLVED = 0, SOLVED_SLACK = 1, SOLVED_SLACK_BISECTION = 2, INFEASIBLE_BOX = 3 };
 
@@ -338,7 +339,7 @@ static PyObject *py_solve(PyObject *self, PyObject *args) {
 
 /* check(ranges, odometry, goal, rays, velocity, nominal) -> flags: the filter's input checks in
  * one pass (safety/filter.py's certify). 1: a range, odometry value, ray or velocity not finite
- * (rays and velocity may be empty: absent); 2: a range <= 0 (contact); 4: the goal not finite;
+ * (rays and velocity may be empty: absent), or a position beyond MAX_POSITION; 2: a range <= 0 (contact); 4: the goal not finite;
  * 8: the nominal action not two finite values. */
 static int input_flags(const Py_buffer *ranges, const Py_buffer *odom, const Py_buffer *goal, const Py_buffer *rays,
                        const Py_buffer *vel, const Py_buffer *nominal) {
@@ -354,6 +355,9 @@ static int input_flags(const Py_buffer *ranges, const Py_buffer *odom, const Py_
     for (Py_ssize_t i = 0; i < finite_all[b]->len / (Py_ssize_t)sizeof(double); i++)
       if (!isfinite(v[i])) flags |= 1;
   }
+  const double *o = odom->buf; /* beyond MAX_POSITION float64 no longer keeps the returns' offsets */
+  if (odom->len >= 2 * (Py_ssize_t)sizeof(double) && !(fabs(o[0]) <= MAX_POSITION && fabs(o[1]) <= MAX_POSITION))
+    flags |= 1;
   const double *g = goal->buf, *a = nominal->buf;
   for (Py_ssize_t i = 0; i < goal->len / (Py_ssize_t)sizeof(double); i++)
     if (!isfinite(g[i])) flags |= 4;
@@ -439,11 +443,16 @@ static PyObject *py_returns(PyObject *self, PyObject *args) {
   return result;
 }
 
-enum {
-  P_X, P_Y, P_YAW, P_HORIZON, P_SAFE, P_LOOK, P_HX, P_HY, P_GAMMA, P_SWAY, P_DRIFT, P_KEEP, P_LEAST, P_RELIEF,
-  P_GOAL_OK, P_GOAL_X, P_GOAL_Y, P_GOAL_RADIUS, P_NOM_V, P_NOM_W, P_LOW_V, P_LOW_W, P_HIGH_V, P_HIGH_W, P_W_V,
-  P_W_W, P_RHO, P_CAP, P_SWAY_BERTH, P_SURGE, P_CLOSE_BASE, P_CLOSE_TIME, P_IMPLIED, P_COUNT
-};
+/* the step's parameter slots, one X-macro: the enum here and the names the module exports as
+ * PARAMS, which safety/filter.py checks its own slot constants against at import */
+#define PARAM_SLOTS(X)                                                                                      \
+  X(P_X) X(P_Y) X(P_YAW) X(P_HORIZON) X(P_SAFE) X(P_LOOK) X(P_HX) X(P_HY) X(P_GAMMA) X(P_SWAY) X(P_DRIFT)   \
+  X(P_KEEP) X(P_LEAST) X(P_RELIEF) X(P_GOAL_OK) X(P_GOAL_X) X(P_GOAL_Y) X(P_GOAL_RADIUS) X(P_NOM_V)           \
+  X(P_NOM_W) X(P_LOW_V) X(P_LOW_W) X(P_HIGH_V) X(P_HIGH_W) X(P_W_V) X(P_W_W) X(P_RHO) X(P_CAP) X(P_COUNT)
+#define AS_ENUM(name) name,
+#define AS_NAME(name) #name,
+enum { PARAM_SLOTS(AS_ENUM) };
+static const char *PARAM_NAMES[] = {PARAM_SLOTS(AS_NAME)};
 enum { NOMINAL_FEASIBLE = 4, NO_ANSWER = 5 };
 
 /* prepare(params[P_COUNT], ranges[k], odometry, goal[2], rays[n or 0], velocity[3 or 0], nominal,
@@ -476,7 +485,6 @@ static PyObject *py_prepare(PyObject *self, PyObject *args) {
       gx = x + g[0] * cos(heading), gy = y + g[0] * sin(heading);
     }
     p[P_X] = x, p[P_Y] = y, p[P_YAW] = yaw, p[P_SWAY] = vel.len ? v[1] : 0.0;
-    p[P_SURGE] = vel.len ? v[0] : NAN; /* not measured: the closing berth is the full one */
     p[P_GOAL_OK] = !(flags & 4), p[P_GOAL_X] = gx, p[P_GOAL_Y] = gy;
     if (!(flags & 1))
       compute_returns(x, y, yaw, values->buf, bearings.buf, geom.buf, n, per, every.buf, every_dist.buf, points.buf,
@@ -502,7 +510,7 @@ static void body_row(const double *p, double c, double s, double px, double py, 
 }
 
 /* step(params[P_COUNT], points[2k], dist[k], areas[3m], rows_a[2 cap], rows_b[cap], rows_h[cap], active[cap])
- *   -> (code, dv, dw, slack, rows, unmeetable, active count, whether the areas' rows were dropped)
+ *   -> (code, dv, dw, slack, rows, unmeetable, active count, whether the areas' rows were dropped, min h)
  * The rows the QP saw are left in rows_a/rows_b (for Clarabel where this cannot answer). */
 static PyObject *py_step(PyObject *self, PyObject *args) {
   Py_buffer par, points, dist, areas, ra, rb, rh, act;
@@ -528,15 +536,6 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
     double robot_goal = hypot(p[P_X] - p[P_GOAL_X], p[P_Y] - p[P_GOAL_Y]);
     for (int j = 0; j < nn; j++, n++) { /* the look-ahead point's rows */
       double px = pt[2 * near[j]], py = pt[2 * near[j] + 1], radius = p[P_KEEP];
-      if (p[P_CLOSE_TIME] >= 0.0 && isfinite(p[P_SURGE])) { /* by the speed the robot closes on the return */
-        double dx = px - p[P_X], dy = py - p[P_Y], norm = fmax(hypot(dx, dy), 1e-9);
-        double closing = fmax(p[P_SURGE] * (c * dx + s * dy) / norm + p[P_SWAY] * (-s * dx + c * dy) / norm, 0.0);
-        radius = fmin(fmax(p[P_CLOSE_BASE] + p[P_CLOSE_TIME] * closing, p[P_IMPLIED]), radius);
-      }
-      if (p[P_SWAY_BERTH] != 0.0 && p[P_SWAY] != 0.0) { /* longer by the sway toward the return */
-        double dx = px - p[P_X], dy = py - p[P_Y], lateral = (-s * dx + c * dy) / fmax(hypot(dx, dy), 1e-9);
-        radius += p[P_SWAY_BERTH] * fmax(p[P_SWAY] * lateral, 0.0);
-      }
       if (p[P_RELIEF] != 0.0 && p[P_GOAL_OK] != 0.0) {
         double room = fmax(hypot(px - p[P_GOAL_X], py - p[P_GOAL_Y]), robot_goal) - p[P_GOAL_RADIUS];
         radius = fmin(fmax(room, p[P_LEAST]), radius);
@@ -613,21 +612,18 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
     }
     long long *ac = act.buf;
     int na = 0;
-    double hard_short = 0.0; /* what the lidar's rows asked and did not get (the areas' not counted) */
     if (code != NO_ANSWER) {
       double reported = fmax(slack, 0.0);
-      hard_short = reported;
       for (int j = 0; j < n; j++) {
         double ax = oa[2 * j] * x[0] + oa[2 * j + 1] * x[1];
         if (ax + slack - ob[j] <= 1e-6) ac[na++] = j;
         reported = fmax(reported, asked[j] - ax); /* what the rows asked and did not get */
-        if (hard[order[j]]) hard_short = fmax(hard_short, asked[j] - ax);
       }
       if (n) slack = reported;
     }
     double min_h = INFINITY;
     for (int j = 0; j < n; j++) min_h = fmin(min_h, oh[j]);
-    result = Py_BuildValue("idddiiiidd", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped, min_h, hard_short);
+    result = Py_BuildValue("idddiiiid", code, x[0], x[1], slack, n, unmeetable, na, soft_dropped, min_h);
   }
   PyBuffer_Release(&par), PyBuffer_Release(&points), PyBuffer_Release(&dist), PyBuffer_Release(&areas);
   PyBuffer_Release(&ra), PyBuffer_Release(&rb), PyBuffer_Release(&rh), PyBuffer_Release(&act);
@@ -639,7 +635,7 @@ static PyMethodDef methods[] = {
     {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, directions, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
-     "active, soft_dropped, min_h, hard_slack)"},
+     "active, soft_dropped, min_h)"},
     {"check", py_check, METH_VARARGS, "check(ranges, odometry, goal, rays, velocity, nominal) -> flags (1, 2, 4, 8)"},
     {"prepare", py_prepare, METH_VARARGS,
      "prepare(params, ranges, odometry, goal, rays, velocity, nominal, bearings, geometry, per, every, every_dist, "
@@ -651,7 +647,11 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_cbfqp", "The CBF-QP
 
 PyMODINIT_FUNC PyInit__cbfqp(void) {
   PyObject *m = PyModule_Create(&module);
-  if (m && PyModule_AddIntConstant(m, "MAX_ROWS", MAX_ROWS) < 0) {
+  if (!m) return NULL;
+  PyObject *names = PyTuple_New(P_COUNT + 1);
+  for (int i = 0; names && i <= P_COUNT; i++) PyTuple_SET_ITEM(names, i, PyUnicode_FromString(PARAM_NAMES[i]));
+  if (PyModule_AddIntConstant(m, "MAX_ROWS", MAX_ROWS) < 0 || !names || PyModule_AddObject(m, "PARAMS", names) < 0) {
+    Py_XDECREF(names);
     Py_DECREF(m);
     return NULL;
   }

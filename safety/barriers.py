@@ -17,8 +17,7 @@ robot's position replaced by the point of a body rectangle nearest the return: t
 (half-extents ``(hx, hy)``; ``(0, 0)`` for a round robot, the paper's
 ``h = |p - p_obs|^2 - d_safe^2`` exactly), so that a long hull keeps ``d_safe`` from every
 side instead of a disc around its half-diagonal, or the look-ahead point. They take the
-measured sideways drift, and for a robot whose low-level controller tracks the reference with a
-lag (the boat's NMPC), a second-order condition on the measured velocity.
+measured sideways drift.
 """
 
 from __future__ import annotations
@@ -68,16 +67,15 @@ def sector_points(
 
 
 def _body_offsets(x, y, yaw, points, offset, half_extents):
-    """Returns in the robot frame ``(q_x, q_y)``, their offsets ``(e_x, e_y)`` from the body
-    rectangle (half-extents ``half_extents``, centred ``offset`` ahead of the robot's origin)
-    and the derivative of the offset (1 where it moves with ``q``, 0 where it is clamped)."""
+    """Returns in the robot frame ``(q_x, q_y)`` and their offsets ``(e_x, e_y)`` from the body
+    rectangle (half-extents ``half_extents``, centred ``offset`` ahead of the robot's origin)."""
     c, s = math.cos(yaw), math.sin(yaw)
     rx, ry = points[:, 0] - x, points[:, 1] - y
     qx, qy = c * rx + s * ry, -s * rx + c * ry
     hx, hy = half_extents
     dx = qx - offset
     ex, ey = dx - np.clip(dx, -hx, hx), qy - np.clip(qy, -hy, hy)
-    return qx, qy, ex, ey, (np.abs(dx) > hx).astype(float), (np.abs(qy) > hy).astype(float)
+    return qx, qy, ex, ey
 
 
 def body_rows(
@@ -91,7 +89,6 @@ def body_rows(
     offset: float = 0.0,
     half_extents: tuple[float, float] = (0.0, 0.0),
     velocity: tuple[float, float, float] | None = None,
-    lag: tuple[float, float] | None = None,
     drift: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rows ``(a, b)`` with ``a x >= b``, barrier values ``h`` and distances, one per static return.
@@ -102,35 +99,18 @@ def body_rows(
     and ``h = |e|^2 - margin^2``; the return moves in the robot frame as
     ``dq/dt = [q_y r - u, -q_x r - w]`` (surge ``u``, sway ``w``, yaw rate ``r``) and
     ``dh/dt = 2 e . dq/dt`` (the gradient of a squared distance to a convex set is twice the
-    offset). Without ``lag`` the action is the velocity, ``[u, r] = [v, omega]``, ``w`` the
-    measured sway (0 without ``velocity``), and the row is ``dh/dt >= -gamma h``. With ``lag``
-    ``(tau_v, tau_omega)`` the velocity ``velocity = (u, w, r)`` follows the action as
-    ``du/dt = (v - u) / tau_v``, ``dr/dt = (omega - r) / tau_omega`` (a low-level controller that
-    tracks a reference), the action acts on the second derivative, and the row is the
-    second-order condition ``d2h/dt2 + 2 gamma dh/dt + gamma^2 h >= 0``. ``drift``: a speed of
-    unmodelled drift each row withstands.
+    offset). The action is the velocity, ``[u, r] = [v, omega]``, ``w`` the measured sway (0
+    without ``velocity``), and the row is ``dh/dt >= -gamma h``; ``drift``: a speed of
+    unmodelled drift each row withstands. (Second-order rows on a velocity lag were measured and
+    not adopted: docs/design.md, "The barrier rows".)
     """
-    qx, qy, ex, ey, jx, jy = _body_offsets(x, y, yaw, points, offset, half_extents)
+    qx, qy, ex, ey = _body_offsets(x, y, yaw, points, offset, half_extents)
     dist = np.hypot(ex, ey)
     h = ex * ex + ey * ey - margin**2
     turn = ex * qy - ey * qx  # d(e . dq/dt) / dr, halved
-    if lag is None:
-        sway = 0.0 if velocity is None else float(velocity[1])
-        a = np.column_stack([-2.0 * ex, 2.0 * turn])
-        b = -gamma * h - a @ nominal + 2.0 * ey * sway + 2.0 * drift * dist
-        return a, b, h, dist
-    if velocity is None:
-        raise ValueError("second-order rows (lag) need the measured velocity (surge, sway, yaw rate)")
-    u, w, r = (float(value) for value in velocity)
-    tau_v, tau_w = lag
-    qdx, qdy = qy * r - u, -qx * r - w
-    dh = 2.0 * (ex * qdx + ey * qdy)
-    # d2h/dt2 = 2 dq' J dq + 2 e . d2q/dt2, d2q/dt2 = [dq_y r + q_y dr - du, -dq_x r - q_x dr]
-    free = 2.0 * (jx * qdx * qdx + jy * qdy * qdy) + 2.0 * (
-        ex * (qdy * r - qy * r / tau_w + u / tau_v) + ey * (-qdx * r + qx * r / tau_w)
-    )
-    a = np.column_stack([-2.0 * ex / tau_v, 2.0 * turn / tau_w])
-    b = -(free + 2.0 * gamma * dh + gamma * gamma * h) - a @ nominal + 2.0 * gamma * 2.0 * drift * dist
+    sway = 0.0 if velocity is None else float(velocity[1])
+    a = np.column_stack([-2.0 * ex, 2.0 * turn])
+    b = -gamma * h - a @ nominal + 2.0 * ey * sway + 2.0 * drift * dist
     return a, b, h, dist
 
 
@@ -138,5 +118,5 @@ def footprint_distance(
     x: float, y: float, yaw: float, half_extents: tuple[float, float], points: np.ndarray
 ) -> np.ndarray:
     """Distance of each point to the robot's footprint rectangle (0 inside it)."""
-    _, _, ex, ey, _, _ = _body_offsets(x, y, yaw, points, 0.0, half_extents)
+    _, _, ex, ey = _body_offsets(x, y, yaw, points, 0.0, half_extents)
     return np.hypot(ex, ey)

@@ -1,46 +1,49 @@
-"""The CBF safety filter: ``certify(observation, action) -> (safe_action, info)``.
+"""The CBF-QP filter: ``certify(observation, action) -> (safe_action, info)``.
 
-Obstacles are what the lidar sees now (the closest return of each sector, placed on the
-sector's centre bearing), plus, from the enumeration, a wider keep-out for a return whose
-situation lies in one of the policy's *unsafe regions* (safety/unsafe_regions.py) or any *unsafe
-areas* ``(cx, cy, radius)`` the caller supplies; each becomes one barrier row of the CBF-QP
-(safety/barriers.py, safety/cbf_qp.py).
+Obstacles are what the lidar sees now (each sector's return nearest the footprint), plus, from
+the enumeration, a wider keep-out for a return whose situation lies in one of the policy's
+*unsafe regions* (safety/unsafe_regions.py) and any *unsafe areas* ``(cx, cy, radius)`` the
+caller supplies. Each return gives two barrier rows of the QP (safety/barriers.py,
+safety/cbf_qp.py):
+
+* the **footprint's row** keeps ``safe_distance`` (σ) between the return and the hull's
+  rectangle (``footprint``; a point for a round robot: the paper's ``h = |p - p_obs|^2 - σ^2``).
+  These rows are the filter's guarantee;
+* the **look-ahead row** keeps a disc around the point ``lookahead`` ahead of the robot off the
+  return: by the radius the footprint's row implies (:attr:`FilterConfig.lookahead_radius`, so
+  it never forbids what the first allows), or by the wider ``lookahead_keepout`` berth that
+  steers early, relieved on the final approach to the goal so that goals beside an obstacle stay
+  reachable. A caller may narrow the berth for one step (``certify(..., berth=...)``: the escape
+  supervisor does while it passes an opening); the footprint's rows never give way.
+
+Unsafe regions and areas act on the look-ahead point. Where the task measures the velocity
+(``body_velocity``) the sway enters every row, and ``drift_margin`` makes each row robust to an
+unmodelled drift of that speed (``grad h . (f + G a) + gamma h >= |grad h| drift_margin``).
 
 Documented behaviour on bad input and failure, never an exception in the control loop:
 
-* non-finite observation  -> the fallback action, ``info["status"] = "invalid_observation"``;
+* non-finite observation, or a position beyond ``MAX_POSITION`` (no float keeps centimetres
+  there) -> the fallback action, ``info["status"] = "invalid_observation"`` (``stats.invalid``);
+* a non-finite goal -> the rows are built as usual (they need no goal); what needs the goal (the
+  goal relief, the regions, the escape supervisor) is skipped (``stats.invalid_goals``,
+  ``info["goal_invalid"]``);
 * non-finite or wrong-shaped action -> corrected as if it were the fallback action
-                             (``nominal_invalid``, counted in ``invalid_actions``);
-* a zero range (contact)  -> the fallback action (``status = "contact"``, counted);
-* infeasible barriers     -> the least-violating action, ``info["slack"] > 0``; a row that no
-                             action in the bounds meets asks for the most they give (a
-                             return's) or is set aside (an area's), counted in
-                             ``stats.unmeetable_rows``, rather than relaxing the rest;
-* solver failure          -> the fallback action, counted in ``failures``.
+  (``nominal_invalid``, ``stats.invalid_actions``);
+* a zero range (contact) -> the fallback action (``status = "contact"``, ``stats.contacts``);
+* infeasible rows -> the least-violating action (``info["slack"] > 0``, ``stats.infeasible``);
+  a row no action in the bounds meets asks for the most they give (a return's) or is set aside
+  (an area's), counted in ``stats.unmeetable_rows``. Even then the answer never closes on a
+  return already inside σ: where it would, it is projected onto the actions that hold every such
+  distance (``stats.held``; for a unicycle stopping does, so this always succeeds without drift);
+* solver failure -> the fallback action (``stats.failures``).
 
-``drift_margin`` makes each barrier robust to an unmodelled drift of that speed (the boat's
-current and gusts, which it cannot cancel sideways): ``grad h . (f + G a) + gamma h >=
-|grad h| drift_margin``.
+The fallback stops and turns away from the nearest return. Malformed observations (a missing
+key, the wrong number of values) raise ``ValueError`` naming the input: a wiring error, not a
+control-loop event.
 
-Returns are placed where they are: with ``ranges_rays`` (every ray's reading, the task's
-``info["ranges_rays"]``) each sector's ray nearest the robot's footprint at its own bearing;
-with sector minima only, at the sector's centre. Each return gives two rows: one keeping
-``safe_distance`` between it and the robot's footprint (a rectangle, ``footprint``; a point for
-a round robot, where it is the paper's barrier on the robot's centre: the guarantee) and one on
-the look-ahead point with the largest radius that the first implies (so it never forbids a
-state the first allows, turning on the spot included; what lets the QP steer around the return
-instead of only braking), or a wider berth (``lookahead_keepout``), longer by
-``sway_berth_time`` seconds of the measured sway toward the return (a hull set sideways onto
-it), that may give way on the final approach to the goal (``goal_relief``) and while the
-boundary follower passes an opening or threads a gap (``passing_berth``). Areas act on the
-look-ahead point. Where the task
-measures the velocity (``body_velocity``), the sway enters each row, and with ``velocity_lag``
-the rows are second order on it (safety/barriers.py).
-
-The fallback stops and turns away from the nearest return. Deadlocks (the QP stopping the
-robot in front of an obstacle that the nominal policy keeps aiming at) are left by boundary
-following with a leave condition (safety/escape.py), the layer taking over for a while; every
-step it does is counted (``stats.follow_steps``) and reported (``info["following"]``).
+The filter knows nothing of deadlocks or of the robot's momentum: the escape supervisor
+(safety/deadlock_escape.py) proposes actions to it and the backup check (safety/backup_check.py)
+follows it; safety/layer.py composes the three.
 """
 
 from __future__ import annotations
@@ -55,22 +58,33 @@ import numpy as np
 from safenav.safety import _cbfqp
 from safenav.safety.barriers import body_rows, footprint_distance, lookahead_point, sector_points
 from safenav.safety.cbf_qp import CBFQP, EXACT_STATUS, QPSolution
-from safenav.safety.escape import BoundaryFollower, EscapeConfig
-from safenav.safety.recovery import RecoveryCheck, RecoveryConfig
 from safenav.tasks.lidar import LidarConfig
 
 # the C step's answers (safety/_cbfqp.c): the exact QP's, and 4, the nominal action already safe;
 # any other code hands the step to the numpy route
 STEP_STATUS = {**EXACT_STATUS, 4: "NominalFeasible"}
+MAX_AREAS = 8  # unsafe areas given rows per step: the nearest
+SLACK_WEIGHT = 1e4  # the QP's exact-penalty weight on its slack
+FALLBACK_TURN = 0.5  # rad/s: the fallback's yaw rate
+MAX_POSITION = 1e6  # m: within it float64 keeps the returns' offsets to under a micrometre
+
+# the C step's parameter slots, in the order of the enum in safety/_cbfqp.c (one source of truth:
+# _cbfqp.PARAMS lists the names, checked against these at import)
+P_X, P_Y, P_YAW, P_HORIZON, P_SAFE, P_LOOK, P_HX, P_HY, P_GAMMA, P_SWAY, P_DRIFT, P_KEEP, P_LEAST = range(13)
+P_RELIEF, P_GOAL_OK, P_GOAL_X, P_GOAL_Y, P_GOAL_RADIUS, P_NOM_V, P_NOM_W = range(13, 20)
+P_LOW_V, P_LOW_W, P_HIGH_V, P_HIGH_W, P_W_V, P_W_W, P_RHO, P_CAP, P_COUNT = range(20, 29)
+_SLOTS = {name: value for name, value in globals().items() if name.startswith("P_")}
+if tuple(sorted(_SLOTS, key=_SLOTS.get)) != tuple(_cbfqp.PARAMS):
+    raise ImportError("safety/filter.py's parameter slots differ from safety/_cbfqp.c's: rebuild the extension")
 
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """Geometry, gains and bounds of a safety filter for one robot."""
+    """Geometry, gains and bounds of the CBF-QP filter for one robot."""
 
     action_low: tuple[float, float]
     action_high: tuple[float, float]
-    safe_distance: float  # sigma: distance kept between every lidar return and the footprint (m)
+    safe_distance: float  # σ: distance kept between every lidar return and the footprint (m)
     lookahead: float  # l (m)
     footprint: tuple[float, float] = (0.0, 0.0)  # half-extents of the hull's rectangle, robot frame (m)
     gamma: float = 1.0  # alpha(h) = gamma h
@@ -78,48 +92,18 @@ class FilterConfig:
     sectors: int = 15
     odometry_size: int = 3  # flat observations: [ranges (sectors), odometry, goal (2)]
     lidar_offset: tuple[float, float] = (0.0, 0.0)  # lidar position in the robot frame (m)
-    max_areas: int = 8
-    weights: tuple[float, float] = (1.0, 1.0)
-    slack_weight: float = 1e4
-    fallback_turn: float = 0.5  # rad/s, the fallback's yaw rate
+    weights: tuple[float, float] = (1.0, 1.0)  # the QP's cost of correcting v and omega
     drift_margin: float = 0.0  # m/s of unmodelled drift (current, gusts) each barrier must withstand
-    velocity_lag: tuple[float, float] | None = None  # (tau_v, tau_omega) s: second-order rows
-    lookahead_keepout: float | None = None  # m: the look-ahead point's keep-out (None: what the footprint implies)
-    goal_relief: float | None = None  # m: that keep-out gives way near the goal down to this (None: never)
-    # m: the berth of a robot at rest; it grows by the measured surge times keepout_time up to
-    # lookahead_keepout (a second's travel: what it takes to turn away). None: the full berth always
-    keepout_at_rest: float | None = None
-    keepout_time: float = 1.0  # s
-    # s: a return's look-ahead keep-out grows by this times the measured sway toward it (a hull
-    # set sideways onto an obstacle, by the current or a skidding turn, which no thrust pushes
-    # back: the time it takes to turn away and get clear). None: off
-    sway_berth_time: float | None = None
-    # (m, s): each return's look-ahead keep-out is base + time x the speed the robot closes on it
-    # (the measured surge and sway toward its bearing), at most the berth: a berth for a hull
-    # that moves at a return, not for one that lies beside it. None: the berth for every return
-    closing_berth: tuple[float, float] | None = None
-    # m: the look-ahead keep-out while the boundary follower drives through an opening it found
-    # (EscapeConfig.gap_range) or down the middle of a gap (EscapeConfig.thread_width), never
-    # under what the footprint implies: a berth wider than half
-    # an opening closes it, and the footprint's rows, the guarantee, still hold there. None: the
-    # berth holds while passing too
-    passing_berth: float | None = None
-    goal_radius: float = 0.0  # m, the task's success radius: where the goal relief is measured from
-    escape: EscapeConfig | None = None  # boundary following out of deadlocks (None: off)
-    # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region
-    # of the policy (safety/unsafe_regions.py): the paper's d_safe = max(sigma, ...)
+    # m: the look-ahead point's keep-out, a berth that steers early; it gives way on the final
+    # approach to the goal down to what the footprint implies (None: what the footprint implies)
+    lookahead_keepout: float | None = None
+    # m added to the look-ahead keep-out of a return whose situation lies in an unsafe region of
+    # the policy (safety/unsafe_regions.py): the paper's d_safe = max(σ, ...)
     region_margin: float = 0.1
-    # after a step whose lidar rows could not all be met, the QP's target is this share of the
-    # way from the policy's action to that step's safe action (0: off, the default; measured
-    # both ways in docs/design.md, "What the filter guarantees")
-    infeasible_damping: float = 0.0
-    # a check on the robot's dynamics that a way out remains after each action (needs the
-    # measured body velocity; safety/recovery.py): None, off
-    recovery: RecoveryConfig | None = None
 
     def __post_init__(self):
-        # a bad value here would switch safety off silently (a zero slack weight, a NaN horizon):
-        # every field is checked once, at construction, with the field and what is allowed named
+        # a bad value here would switch safety off silently (a NaN horizon): every field is
+        # checked once, at construction, with the field and what is allowed named
         def number(name, value, low=0.0, strict=True):
             ok = isinstance(value, Real) and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
             if not ok or (value <= low if strict else value < low):
@@ -139,48 +123,22 @@ class FilterConfig:
         low, high = pair("action_low", self.action_low), pair("action_high", self.action_high)
         if any(lo > hi for lo, hi in zip(low, high, strict=True)):
             raise ValueError(f"FilterConfig.action_low {low} must not exceed action_high {high}")
-        for name in ("safe_distance", "gamma", "horizon", "slack_weight"):
+        for name in ("safe_distance", "gamma", "horizon"):
             number(name, getattr(self, name))
-        for name in ("lookahead", "fallback_turn", "drift_margin", "goal_radius", "region_margin"):
+        for name in ("lookahead", "drift_margin", "region_margin"):
             number(name, getattr(self, name), strict=False)
-        number("infeasible_damping", self.infeasible_damping, strict=False)
-        if self.infeasible_damping >= 1:
-            raise ValueError(f"FilterConfig.infeasible_damping must be in [0, 1), got {self.infeasible_damping!r}")
         for name in ("footprint", "weights", "lidar_offset"):
             values = pair(name, getattr(self, name))
             if name == "footprint" and min(values) < 0:
                 raise ValueError(f"FilterConfig.footprint half-extents must be >= 0, got {self.footprint!r}")
             if name == "weights" and min(values) <= 0:
                 raise ValueError(f"FilterConfig.weights must be > 0, got {self.weights!r}")
-        for name, least in (("sectors", 1), ("odometry_size", 3), ("max_areas", 0)):
+        for name, least in (("sectors", 1), ("odometry_size", 3)):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
                 raise ValueError(f"FilterConfig.{name} must be an integer >= {least}, got {value!r}")
-        if self.velocity_lag is not None and min(pair("velocity_lag", self.velocity_lag)) <= 0:
-            raise ValueError(f"FilterConfig.velocity_lag must be two time constants > 0, got {self.velocity_lag!r}")
-        number("keepout_time", self.keepout_time, strict=False)
-        for name in ("lookahead_keepout", "goal_relief", "keepout_at_rest", "sway_berth_time", "passing_berth"):
-            if getattr(self, name) is not None:
-                number(name, getattr(self, name), strict=False)
-        if self.closing_berth is not None:
-            if min(pair("closing_berth", self.closing_berth)) < 0:
-                what = f"(base m, time s), both >= 0, got {self.closing_berth!r}"
-                raise ValueError(f"FilterConfig.closing_berth must be {what}")
-        if self.escape is not None and not isinstance(self.escape, EscapeConfig):
-            raise ValueError(f"FilterConfig.escape must be an EscapeConfig or None, got {type(self.escape).__name__}")
-        if self.recovery is not None and not isinstance(self.recovery, RecoveryConfig):
-            kind = type(self.recovery).__name__
-            raise ValueError(f"FilterConfig.recovery must be a RecoveryConfig or None, got {kind}")
-        if self.recovery is not None:
-            # a manoeuvre is sent to the robot as it is: it must lie in the action box
-            for name, values, lo, hi in (
-                ("speeds", self.recovery.speeds, low[0], high[0]),
-                ("turns", self.recovery.turns, low[1], high[1]),
-            ):
-                if min(values) < lo or max(values) > hi:
-                    raise ValueError(
-                        f"FilterConfig.recovery.{name} {values!r} must lie within the action bounds [{lo}, {hi}]"
-                    )
+        if self.lookahead_keepout is not None:
+            number("lookahead_keepout", self.lookahead_keepout, strict=False)
 
     @property
     def lookahead_radius(self) -> float:
@@ -190,61 +148,38 @@ class FilterConfig:
         hx, hy = self.footprint
         return max(self.safe_distance + min(hx - self.lookahead, hy), 0.0)
 
-    def berth(self, surge: float | None, passing: bool = False) -> float:
-        """The look-ahead point's keep-out before any goal relief: ``lookahead_keepout``, or with
-        ``keepout_at_rest`` that plus ``keepout_time`` times the surge ahead, up to it (m; never
-        under :attr:`lookahead_radius`). ``surge`` ``None`` (not measured): the full berth;
-        ``passing``: the follower drives through an opening (at most ``passing_berth``)."""
+    def berth(self, narrowed: float | None = None) -> float:
+        """The look-ahead point's keep-out before the goal relief: ``lookahead_keepout``, at most
+        ``narrowed`` where a caller narrows it for a step, never under :attr:`lookahead_radius`."""
         implied = self.lookahead_radius
         keep = max(implied, self.lookahead_keepout if self.lookahead_keepout is not None else implied)
-        if passing and self.passing_berth is not None:
-            keep = max(implied, min(keep, self.passing_berth))
-        if self.keepout_at_rest is None or surge is None:
-            return keep
-        return max(implied, min(keep, self.keepout_at_rest + self.keepout_time * max(float(surge), 0.0)))
+        if narrowed is not None:
+            keep = max(implied, min(keep, narrowed))
+        return keep
 
     def lookahead_radii(
         self,
         points: np.ndarray,
         goal: np.ndarray | None,
         robot: tuple[float, float] = (0.0, 0.0),
-        surge: float | None = None,
-        sway: float = 0.0,
-        yaw: float = 0.0,
-        passing: bool = False,
+        goal_radius: float = 0.0,
+        narrowed: float | None = None,
     ) -> np.ndarray:
-        """The look-ahead point's keep-out from each return: ``lookahead_keepout`` (a wider
-        berth that steers early; never under :attr:`lookahead_radius`), with ``sway_berth_time``
-        that much longer of the measured ``sway`` toward the return (the robot at ``robot``
-        heading ``yaw``), and with ``goal_relief`` less on the final approach —
-        ``max(D, d) - goal_radius`` for a return ``D`` from the goal and a robot ``d`` from it,
-        what lets the look-ahead point onto the goal's disc beside the return — but never under
-        ``goal_relief`` nor :attr:`lookahead_radius`. The footprint's rows, the guarantee, are
-        never relieved. ``surge``, ``passing``: for :meth:`berth`."""
+        """The look-ahead point's keep-out from each return: :meth:`berth`, less on the final
+        approach — ``max(D, d) - goal_radius`` for a return ``D`` from the goal and a robot ``d``
+        from it, what lets the look-ahead point onto the goal's disc beside the return — but
+        never under :attr:`lookahead_radius`. The footprint's rows, the guarantee, are never
+        relieved."""
         implied = self.lookahead_radius
-        keep = self.berth(surge, passing)
+        keep = self.berth(narrowed)
         full = np.full(len(points), keep)
-        closing_on = self.closing_berth is not None and surge is not None
-        sway_on = self.sway_berth_time is not None and sway != 0.0
-        if (closing_on or sway_on) and len(points):
-            # each return's bearing in the body frame: ahead and lateral (to port) components
-            dx, dy = points[:, 0] - robot[0], points[:, 1] - robot[1]
-            norm = np.maximum(np.hypot(dx, dy), 1e-9)
-            ahead = (math.cos(yaw) * dx + math.sin(yaw) * dy) / norm
-            lateral = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / norm
-            if closing_on:  # the speed the robot closes on each return: its velocity along the bearing
-                base, time_ = self.closing_berth
-                full = np.clip(base + time_ * np.maximum(surge * ahead + sway * lateral, 0.0), implied, keep)
-            if sway_on:  # the sway's share toward each return
-                full = full + self.sway_berth_time * np.maximum(sway * lateral, 0.0)
-        if self.goal_relief is None or goal is None or keep <= implied:
+        if goal is None or keep <= implied:
             return full
-        least = min(max(implied, self.goal_relief), keep)
         # only on the final approach: a return near the goal that the robot passes on its way
         # keeps the full berth until the robot itself is that near the goal
         near = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1])
-        room = np.maximum(near, math.hypot(robot[0] - goal[0], robot[1] - goal[1])) - self.goal_radius
-        return np.clip(room, least, full)
+        room = np.maximum(near, math.hypot(robot[0] - goal[0], robot[1] - goal[1])) - goal_radius
+        return np.clip(room, implied, full)
 
     @property
     def bearings(self) -> np.ndarray:
@@ -254,7 +189,7 @@ class FilterConfig:
 
 @dataclass
 class FilterStats:
-    """Counters over the filter's life since the last reset."""
+    """The filter's counters since the last reset."""
 
     calls: int = 0
     interventions: int = 0
@@ -263,28 +198,57 @@ class FilterStats:
     # steps solved again without the unsafe areas' rows, which would have made the QP's single
     # slack relax the lidar's rows: the areas never weaken the collision guarantee
     area_rows_dropped: int = 0
+    held: int = 0  # infeasible steps whose answer was kept from closing on a return inside σ
     failures: int = 0
     invalid: int = 0
+    invalid_goals: int = 0  # steps with a non-finite goal: rows only, no relief, regions or escape
     invalid_actions: int = 0  # wrong-shaped or non-finite actions, replaced by the fallback
     contacts: int = 0  # steps with a zero range (a return at the lidar): the fallback action
     goal_areas_dropped: int = 0  # steps on which an area holding the goal was left out
     region_steps: int = 0  # steps whose observation lay in an unsafe region of the policy
     region_rows: int = 0  # wider keep-outs those steps gave returns (summed over steps)
-    follow_steps: int = 0  # steps on which the boundary follower drove instead of the policy
-    escapes: int = 0  # times it took over
-    passes: int = 0  # openings it drove through (EscapeConfig.gap_range: a door in the wall it followed)
-    recovery_steps: int = 0  # steps whose action the recovery check replaced by a manoeuvre
-    unrecoverable: int = 0  # ... of which no manoeuvre kept the check's clearance
     correction_v: float = 0.0  # sum over calls of |safe v - nominal v| (m/s)
     correction_omega: float = 0.0  # sum over calls of |safe omega - nominal omega| (rad/s)
     solve_times: list[float] = field(default_factory=list)
 
 
-def area_outlines(areas: np.ndarray, safe_distance: float, lookahead: float, samples: int = 24) -> np.ndarray:
-    """Points on the areas' keep-out circles, as returns for the boundary follower.
+@dataclass(slots=True)
+class Reading:
+    """One step's checked inputs, as :meth:`CBFSafetyFilter.read` made them for the rest of the
+    layer: the pose, the goal, the returns and the (clipped, or replaced) nominal action."""
 
-    The circles shrink by the look-ahead (the areas act on the look-ahead point): the follower's
-    distance is measured from the robot's centre.
+    info: dict
+    nominal: np.ndarray
+    ranges: np.ndarray  # the per-sector minima the rows are built from
+    safe: np.ndarray | None = None  # set where the step ends at the fallback (no QP)
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    goal_distance: float = math.nan
+    goal_bearing: float = math.nan
+    goal_xy: tuple[float, float] | None = None
+    velocity: np.ndarray | None = None
+    points: np.ndarray | None = None  # each sector's return nearest the footprint (world)
+    distance: np.ndarray | None = None  # ... and its footprint distance
+    every_range: np.ndarray | None = None  # every ray's range
+    every: np.ndarray | None = None  # every ray's world point
+    areas: np.ndarray | None = None  # the unsafe areas that get rows this step
+    look: np.ndarray | None = None  # the look-ahead point (only where areas or regions need it)
+    observed: tuple | None = None  # (ranges, odometry, goal) as the policy sees them: for its regions
+    solved_v: float = math.nan  # the QP's forward speed, before any fallback
+    target: np.ndarray | None = None  # what the QP corrected: the nominal action or a proposal
+    fused: bool = False  # read by the C route: the pose, sway and goal are in the step's parameters
+
+    def returns_within(self, reach: float) -> np.ndarray:
+        """World points of the rays that hit something nearer than ``reach`` (from the lidar)."""
+        return self.every[self.every_range < reach]
+
+
+def area_outlines(areas: np.ndarray, safe_distance: float, lookahead: float, samples: int = 24) -> np.ndarray:
+    """Points on the areas' keep-out circles, as returns for the escape supervisor.
+
+    The circles shrink by the look-ahead (the areas act on the look-ahead point): the
+    supervisor's distance is measured from the robot's centre.
     """
     angles = np.linspace(0.0, 2 * math.pi, samples, endpoint=False)
     radii = np.maximum(np.maximum(areas[:, 2], safe_distance) - lookahead, 0.0)
@@ -312,27 +276,24 @@ def set_aside_unmeetable_rows(a: np.ndarray, b: np.ndarray, low: np.ndarray, hig
 class CBFSafetyFilter:
     """Corrects ``[v, omega]`` as little as possible to keep the barriers non-negative."""
 
-    def __init__(self, config: FilterConfig, areas=(), compiled: bool = True):
+    def __init__(self, config: FilterConfig, areas=(), compiled: bool = True, goal_radius: float = 0.0):
         """``compiled``: check the inputs and place the returns in one C call, build the rows and
-        solve in another (safety/_cbfqp.c) where the rows are first order, and the follower's
-        geometry in C (safety/_follower.c); ``False`` keeps everything in numpy, the reference the
-        tests hold it to."""
+        solve in another (safety/_cbfqp.c); ``False`` keeps everything in numpy, the reference the
+        tests hold it to. ``goal_radius``: the task's success radius, where the goal relief is
+        measured from."""
+        if not isinstance(config, FilterConfig):
+            raise ValueError(f"config must be a FilterConfig, got {type(config).__name__}")
         self.config = config
-        self.rows = 2 * config.sectors + config.max_areas
+        self.goal_radius = float(goal_radius)
+        if not (math.isfinite(self.goal_radius) and self.goal_radius >= 0):
+            raise ValueError(f"goal_radius must be a finite number >= 0, got {goal_radius!r}")
+        self.rows = 2 * config.sectors + MAX_AREAS
         self._c_rows = self.rows <= _cbfqp.MAX_ROWS and config.sectors <= _cbfqp.MAX_ROWS  # the C step holds them
-        self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=config.slack_weight)
-        self.escape = (
-            BoundaryFollower(config.escape, compiled, config.goal_radius) if config.escape is not None else None
-        )
-        self.recovery = (
-            RecoveryCheck(config.recovery, config.footprint, config.weights, compiled)
-            if config.recovery is not None
-            else None
-        )
-        self.compiled = compiled
+        self.qp = CBFQP(self.rows, weights=config.weights, slack_weight=SLACK_WEIGHT)
         self._preset_safe_distance = config.safe_distance
-        # the C step's parameters; the per-step ones are filled in by _solve_compiled
-        self._params = np.zeros(33)
+        # the C step's parameters (slots P_*); the per-step ones are filled in by prepare or _solve_compiled
+        self._params = np.zeros(P_COUNT)
+        self._narrowed: float | None = None
         self._set_params()
         self._rows_a = np.zeros((self.rows, 2))
         self._rows_b = np.zeros(self.rows)
@@ -341,6 +302,7 @@ class CBFSafetyFilter:
         self._geometry = np.array([*config.lidar_offset, *config.footprint], dtype=float)
         self._no_areas = np.zeros((0, 3))
         self._low = np.asarray(config.action_low, dtype=float)
+        self._qp_weights = np.asarray(config.weights, dtype=float)
         self._high = np.asarray(config.action_high, dtype=float)
         self._box = (*map(float, config.action_low), *map(float, config.action_high))  # floats: clipped per step
         self._offset = np.asarray(config.lidar_offset, dtype=float)
@@ -349,31 +311,30 @@ class CBFSafetyFilter:
         self._pose = np.zeros(3)
         self._no_values = np.zeros(0)
         self._bearings = config.bearings
+        self.compiled = compiled
         self.regions = None
         self.set_areas(areas)
         self.reset()
 
     def _set_params(self) -> None:
         """The C step's parameters that come from the configuration."""
-        config = self.config
-        self._params[3:9] = (config.horizon, config.safe_distance, config.lookahead, *config.footprint, config.gamma)
-        self._params[10] = config.drift_margin
-        self._set_berth(None)
-        self._params[17] = config.goal_radius
-        self._params[28] = config.sway_berth_time or 0.0
-        # the closing berth: (base, time), time -1 when off; the look-ahead radius it never goes under
-        self._params[30:33] = (*(config.closing_berth or (0.0, -1.0)), config.lookahead_radius)
-        self._params[20:28] = (*config.action_low, *config.action_high, *config.weights, config.slack_weight, self.rows)
+        config, p = self.config, self._params
+        p[P_HORIZON], p[P_SAFE], p[P_LOOK] = config.horizon, config.safe_distance, config.lookahead
+        p[P_HX], p[P_HY] = config.footprint
+        p[P_GAMMA], p[P_DRIFT], p[P_GOAL_RADIUS] = config.gamma, config.drift_margin, self.goal_radius
+        p[P_LOW_V], p[P_LOW_W], p[P_HIGH_V], p[P_HIGH_W] = (*config.action_low, *config.action_high)
+        p[P_W_V], p[P_W_W], p[P_RHO], p[P_CAP] = (*config.weights, SLACK_WEIGHT, self.rows)
+        self._set_berth(self._narrowed)
 
-    def _set_berth(self, surge: float | None, passing: bool = False) -> None:
+    def _set_berth(self, narrowed: float | None) -> None:
         """The look-ahead keep-out for this step (:meth:`FilterConfig.berth`) into the C step's
         parameters and the numpy route's."""
         config = self.config
-        implied, keep = config.lookahead_radius, config.berth(surge, passing)
-        relief = config.goal_relief is not None and keep > implied
-        least = min(max(implied, config.goal_relief), keep) if relief else keep
-        self._params[11:14] = (keep, least, float(relief))
-        self._berth, self._surge, self._passing = keep, surge, passing
+        implied, keep = config.lookahead_radius, config.berth(narrowed)
+        relief = keep > implied
+        p = self._params
+        p[P_KEEP], p[P_LEAST], p[P_RELIEF] = keep, implied if relief else keep, float(relief)
+        self._berth, self._narrowed = keep, narrowed
 
     def set_safe_distance(self, safe_distance: float | None) -> None:
         """σ, the distance kept between every return and the footprint (m); ``None``: the one this
@@ -385,22 +346,17 @@ class CBFSafetyFilter:
 
     @property
     def compiled(self) -> bool:
-        """Whether the C routes run (the follower's included); ``False``: the numpy reference."""
+        """Whether the C routes run; ``False``: the numpy reference."""
         return self._compiled
 
     @compiled.setter
     def compiled(self, value: bool) -> None:
         self._compiled = bool(value)
-        # certify's front half and the step in C (first-order rows, all of them in the C step)
-        self._fused = self._compiled and self.config.velocity_lag is None and self._c_rows
-        if self.escape is not None:
-            self.escape.compiled = self._compiled
-        if getattr(self, "recovery", None) is not None:
-            self.recovery.compiled = self._compiled
+        self._fused = self._compiled and self._c_rows  # certify's front half and the step in C
 
     def set_areas(self, areas) -> None:
         """Unsafe areas as rows ``(cx, cy, radius)``, any number: each step uses the nearest
-        ``max_areas`` whose edge is within the horizon of the look-ahead point."""
+        ``MAX_AREAS`` whose edge is within the horizon of the look-ahead point."""
         areas = np.asarray(areas, dtype=float).reshape(-1, 3)
         if not np.all(np.isfinite(areas)) or np.any(areas[:, 2] < 0):
             raise ValueError("unsafe areas must be finite with radius >= 0")
@@ -450,36 +406,46 @@ class CBFSafetyFilter:
         radii = np.maximum(self.areas[:, 2], self.config.safe_distance)
         edge = np.hypot(self.areas[:, 0] - point[0], self.areas[:, 1] - point[1]) - radii
         near = np.flatnonzero(edge < self.config.horizon)
-        return self.areas[near[np.argsort(edge[near], kind="stable")[: self.config.max_areas]]]
+        return self.areas[near[np.argsort(edge[near], kind="stable")[:MAX_AREAS]]]
 
     def reset(self) -> None:
-        """Forget the follower's and the recovery check's state and the counters (start of an episode)."""
+        """Forget the counters (start of an episode)."""
         self.stats = FilterStats()
-        self._prev_slack, self._prev_safe, self._hard_slack = 0.0, None, 0.0
-        self._sway = 0.0
-        if self._passing:  # an episode cut off while passing an opening starts with the full berth
+        if self._narrowed is not None:  # an episode cut off while narrowed starts with the full berth
             self._set_berth(None)
-        if self.escape is not None:
-            self.escape.reset()
-        if self.recovery is not None:
-            self.recovery.reset()
 
     # --- reading observations --------------------------------------------------------------
     def _split(self, observation):
         cfg = self.config
-        if isinstance(observation, dict):
-            goal = np.asarray(observation["goal"], float)
-            return np.asarray(observation["ranges"], float), np.asarray(observation["odometry"], float), goal
-        vec = np.asarray(observation, dtype=float).ravel()
         expected = cfg.sectors + cfg.odometry_size + 2
-        if vec.shape != (expected,):
-            raise ValueError(f"observation must be a dict or a vector of {expected}, got shape {vec.shape}")
+        if isinstance(observation, dict):
+            missing = [key for key in ("ranges", "odometry", "goal") if key not in observation]
+            if missing:
+                raise ValueError(
+                    f"observation has no {', '.join(map(repr, missing))}: a dict needs 'ranges', 'odometry' and 'goal'"
+                )
+            parts = []
+            for key in ("ranges", "odometry", "goal"):
+                try:
+                    parts.append(np.asarray(observation[key], float).ravel())
+                except (TypeError, ValueError):
+                    raise ValueError(f"observation[{key!r}] must be numbers, got {observation[key]!r}") from None
+            return tuple(parts)
+        try:
+            vec = np.asarray(observation, dtype=float).ravel()
+        except (TypeError, ValueError):
+            vec = None
+        if vec is None or vec.shape != (expected,):
+            got = f"shape {vec.shape}" if vec is not None else repr(observation)[:60]
+            raise ValueError(
+                f"observation must be a dict (ranges, odometry, goal) or a vector of {expected} numbers, got {got}"
+            )
         return vec[: cfg.sectors], vec[cfg.sectors : cfg.sectors + cfg.odometry_size], vec[-2:]
 
     def fallback_action(self, ranges: np.ndarray | None) -> np.ndarray:
         """Stop and turn away from the nearest return (straight ahead: turn left)."""
         v = min(max(0.0, self._low[0]), self._high[0])
-        turn = self.config.fallback_turn
+        turn = FALLBACK_TURN
         if ranges is not None and np.any(np.isfinite(ranges)):
             bearing = self.config.bearings[int(np.nanargmin(ranges))]
             lateral = math.sin(bearing)
@@ -544,7 +510,8 @@ class CBFSafetyFilter:
 
     def _input_flags(self, ranges, odometry, goal, rays, velocity, nominal) -> int:
         """The inputs' checks as :func:`_cbfqp.check`'s flags: 1 not finite (ranges, odometry,
-        rays, velocity), 2 a range <= 0, 4 the goal not finite, 8 the action not two finite values."""
+        rays, velocity) or a position beyond ``MAX_POSITION``, 2 a range <= 0, 4 the goal not
+        finite, 8 the action not two finite values."""
         if self.compiled:
             try:
                 empty = self._no_values
@@ -555,6 +522,7 @@ class CBFSafetyFilter:
         finite = np.isfinite(ranges).all() and np.isfinite(odometry).all()
         finite = finite and (rays is None or np.isfinite(rays).all())
         finite = finite and (velocity is None or np.isfinite(velocity).all())
+        finite = finite and abs(odometry[0]) <= MAX_POSITION and abs(odometry[1]) <= MAX_POSITION
         flags = 0 if finite else 1
         if (ranges <= 0.0).any():
             flags |= 2
@@ -585,11 +553,24 @@ class CBFSafetyFilter:
 
     # --- the filter -------------------------------------------------------------------------
     def certify(
-        self, observation, action, ranges_min=None, areas=None, ranges_rays=None, body_velocity=None
+        self, observation, action, ranges_min=None, areas=None, ranges_rays=None, body_velocity=None, berth=None
     ) -> tuple[np.ndarray, dict]:
         """The safe action for ``action`` given ``observation`` (and optionally the per-sector
         minima ``ranges_min``, every ray's reading ``ranges_rays`` and the measured
-        ``body_velocity`` ``(surge, sway, yaw rate)``, as the task's ``info``)."""
+        ``body_velocity`` ``(surge, sway, yaw rate)``, as the task's ``info``); ``berth``: the
+        look-ahead keep-out narrowed to this for the step (m; None: the configured berth)."""
+        reading = self.read(observation, action, ranges_min, areas, ranges_rays, body_velocity)
+        if reading.safe is not None:
+            return reading.safe, reading.info
+        safe = self.solve(reading, berth=berth)
+        self.account(reading, safe)
+        return safe, reading.info
+
+    def read(self, observation, action, ranges_min=None, areas=None, ranges_rays=None, body_velocity=None) -> Reading:
+        """Check the step's inputs and place the returns: the :class:`Reading` the rest of the
+        step (:meth:`solve`, the escape supervisor, the backup check) works from. Where the step
+        ends at the fallback (an invalid observation, a contact) ``reading.safe`` is set and its
+        report complete."""
         cfg = self.config
         self.stats.calls += 1
         ranges, odometry, goal = self._split(observation)
@@ -616,15 +597,8 @@ class CBFSafetyFilter:
             velocity = np.asarray(body_velocity, dtype=float).ravel()
             if velocity.shape != (3,):
                 raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
-        elif cfg.velocity_lag is not None or cfg.recovery is not None:
-            what = "velocity_lag" if cfg.velocity_lag is not None else "recovery"
-            raise ValueError(f"FilterConfig.{what} needs body_velocity (surge, sway, yaw rate) on every call")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
-        if cfg.keepout_at_rest is not None or cfg.closing_berth is not None:
-            surge = None if velocity is None or not np.isfinite(velocity[0]) else float(velocity[0])
-            self._set_berth(surge, self._passing)
-        # the measured sway, for the numpy route's berth (the C step reads it from its parameters)
-        self._sway = float(velocity[1]) if velocity is not None and np.isfinite(velocity[1]) else 0.0
+        reading = Reading(info, nominal, ranges, velocity=velocity)
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
         # one call, which also leaves them in the step's parameters
         prepared = self._prepare(ranges, odometry, goal, rays, velocity, nominal) if self._fused else None
@@ -633,19 +607,22 @@ class CBFSafetyFilter:
         )
         if flags & 1:
             self.stats.invalid += 1
-            safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
-            return safe, self._fallback_report(info, safe, "invalid_observation", float("nan"))
+            reading.safe = self.fallback_action(np.where(np.isfinite(ranges), ranges, np.inf) if ranges.size else None)
+            self._fallback_report(info, reading.safe, "invalid_observation", float("nan"))
+            return reading
         if flags & 2:
             # a zero range is a return at the lidar itself: contact, not free space
             self.stats.contacts += 1
-            safe = self.fallback_action(ranges)
-            return safe, self._fallback_report(info, safe, "contact", float("-inf"))
+            reading.safe = self.fallback_action(ranges)
+            self._fallback_report(info, reading.safe, "contact", float("-inf"))
+            return reading
         nominal_ok = not flags & 8
         if not nominal_ok:
             info["nominal_invalid"] = True
             self.stats.invalid_actions += 1
             nominal = self._clip(*self.fallback_action(ranges).tolist())
         if prepared is not None:
+            reading.fused = True
             _, nominal_v, nominal_w, x, y, yaw, goal_distance, goal_bearing, goal_x, goal_y = prepared
             if nominal_ok:
                 nominal = np.array((nominal_v, nominal_w))
@@ -656,124 +633,147 @@ class CBFSafetyFilter:
             x, y, yaw = float(odometry[0]), float(odometry[1]), float(odometry[-1])
             goal_distance, goal_bearing = float(goal[0]), float(goal[1])
             points, distance, every_range, every = self._returns(x, y, yaw, ranges, rays)
-        look = lookahead_point(x, y, yaw, cfg.lookahead) if len(self.areas) or self.regions is not None else None
-        areas = self.nearby_areas(look) if len(self.areas) else self.areas
-        goal_ok = not flags & 4
-        goal_xy = None
-        if goal_ok:
+        reading.nominal, reading.x, reading.y, reading.yaw = nominal, x, y, yaw
+        reading.goal_distance, reading.goal_bearing = goal_distance, goal_bearing
+        reading.points, reading.distance, reading.every_range, reading.every = points, distance, every_range, every
+        if len(self.areas) or self.regions is not None:
+            reading.look = lookahead_point(x, y, yaw, cfg.lookahead)
+        areas = self.nearby_areas(reading.look) if len(self.areas) else self.areas
+        if flags & 4:
+            self.stats.invalid_goals += 1
+            info["goal_invalid"] = True
+        else:
             if prepared is not None:
-                goal_xy = (goal_x, goal_y)
+                reading.goal_xy = (goal_x, goal_y)
             else:
                 heading = yaw + goal_bearing
-                goal_xy = (x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading))
-        if len(areas) and goal_xy is not None:
-            # an area holding the goal would make it unreachable: it is left out (counted); the
-            # lidar's barriers, which are the collision guarantee, stay
-            holds = np.hypot(areas[:, 0] - goal_xy[0], areas[:, 1] - goal_xy[1]) < np.maximum(
-                areas[:, 2], cfg.safe_distance
-            )
-            if np.any(holds):
-                self.stats.goal_areas_dropped += 1
-                areas = areas[~holds]
-        target = nominal
-        if self.escape is not None and goal_ok:
-            esc = self.escape.config
+                reading.goal_xy = (x + goal_distance * math.cos(heading), y + goal_distance * math.sin(heading))
+            if len(areas):
+                # an area holding the goal would make it unreachable: it is left out (counted); the
+                # lidar's barriers, which are the collision guarantee, stay
+                gx, gy = reading.goal_xy
+                holds = np.hypot(areas[:, 0] - gx, areas[:, 1] - gy) < np.maximum(areas[:, 2], cfg.safe_distance)
+                if np.any(holds):
+                    self.stats.goal_areas_dropped += 1
+                    areas = areas[~holds]
+            if self.regions is not None:
+                reading.observed = (seen_ranges, odometry, goal)
+        reading.areas = areas
+        return reading
 
-            def seen() -> np.ndarray:  # built only on the steps the follower looks at the returns
-                # no-hit rays excluded; as far as an opening's far end is checked for returns
-                reach = max(esc.leave_check_range, esc.open_range, esc.gap_range + esc.gap_exit_clearance)
-                near = every[every_range < reach]
-                if len(areas):  # the follower goes round areas as it goes round obstacles
-                    near = np.vstack([near, area_outlines(areas, cfg.safe_distance, cfg.lookahead)])
-                return near
+    def obstacles(self, reading: Reading, reach: float) -> np.ndarray:
+        """World points of what the robot must keep clear of within ``reach`` of the lidar: the
+        rays' returns, and the outlines of this step's unsafe areas (for the escape supervisor)."""
+        near = reading.returns_within(reach)
+        if len(reading.areas):  # the supervisor goes round areas as it goes round obstacles
+            near = np.vstack([near, area_outlines(reading.areas, self.config.safe_distance, self.config.lookahead)])
+        return near
 
-            proposal = self.escape.update(x, y, yaw, goal_distance, goal_bearing, seen, nominal)
-            # ... and while it follows down the middle of a gap the full berth closes (thread_width)
-            relieved = self.escape.passing or (self.escape.threading and self.escape.following)
-            passing = cfg.passing_berth is not None and relieved
-            if passing != self._passing:  # the berth gives way while the follower passes an opening
-                self._set_berth(self._surge, passing)
-            if proposal is not None:
-                target = self._clip(*proposal.tolist())
-                info["following"] = True
-                self.stats.follow_steps += 1
-                self.stats.escapes = self.escape.entries
-                self.stats.passes = self.escape.passes
-        if self.regions is not None and goal_ok:
-            extra = self.region_keepouts(np.concatenate([seen_ranges, odometry, goal]), points, distance, look, goal_xy)
+    def solve(self, reading: Reading, proposal: np.ndarray | None = None, berth: float | None = None) -> np.ndarray:
+        """The QP on ``reading``: the safe action nearest ``proposal`` (clipped to the bounds;
+        None: the reading's nominal action), the look-ahead berth narrowed to ``berth`` (m) for
+        this step; the report in ``reading.info``."""
+        cfg = self.config
+        info = reading.info
+        x, y, yaw = reading.x, reading.y, reading.yaw
+        points, distance, areas, goal_xy = reading.points, reading.distance, reading.areas, reading.goal_xy
+        if berth != self._narrowed:
+            self._set_berth(berth)
+        target = reading.nominal if proposal is None else self._clip(*np.asarray(proposal, float).tolist())
+        reading.target = target
+        if reading.observed is not None:
+            extra = self.region_keepouts(np.concatenate(reading.observed), points, distance, reading.look, goal_xy)
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra
-        damping = cfg.infeasible_damping
-        if damping and self._prev_slack > 1e-7 and self._prev_safe is not None and not info["following"]:
-            # the lidar's rows could not all be met last step: lean on the last safe action, so
-            # that the least-violating answer does not flip between the box's corners from step to
-            # step (the boat's thrust reversing every 0.1 s while the drift pushes it on). An
-            # unsafe region's or area's row set aside does not count: leaning on the last action
-            # there kept the robot on a course into the obstacle the lidar's rows then met late
-            target = (1.0 - damping) * target + damping * np.array(self._prev_safe)
         solved = None
-        if prepared is not None:  # the pose, sway and goal already in the step's parameters
+        if reading.fused:  # the pose, sway and goal already in the step's parameters
             solved = self._step_compiled(points, distance, areas, target)
-        elif self.compiled and cfg.velocity_lag is None:
-            solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, velocity, goal_xy)
-        if solved is None:  # the numpy route: second-order rows, the reference, or no answer in C
+        elif self.compiled:
+            solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, reading.velocity, goal_xy)
+        if solved is None:  # the numpy route: the reference, or no answer in C
             centres = points[distance < cfg.horizon]
             radii = cfg.lookahead_radii(
-                centres,
-                None if goal_xy is None else np.array(goal_xy),
-                (x, y),
-                self._surge,
-                self._sway,
-                yaw,
-                self._passing,
+                centres, None if goal_xy is None else np.array(goal_xy), (x, y), self.goal_radius, self._narrowed
             )
-            solved = self._solve(x, y, yaw, centres, radii, areas, target, velocity)
+            solved = self._solve(x, y, yaw, centres, radii, areas, target, reading.velocity)
         safe, sol, min_h, count = solved
-        safe_v, safe_w = safe.tolist()
-        following = info["following"]
-        if self.escape is not None and (not following or self.escape.homing or self.escape.passing):
-            # homing and passing stall as a policy does: against the barriers, then the boundary is followed
-            self.escape.note(float(target[0] if following else nominal[0]), safe_v)
         stats = self.stats
         stats.solve_times.append(sol.solve_time)
-        if not sol.ok:
-            stats.failures += 1
-            safe = self.fallback_action(ranges)
-            safe_v, safe_w = safe.tolist()
-            info["fallback"] = True
-        if self.recovery is not None:
-            seen = every[every_range < cfg.recovery.range]  # rays that hit something
-            safe, report = self.recovery.check((x, y, yaw), velocity, seen, safe)
-            info.update(report)
-            if report["recovery_replaced"]:
-                stats.recovery_steps += 1
-                stats.unrecoverable += report["recovery_unrecoverable"]
-                safe_v, safe_w = safe.tolist()
-        if nominal_ok:
-            asked_v, asked_w = info["nominal"].tolist()  # as the policy gave it, before clipping to the bounds
-            dv, dw = abs(safe_v - asked_v), abs(safe_w - asked_w)
-            intervened = dv > 1e-6 or dw > 1e-6
-            if intervened:
-                stats.correction_v += dv
-                stats.correction_omega += dw
-        else:
-            intervened = True
-        stats.interventions += intervened
         if sol.ok and sol.slack > 1e-7:
             stats.infeasible += 1
-        self._prev_slack = self._hard_slack if sol.ok else 0.0
-        self._prev_safe = (safe_v, safe_w)
+            safe = self._hold(reading, safe)
+        reading.solved_v = float(safe[0])
+        if not sol.ok:
+            stats.failures += 1
+            safe = self.fallback_action(reading.ranges)
+            info["fallback"] = True
         info.update(
             action=safe.copy(),
             status=sol.status,
-            intervened=intervened,
             slack=float(sol.slack) if sol.ok else float("nan"),
             active=sol.active,
             min_h=min_h,
             solve_time=sol.solve_time,
             constraints=count,
         )
-        return safe, info
+        return safe
+
+    def account(self, reading: Reading, safe: np.ndarray) -> None:
+        """Count the step's intervention: ``safe`` (what reaches the robot) against the policy's
+        action as it was given (before clipping to the bounds)."""
+        info = reading.info
+        info["action"] = safe.copy()
+        if "nominal_invalid" in info:
+            intervened = True
+        else:
+            asked_v, asked_w = info["nominal"].tolist()
+            safe_v, safe_w = safe.tolist()
+            dv, dw = abs(safe_v - asked_v), abs(safe_w - asked_w)
+            intervened = dv > 1e-6 or dw > 1e-6
+            if intervened:
+                self.stats.correction_v += dv
+                self.stats.correction_omega += dw
+        info["intervened"] = intervened
+        self.stats.interventions += intervened
+
+    def violated_rows(self, reading: Reading, action: np.ndarray, tolerance: float = 1e-9) -> int:
+        """How many footprint rows (the guarantee) ``action`` breaks on ``reading``'s returns."""
+        cfg = self.config
+        centres = reading.points[reading.distance < cfg.horizon]
+        if not len(centres):
+            return 0
+        action = np.asarray(action, dtype=float)
+        _, b, _, _ = body_rows(
+            reading.x, reading.y, reading.yaw, centres, cfg.safe_distance, action, cfg.gamma,
+            half_extents=cfg.footprint, velocity=reading.velocity, drift=cfg.drift_margin,
+        )  # fmt: skip
+        return int(np.sum(b > tolerance))  # rows a x >= b about the action itself: x = 0 must meet them
+
+    def _hold(self, reading: Reading, safe: np.ndarray) -> np.ndarray:
+        """An infeasible step's answer kept from closing on any return already inside σ: where it
+        would (``dh/dt < 0`` on a footprint row with ``h < 0``), the action nearest it that
+        closes on none (the drift margin left out: it may be what no action meets). Stopping
+        closes on nothing for a unicycle without sway, so there is always one; with sway the
+        least-closing one."""
+        cfg = self.config
+        inside = reading.points[reading.distance < cfg.safe_distance]
+        if not len(inside):
+            return safe
+        a, b, _, _ = body_rows(
+            reading.x, reading.y, reading.yaw, inside, cfg.safe_distance, safe, 0.0,
+            half_extents=cfg.footprint, velocity=reading.velocity,
+        )  # fmt: skip
+        if np.all(b <= 1e-9):  # a . 0 >= b: the answer closes on none of them
+            return safe
+        self.stats.held += 1
+        reading.info["held"] = True
+        a = np.ascontiguousarray(a)
+        code, dv, dw, _ = _cbfqp.solve(
+            a.ravel(), np.ascontiguousarray(b), self._low - safe, self._high - safe, self._qp_weights, SLACK_WEIGHT
+        )
+        if code == 3 or not (math.isfinite(dv) and math.isfinite(dw)):
+            return self._clip(0.0, 0.0)
+        return self._clip(float(safe[0]) + dv, float(safe[1]) + dw)
 
     @staticmethod
     def _fallback_report(info: dict, safe: np.ndarray, status: str, min_h: float) -> dict:
@@ -795,12 +795,11 @@ class CBFSafetyFilter:
         if not self._c_rows:
             return None  # more rows than the C step holds: the numpy route takes them
         p = self._params
-        p[0], p[1], p[2] = x, y, yaw
-        p[9] = 0.0 if velocity is None else float(velocity[1])
-        p[29] = math.nan if self._surge is None else self._surge
-        p[14] = goal_xy is not None
+        p[P_X], p[P_Y], p[P_YAW] = x, y, yaw
+        p[P_SWAY] = 0.0 if velocity is None else float(velocity[1])
+        p[P_GOAL_OK] = goal_xy is not None
         if goal_xy is not None:
-            p[15], p[16] = goal_xy
+            p[P_GOAL_X], p[P_GOAL_Y] = goal_xy
         return self._step_compiled(points, distance, areas, nominal)
 
     def _step_compiled(self, points, distance, areas, nominal):
@@ -809,10 +808,10 @@ class CBFSafetyFilter:
             return None  # more rows than the C step holds: the numpy route takes them
         p = self._params
         nominal_v, nominal_w = nominal.tolist()
-        p[18], p[19] = nominal_v, nominal_w
+        p[P_NOM_V], p[P_NOM_W] = nominal_v, nominal_w
         areas = np.ascontiguousarray(areas, dtype=np.float64) if len(areas) else self._no_areas
         t0 = time.perf_counter()
-        code, dv, dw, slack, rows, unmeetable, active, dropped, min_h, hard_slack = _cbfqp.step(
+        code, dv, dw, slack, rows, unmeetable, active, dropped, min_h = _cbfqp.step(
             p, points, distance, areas, self._rows_a, self._rows_b, self._rows_h, self._active
         )
         elapsed = time.perf_counter() - t0
@@ -823,7 +822,6 @@ class CBFSafetyFilter:
             self.stats.unmeetable_rows += unmeetable
             self.stats.area_rows_dropped += dropped
         sol = QPSolution(np.array((dv, dw)), slack, self._active[:active].copy(), status, elapsed, True)
-        self._hard_slack = hard_slack
         return self._clip(nominal_v + dv, nominal_w + dw), sol, min_h, rows
 
     def _clip(self, v: float, w: float) -> np.ndarray:
@@ -839,7 +837,7 @@ class CBFSafetyFilter:
         if len(areas):
             look_centres = np.vstack([centres, areas[:, :2]])
             look_radii = np.concatenate([look_radii, np.maximum(areas[:, 2], cfg.safe_distance)])
-        motion = dict(velocity=velocity, lag=cfg.velocity_lag, drift=cfg.drift_margin)
+        motion = dict(velocity=velocity, drift=cfg.drift_margin)
         a_look, b_look, h_look, _ = body_rows(
             x, y, yaw, look_centres, look_radii, nominal, cfg.gamma, offset=cfg.lookahead, **motion
         )
@@ -872,13 +870,10 @@ class CBFSafetyFilter:
             a, b = np.zeros((self.rows, 2)), np.full(self.rows, -1.0)
             a[:k], b[:k] = a_rows, b_rows
             sol = self.qp.solve(a, b, low, high)
-        self._hard_slack = max(float(sol.slack), 0.0) if sol.ok else 0.0
         if sol.ok and k:
             # the slack reported is what the rows asked and did not get, the set-aside ones included
             short = asked - a_rows @ sol.correction
             sol.slack = max(float(sol.slack), float(np.max(short)), 0.0)
-            if hard.any():  # the lidar's rows alone: what the damping after an infeasible step reads
-                self._hard_slack = max(self._hard_slack, float(np.max(short[hard])))
         safe = nominal + sol.correction if sol.ok else nominal
         min_h = float(h.min()) if len(h) else float("inf")
         return np.minimum(np.maximum(safe, self._low), self._high), sol, min_h, len(h)

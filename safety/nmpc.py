@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from numbers import Real
 
 import casadi as ca
 import numpy as np
@@ -35,6 +36,7 @@ from safenav.tasks.hydrodynamics import HydroParams
 from safenav.tasks.low_level import THRUST_MAX, THRUST_MIN, PIThrustController
 
 SOLVERS = ("fast", "casadi")
+HESSIANS = ("exact", "limited-memory")  # IPOPT's hessian_approximation values
 
 
 @dataclass
@@ -95,6 +97,8 @@ class NMPCController:
     ):
         if solver not in SOLVERS:
             raise ValueError(f"solver={solver!r}: expected one of {SOLVERS}")
+        if hessian not in HESSIANS:
+            raise ValueError(f"NMPCController hessian={hessian!r}: expected one of {HESSIANS}")
         for name, value in (("horizon", horizon), ("substeps", substeps), ("max_iter", max_iter)):
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"NMPCController {name} must be an integer >= 1, got {value!r}")
@@ -240,6 +244,9 @@ class NMPCController:
     def __call__(self, physics, v_ref: float, omega_ref: float) -> tuple[float, float]:
         """Thrust commands for the reference; never raises on solver failure. A non-finite
         reference is replaced by a stop, ``(0, 0)``, and counted (``stats.invalid_references``)."""
+        for name, value in (("v_ref", v_ref), ("omega_ref", omega_ref)):
+            if not isinstance(value, (Real, np.floating, np.integer)) or isinstance(value, bool):
+                raise ValueError(f"NMPC reference {name} must be a number, got {value!r}")
         if not (math.isfinite(v_ref) and math.isfinite(omega_ref)):
             self.stats.invalid_references += 1
             v_ref, omega_ref = 0.0, 0.0

@@ -172,5 +172,5 @@ def load_properties(path: str | Path, policy) -> list[Property]:
     spread = 3.0 * np.sqrt(np.asarray(policy.obs_var, float))
     low = np.where(np.isfinite(low), low, np.maximum(low, mean - spread))
     high = np.where(np.isfinite(high), high, np.minimum(high, mean + spread))
-    config = config_for_task(task)
+    config = config_for_task(task).filter
     return properties_from_record(record, config.sectors, env.task.odometry_names, low, high, str(path))

@@ -59,28 +59,6 @@ def _flow(state, action, tau, t, n=50):
     return rk4(_lag_model, state, action, tau, t / n, substeps=n)
 
 
-def test_second_order_rows_are_exact_on_the_lag_model():
-    tau, gamma, dt = (0.5, 0.3), 1.2, 1e-3
-    rng = np.random.default_rng(1)
-    for trial in range(12):
-        state = np.array([0, 0, rng.uniform(-3, 3), rng.uniform(-1, 1.5), rng.uniform(-0.3, 0.3), rng.uniform(-1, 1)])
-        point, action = rng.uniform(-3, 3, (1, 2)), np.array([rng.uniform(-0.5, 1.5), rng.uniform(-1, 1)])
-        shape = dict(offset=0.4) if trial % 2 else dict(half_extents=HULL)
-
-        def h_at(s, shape=shape, point=point):
-            return body_rows(s[0], s[1], s[2], point, 0.35, np.zeros(2), 0.0, velocity=s[3:], lag=tau, **shape)[2][0]
-
-        hp, h0, hm = h_at(_flow(state, action, tau, dt)), h_at(state), h_at(_flow(state, action, tau, -dt))
-        psi = (hp - 2 * h0 + hm) / dt**2 + 2 * gamma * (hp - hm) / (2 * dt) + gamma**2 * h0
-        a, b, _, _ = body_rows(*state[:3], point, 0.35, action, gamma, velocity=state[3:], lag=tau, **shape)
-        # the row at the nominal action (x = 0) is 0 >= b, b = -psi(action)
-        assert abs(-b[0] - psi) < 1e-4 * max(1.0, abs(psi))
-        # and it is linear in the action, through a
-        other = action + np.array([0.3, -0.2])
-        _, b2, _, _ = body_rows(*state[:3], point, 0.35, other, gamma, velocity=state[3:], lag=tau, **shape)
-        np.testing.assert_allclose(b[0] - b2[0], a[0] @ (other - action), atol=1e-9)
-
-
 def test_a_row_no_action_meets_does_not_relax_the_others():
     qp = CBFQP(2)
     a = np.array([[0.0, 0.0], [-1.0, 0.0]])  # 0 >= 0.5: nothing meets it; dv <= -0.3: brake
@@ -109,63 +87,28 @@ def test_an_unmeetable_area_row_is_set_aside_rather_than_pushing_into_a_return()
 
 
 def test_goal_relief_lets_the_berth_give_way_near_the_goal_and_nowhere_else():
-    cfg = aquatic_config(goal_radius=0.5)
+    cfg = aquatic_config().filter
     implied, keep = cfg.lookahead_radius, cfg.lookahead_keepout
-    assert cfg.goal_relief is not None and implied < keep
+    assert implied < keep
     goal = np.array([0.0, 0.0])
     points = np.array([[0.8, 0.0], [1.6, 0.0], [5.0, 0.0]])  # 0.8 m, 1.6 m and 5 m from the goal
     # the return beside the goal keeps only what the footprint's rows imply, one 1.6 m off what
     # leaves the look-ahead point on the goal's disc (1.6 - 0.5), the far one the full berth
-    np.testing.assert_allclose(cfg.lookahead_radii(points, goal), [implied, 1.6 - 0.5, keep])
-    assert np.all(cfg.lookahead_radii(points, None) == keep)  # no goal: no relief
+    np.testing.assert_allclose(cfg.lookahead_radii(points, goal, goal_radius=0.5), [implied, 1.6 - 0.5, keep])
+    assert np.all(cfg.lookahead_radii(points, None, goal_radius=0.5) == keep)  # no goal: no relief
     # only on the final approach: a robot 5 m from the goal passes those returns at full berth
-    assert np.all(cfg.lookahead_radii(points, goal, robot=(5.0, 0.0)) == keep)
-    assert np.all(replace(cfg, goal_relief=None).lookahead_radii(points, goal) == keep)
-
-
-def test_the_sway_berth_grows_toward_the_returns_the_hull_is_set_onto_only():
-    # a boat heading north (yaw pi/2) sliding west (sway +0.3 m/s to port): the berth of a return
-    # to its west grows by 3 s x 0.3 m/s, one ahead by its bearing's share, one east not at all
-    cfg = replace(aquatic_config(), lookahead_keepout=1.2, sway_berth_time=3.0, goal_relief=None)
-    points = np.array([[-2.0, 0.0], [-2.0, 2.0], [2.0, 0.0], [0.0, 3.0]])
-    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), sway=0.3, yaw=math.pi / 2)
-    np.testing.assert_allclose(radii, [1.2 + 0.9, 1.2 + 0.9 / math.sqrt(2), 1.2, 1.2], atol=1e-12)
-    # sliding east instead: the east return's berth grows, the west ones' do not
-    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), sway=-0.3, yaw=math.pi / 2)
-    np.testing.assert_allclose(radii, [1.2, 1.2, 1.2 + 0.9, 1.2], atol=1e-12)
-    # off (the preset) or no sway: the fixed berth
-    assert np.all(cfg.lookahead_radii(points, None, sway=0.0) == 1.2)
-    assert np.all(replace(cfg, sway_berth_time=None).lookahead_radii(points, None, sway=0.3) == 1.2)
-    with pytest.raises(ValueError, match="sway_berth_time"):
-        replace(cfg, sway_berth_time=-1.0)
-
-
-def test_the_closing_berth_follows_the_speed_the_boat_closes_on_each_return():
-    # a boat heading east (yaw 0) at 0.6 m/s surge, sliding north at 0.2 m/s: the berth of a
-    # return ahead is base + time x 0.6, one to port base + time x 0.2, one astern or to
-    # starboard the base (never under the look-ahead radius), at most the fixed berth
-    cfg = replace(aquatic_config(), closing_berth=(0.9, 1.0), goal_relief=None)
-    points = np.array([[3.0, 0.0], [0.0, 3.0], [-3.0, 0.0], [0.0, -3.0], [3.0, 3.0]])
-    radii = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), surge=0.6, sway=0.2, yaw=0.0)
-    diagonal = 0.9 + (0.6 + 0.2) / math.sqrt(2)
-    np.testing.assert_allclose(radii, [1.5, 1.1, 0.9, 0.9, min(diagonal, 1.5)], atol=1e-12)
-    slow = cfg.lookahead_radii(points, None, robot=(0.0, 0.0), surge=0.3, sway=0.0, yaw=0.0)
-    np.testing.assert_allclose(slow, [1.2, 0.9, 0.9, 0.9, 0.9 + 0.3 / math.sqrt(2)], atol=1e-12)
-    # a base under the look-ahead radius is held at it; surge not measured: the full berth
-    low = replace(cfg, closing_berth=(0.0, 1.0)).lookahead_radii(points, None, surge=0.0)
-    assert np.all(low == cfg.lookahead_radius)
-    assert np.all(cfg.lookahead_radii(points, None, surge=None) == 1.5)
-    for bad in ((-0.1, 1.0), (0.9, float("nan")), (0.9,)):
-        with pytest.raises(ValueError, match="closing_berth"):
-            replace(cfg, closing_berth=bad)
+    assert np.all(cfg.lookahead_radii(points, goal, robot=(5.0, 0.0), goal_radius=0.5) == keep)
+    # no berth wider than the footprint implies (the TurtleBot3's): nothing to relieve
+    narrow = replace(cfg, lookahead_keepout=None)
+    assert np.all(narrow.lookahead_radii(points, goal, goal_radius=0.5) == narrow.lookahead_radius)
 
 
 def test_the_footprint_rows_are_never_relieved_and_imply_the_least_berth():
     # a goal 0.6 m from a wall: the relieved look-ahead rows let the boat's centre onto the
     # goal's disc beside the wall, and the footprint's rows (0.35 m from the hull's side) too
-    cfg = aquatic_config(goal_radius=0.5)
+    cfg = aquatic_config().filter
     wall = np.array([[x, 0.6] for x in np.linspace(-3, 3, 13)])
-    radii = cfg.lookahead_radii(wall, np.zeros(2))
+    radii = cfg.lookahead_radii(wall, np.zeros(2), goal_radius=0.5)
     _, _, h_look, _ = body_rows(0.0, -0.45, 0.0, wall, radii, np.zeros(2), 1.0, offset=cfg.lookahead)
     assert h_look.min() >= 0
     _, _, h_full, _ = body_rows(0.0, -0.45, 0.0, wall, cfg.lookahead_keepout, np.zeros(2), 1.0, offset=cfg.lookahead)

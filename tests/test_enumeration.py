@@ -176,7 +176,7 @@ def test_approach_properties_flag_moving_towards_the_closest_return():
     from safenav.safety.presets import turtlebot3_config
     from safenav.safety.properties import approach_property
 
-    cfg = turtlebot3_config()
+    cfg = turtlebot3_config().filter
     ahead = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
     prop = approach_property(ahead, cfg, TB3_RANGES)
     assert prop.margin(np.array([[0.2, 0.0]]))[0] > 0 and prop.margin(np.array([[0.0, 0.0]]))[0] < 0
@@ -197,7 +197,7 @@ def test_boat_properties_keep_the_boats_lidar_range():
 
     limits = range_limits({"task": "aquatic_drone/monitoring", "scene": "lake_buoys"})
     assert limits == (0.2, 8.0)  # read off the task, not the TurtleBot3's 0.12-3.5 m
-    cfg = aquatic_config()
+    cfg = aquatic_config().filter
     far = np.r_[1.0, np.full(14, 8.0), np.zeros(6), 6.0, 0.0]  # an obstacle 1 m ahead, nothing else within 8 m
     far[5] = 6.5  # and one at 6.5 m, beyond the TurtleBot3's range
     prop = approach_property(far, cfg, limits)
@@ -209,7 +209,7 @@ def test_pairs_are_thinned_to_one_per_cell_and_sector():
     from safenav.safety.presets import turtlebot3_config
     from safenav.safety.properties import properties_from_pairs, representative_pairs
 
-    cfg = turtlebot3_config()
+    cfg = turtlebot3_config().filter
     base = np.r_[0.3, np.full(14, 3.5), 1.0, 2.0, 0.0, 2.0, 0.0]
     pairs = np.array([base, base + np.r_[np.zeros(15), 0.05, 0, 0, 0, 0], base + np.r_[np.zeros(15), 1.0, 0, 0, 0, 0]])
     other_sector = base.copy()

@@ -8,7 +8,7 @@ import pytest
 from safenav.agents import GoalSeeker
 from safenav.eval.rollout import run_episode
 from safenav.safety import make_safe_env
-from safenav.safety.escape import EscapeConfig
+from safenav.safety.deadlock_escape import EscapeConfig
 from safenav.tasks import EpisodeSpec
 
 
@@ -53,11 +53,11 @@ def test_escape_config_refuses_nonsense():
         EscapeConfig(follow_distance=0.0, follow_speed=0.2)
     with pytest.raises(ValueError, match="stall_steps"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
-    with pytest.raises(ValueError, match="stall_fraction"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_fraction=1.5)
-    wrong = (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("open_homing", "yes"))
-    wrong = (*wrong, ("open_corridor", 0.0), ("open_corridor", float("nan")))
-    for name, value in (*wrong, ("stall_astern", 1)):
+    with pytest.raises(ValueError, match="stall_window"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_window=0)
+    wrong = (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("homing", "yes"))
+    wrong = (*wrong, ("passage", 0.0), ("passage", float("nan")), ("gap_clearance", -1.0))
+    for name, value in (*wrong, ("home_hit", 1)):
         with pytest.raises(ValueError, match=name):
             EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
 
@@ -93,9 +93,9 @@ def _door_wall() -> np.ndarray:
 
 
 def _follow_then_reach_the_door(escape: EscapeConfig, idle: bool) -> list[bool]:
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
 
-    follower = BoundaryFollower(escape)
+    follower = EscapeSupervisor(escape)
     wall, goal = _door_wall(), np.array([0.5, 1.0])
 
     def polar(x, y, yaw):
@@ -123,9 +123,6 @@ def test_the_follower_hands_back_where_the_policy_s_own_action_passes_the_door()
     escape = turtlebot3_config().escape
     handed_back = _follow_then_reach_the_door(escape, idle=False)
     assert any(handed_back) and not handed_back[0]  # after the follower's minimum steps
-    from dataclasses import replace
-
-    assert not any(_follow_then_reach_the_door(replace(escape, pass_horizon=0.0), idle=False))
     # taken over because the policy idled: its own action is what kept it there, so not trusted
     assert not any(_follow_then_reach_the_door(escape, idle=True))
 
@@ -162,29 +159,31 @@ def _orbit_the_goal(observation) -> np.ndarray:
 
 
 def test_a_boat_circling_its_goal_beside_a_buoy_is_driven_onto_it():
-    """The goal 0.95 m from a buoy's surface: following the buoy 2 m out circles it for good; the
-    layer homing onto it (the default) reaches it, without touching anything."""
+    """The goal 0.95 m from a buoy's surface, a policy orbiting it: the supervisor homes onto it
+    and reaches it without touching anything; with homing switched off it never homes (it
+    follows the buoy instead). What the boat does without homing over a long orbit is not
+    asserted: whether an orbit that long drifts onto the goal depends on the CPU's rounding."""
     from dataclasses import replace
 
     from safenav.safety.presets import aquatic_config
 
-    reached = []
-    for home in (None, 0.0):
-        escape = aquatic_config().escape
-        escape = escape if home is None else replace(escape, home_distance=home)
+    for homing in (True, False):
+        escape = replace(aquatic_config().escape, homing=homing)
         env = make_safe_env("aquatic_drone", "monitoring", {"scene": "lake_buoys"}, escape=escape)
         layout = env.task.scene.nominal_layout  # buoy_3 at the origin, radius 0.3 m
         spec = EpisodeSpec(start=(2.0, -3.0, np.pi / 2), goal=(1.25, 0.0), layout=layout, noise_seed=3)
         traj = run_episode(env, _orbit_the_goal, spec)
-        assert not any(traj.collisions) and env.safety_filter.stats.escapes >= 1
-        reached.append(traj.success)
-    assert reached == [True, False]
+        stats = env.safety_filter.stats
+        assert not any(traj.collisions) and stats.escapes >= 1
+        if homing:
+            assert stats.home_steps > 0 and traj.success
+        else:
+            assert stats.home_steps == 0 and stats.follow_steps > 0
 
 
 def test_homing_distance_is_checked():
-    with pytest.raises(ValueError, match="home_distance"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_distance=-1.0)
     assert EscapeConfig(follow_distance=0.2, follow_speed=0.2).home_distance == pytest.approx(0.4)
+    assert EscapeConfig(follow_distance=0.2, follow_speed=0.2, homing=False).home_distance == 0.0
 
 
 def test_following_a_wall_past_its_door_drives_through_the_door():
@@ -193,7 +192,7 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
     gap_range 0 it walks on."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     wall, goal = _door_wall(), np.array([0.5, 1.0])
@@ -203,7 +202,7 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
         return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
 
     def walk(escape):
-        follower = BoundaryFollower(escape)
+        follower = EscapeSupervisor(escape)
         stall = (-0.6, -0.18, np.pi / 2)
         for _ in range(escape.stall_window):
             follower.note(0.2, 0.0)
@@ -254,12 +253,12 @@ def test_a_door_whose_far_side_is_farther_from_the_goal_than_the_hit_is_passed()
     """Stalled below a goal 0.77 m beyond the wall, the door 1 m east: the door's far
     side is farther from the goal than the hit (Bug's guard would walk on past it) but closer than
     the robot at the door, and the follower passes it there."""
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     goal = np.array([-1.0, 0.6])
     escape = turtlebot3_config().escape
-    follower, side, x = _walk_past_the_door(BoundaryFollower(escape), goal)
+    follower, side, x = _walk_past_the_door(EscapeSupervisor(escape), goal)
     assert side == 1.0  # the goal a little east of north: the tangent east
     assert follower.passing and abs(x) < 0.175
     assert np.hypot(*(goal - (0.0, escape.gap_range - 0.17))) > follower.hit_distance  # past the hit's guard
@@ -271,7 +270,7 @@ def test_a_robot_stalled_beside_a_door_follows_the_wall_toward_it():
     along the wall within gap_search picks west instead, in C and in numpy. gap_search 0: east."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     wall, goal = _door_wall(), np.array([0.6, 1.0])
@@ -280,7 +279,7 @@ def test_a_robot_stalled_beside_a_door_follows_the_wall_toward_it():
     polar = (float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - stall[2]))
 
     def side(escape, compiled=True):
-        follower = BoundaryFollower(escape, compiled=compiled)
+        follower = EscapeSupervisor(escape, compiled=compiled)
         for _ in range(escape.stall_window):
             follower.note(0.2, 0.0)
             follower.update(*stall, *polar, wall, np.array([0.2, 0.0]))
@@ -333,17 +332,17 @@ def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
     the goal's bearing, and stops when the goal no longer comes closer; off, nobody moves it."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import aquatic_config
 
     escape = aquatic_config().escape
     nothing = np.zeros((0, 2))
-    off = BoundaryFollower(replace(escape, open_homing=False))
+    off = EscapeSupervisor(replace(escape, homing=False))
     for _ in range(escape.idle_window + 20):
         assert off.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
     assert not off.homing and off.entries == 0
 
-    follower = BoundaryFollower(escape)
+    follower = EscapeSupervisor(escape)
     actions = [follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.zeros(2)) for _ in range(escape.idle_window)]
     assert all(a is None for a in actions[:-1]) and actions[-1] is not None
     assert follower.homing and follower.entries == 1
@@ -357,7 +356,7 @@ def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
         action = follower.update(0.0, 0.0, 0.0, distance, 0.0, nothing, np.zeros(2))
     assert action is None and not follower.homing
     # set back (the current, a gust) lost_distance farther than where it began: handed back at once
-    lost = BoundaryFollower(escape)
+    lost = EscapeSupervisor(escape)
     for _ in range(escape.idle_window):
         lost.update(0.0, 0.0, 0.0, 10.0, 0.0, nothing, np.zeros(2))
     assert lost.homing
@@ -376,7 +375,7 @@ def test_a_frozen_boat_out_in_open_water_is_brought_to_its_goal():
 
     outcomes = []
     for on in (True, False):
-        escape = replace(aquatic_config().escape, open_homing=on)
+        escape = replace(aquatic_config().escape, homing=on)
         kwargs = {"scene": "open_water", "disturbances": "calm"}  # no current: a stopped boat stays put
         env = make_safe_env("aquatic_drone", "monitoring", kwargs, escape=escape)
         spec = env.task.episode_spec(0, 0)
@@ -389,35 +388,18 @@ def test_a_frozen_boat_out_in_open_water_is_brought_to_its_goal():
     assert not won_off and not hit_off and escapes_off == 0
 
 
-def test_a_policy_backing_into_the_barrier_counts_as_blocked_only_with_stall_astern():
-    """note(): astern asked and cut to under stall_fraction of it is a block with stall_astern,
-    not without; astern granted, or ahead cut, keep their old reading."""
-    from dataclasses import replace
-
-    from safenav.safety.escape import BoundaryFollower
-    from safenav.safety.presets import aquatic_config
-
-    escape = aquatic_config().escape
-    for on in (False, True):
-        follower = BoundaryFollower(replace(escape, stall_astern=on))
-        follower.note(-0.5, -0.05)  # astern, cut to a tenth
-        follower.note(-0.5, -0.45)  # astern, granted
-        follower.note(0.5, 0.05)  # ahead, cut
-        assert list(follower._blocked) == [on, False, True]
-
-
 def test_the_compiled_geometry_agrees_with_numpy():
     """safety/_follower.c against the numpy methods (compiled=False), on random returns and poses:
     the nearest return, the corridor toward the goal, the policy's arc and the opening scan."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     escape = turtlebot3_config().escape
-    fast, reference = BoundaryFollower(escape), BoundaryFollower(escape, compiled=False)
-    checked = replace(escape, gap_exit_clearance=0.25)  # the opening's far end checked too
-    fast_exit, reference_exit = BoundaryFollower(checked), BoundaryFollower(checked, compiled=False)
+    fast, reference = EscapeSupervisor(escape), EscapeSupervisor(escape, compiled=False)
+    checked = replace(escape, gap_clearance=0.25)  # the opening's far end checked too
+    fast_exit, reference_exit = EscapeSupervisor(checked), EscapeSupervisor(checked, compiled=False)
     rng = np.random.default_rng(11)
     found = {"gap": 0, "free": 0, "arc": 0, "exit": 0}
     for trial in range(600):
@@ -477,11 +459,11 @@ def _homing_follower(goal_radius: float = 0.0, **overrides):
     stall: only the orbit)."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import aquatic_config
 
     escape = replace(aquatic_config().escape, **{**ORBIT, **overrides})
-    follower = BoundaryFollower(escape, goal_radius=goal_radius)
+    follower = EscapeSupervisor(escape, goal_radius=goal_radius)
     far = np.array([[0.0, 5.0]])
     for k in range(max(escape.idle_window, escape.orbit_window)):
         angle = 0.3 * k
@@ -497,9 +479,9 @@ def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
     assert follower.homing and follower.entries == 1
     off, _ = _homing_follower(orbit_window=0)
     assert not off.homing and off.entries == 0
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
 
-    wide = BoundaryFollower(escape)
+    wide = EscapeSupervisor(escape)
     far = np.array([[0.0, 9.0]])
     for k in range(2 * escape.idle_window):
         angle = 0.3 * k
@@ -527,7 +509,7 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
     """Stalled while homing (the barriers holding it, the robot not moving): reverse_speed backs
     the robot off for stall_window steps, turning toward the goal, then drives at it again; after
     HOMING_BACKOFFS back-offs, or with reverse_speed 0, the boundary is followed."""
-    from safenav.safety.escape import HOMING_BACKOFFS
+    from safenav.safety.deadlock_escape import HOMING_BACKOFFS
 
     returns = np.array([[1.2, 0.0]])
 
@@ -562,7 +544,7 @@ def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
     corridor home_detour wide clears it; with home_hit alone it follows the boundary at once;
     without, it drives straight at the goal (only a stall would stop it). A return beside the goal,
     inside its disc, is no hit; a wall across the way with no clear heading is followed."""
-    from safenav.safety.escape import HOME_DETOUR_STEP
+    from safenav.safety.deadlock_escape import HOME_DETOUR_STEP
 
     buoy = np.array([[1.2, 0.0], [1.5, -0.3], [1.5, 0.0], [1.5, 0.3], [1.8, 0.0]])
     width = 1.2
@@ -572,25 +554,25 @@ def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
         assert follower.homing
         return follower, escape, follower.update(0.0, 0.0, 0.0, goal, 0.0, points)
 
-    follower, escape, action = first(buoy, home_hit=True, home_detour=width)
+    follower, escape, action = first(buoy, home_hit=True, passage=width)
     assert follower.homing and not follower.following
     turn = float(action[1]) / escape.heading_gain  # the heading error steered
     # the smallest multiple of the step whose corridor clears every return of the buoy
     need = max(np.arctan2(y, x) + np.arcsin(width / np.hypot(x, y)) for x, y in buoy)
     assert turn == pytest.approx(np.ceil(need / HOME_DETOUR_STEP - 1e-9) * HOME_DETOUR_STEP)
-    follower, _, action = first(buoy, home_hit=True, home_detour=0.0)
+    follower, _, action = first(buoy, home_hit=True, passage=None)
     assert follower.following and not follower.homing
     follower, _, action = first(buoy, home_hit=False)
     assert follower.homing and abs(float(action[1])) < 1e-9 and action[0] > 0
     beside = np.array([[2.3, 0.4], [2.5, 0.45]])  # within the disc of a goal 2.5 m ahead
-    follower, _, action = first(beside, 2.5, home_hit=True, home_detour=width)
+    follower, _, action = first(beside, 2.5, home_hit=True, passage=width)
     assert follower.homing and action[0] > 0
     np.testing.assert_array_equal(action, first(beside, 2.5, home_hit=False)[2])  # as homing without the option
     wall = np.column_stack([np.full(81, 1.0), np.linspace(-8.0, 8.0, 81)])  # nearer than the detour
-    follower, _, action = first(wall, home_hit=True, home_detour=width)
+    follower, _, action = first(wall, home_hit=True, passage=width)
     assert follower.following and not follower.homing
-    with pytest.raises(ValueError, match="home_detour"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_detour=-1.0)
+    with pytest.raises(ValueError, match="passage"):
+        EscapeConfig(follow_distance=0.2, follow_speed=0.2, passage=-1.0)
     with pytest.raises(ValueError, match="home_hit"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_hit=1)
 
@@ -602,13 +584,13 @@ def test_following_threads_a_gap_narrower_than_thread_width_down_its_middle():
     or narrower than the passing corridor (2 x gap_corridor), or with the return ahead rather
     than across (more than 30 degrees off the wall's normal: a corner's far wall), it keeps
     follow_distance (2 m) and turns away from the wall."""
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
 
     wall = np.column_stack([np.linspace(-6.0, 6.0, 121), np.zeros(121)])
 
     def omega(width, across_at, y=1.5):
-        config = EscapeConfig(follow_distance=2.0, follow_speed=0.6, thread_width=width, gap_corridor=1.2)
-        follower = BoundaryFollower(config)
+        config = EscapeConfig(follow_distance=2.0, follow_speed=0.6, thread_width=width, passage=1.2)
+        follower = EscapeSupervisor(config)
         follower.following, follower.side = True, -1.0  # the wall on the right
         action = follower._follow(0.0, y, 0.0, np.vstack([wall, across_at]))
         return float(action[1]), follower.threading
@@ -623,40 +605,16 @@ def test_following_threads_a_gap_narrower_than_thread_width_down_its_middle():
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, thread_width=-1.0)
 
 
-@pytest.mark.parametrize("still_window", [None, 100])
-def test_the_still_test_looks_back_over_still_window_steps(still_window):
-    """A boat drifting 1.2 m over the first half of a 200-step idle window and 0.3 m over the
-    second, nothing in sight, its goal no nearer: still over the last 100 steps (the harness's
-    10 s), not over the whole window: open homing takes it over with still_window 100 only."""
-    from dataclasses import replace
-
-    from safenav.safety.escape import BoundaryFollower
-    from safenav.safety.presets import aquatic_config
-
-    escape = replace(aquatic_config().escape, still_window=still_window)
-    assert escape.idle_window == 200
-    follower, nothing, action = BoundaryFollower(escape), np.zeros((0, 2)), None
-    for k in range(escape.idle_window):
-        x = -0.012 * k if k < 100 else -1.2 - 0.003 * (k - 100)  # away from the goal, slower
-        action = follower.update(x, 0.0, 0.0, 10.0 - x, 0.0, nothing, np.zeros(2))
-    assert (action is not None and follower.homing) == (still_window == 100)
-
-
-def test_still_window_is_checked():
-    with pytest.raises(ValueError, match="still_window"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, idle_window=50, still_window=60)
-
-
 def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
-    """gap_exit_clearance: a door with a return just beyond its far end (where passing would hand
+    """gap_clearance: a door with a return just beyond its far end (where passing would hand
     back with no room for the filter's full berth) is no opening, in C and in numpy, and the same
     door with that return gone is; gap_corridor: a corridor wider than the door finds none;
-    gap_start_clearance: none is taken with the wall nearer than that; gap_max_turn: a door
+    gap_clearance: none is taken with the wall nearer than that; gap_max_turn: a door
     square off the robot's heading is not taken by a follower that may turn at most 60 deg, and
     is by the preset's."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     escape = turtlebot3_config().escape
@@ -666,67 +624,43 @@ def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
     far = np.arange(-1.0, 1.0001, 0.02)
     beyond = np.vstack([wall, np.column_stack([far, np.full_like(far, escape.gap_range - 0.17 + 0.2)])])
     for clearance, points, opening in ((0.0, beyond, True), (0.3, beyond, False), (0.3, wall, True)):
-        checked = replace(escape, gap_exit_clearance=clearance)
+        checked = replace(escape, gap_clearance=clearance)
         for compiled in (True, False):
-            follower = BoundaryFollower(checked, compiled=compiled)
+            follower = EscapeSupervisor(checked, compiled=compiled)
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, points) is not None) == opening, (clearance, compiled)
 
     for compiled in (True, False):  # gap_corridor: a corridor wider than the 0.35 m door fits no door
         for half, opening in ((None, True), (0.16, True), (0.2, False)):
-            follower = BoundaryFollower(replace(escape, gap_corridor=half), compiled=compiled)
+            follower = EscapeSupervisor(replace(escape, passage=half), compiled=compiled)
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, wall) is not None) == opening, (half, compiled)
 
     def passes(config) -> bool:  # the door test's walk
-        return _walk_past_the_door(BoundaryFollower(config))[0].passing
+        return _walk_past_the_door(EscapeSupervisor(config))[0].passing
 
-    assert passes(escape) and passes(replace(escape, gap_start_clearance=0.15))
+    assert passes(escape) and passes(replace(escape, gap_clearance=0.15))
     assert not passes(replace(escape, gap_max_turn=np.radians(60)))
-    assert not passes(replace(escape, gap_start_clearance=0.3))  # the wall 0.17 m away, the jambs 0.25
+    assert not passes(replace(escape, gap_clearance=0.3))  # the wall 0.17 m away, the jambs 0.25
 
 
 def test_passing_holds_the_corridor_s_axis_where_no_jambs_straddle_it():
-    """With gap_exit_clearance, a robot passing an opening set 0.2 m left of the corridor's axis,
+    """With gap_clearance, a robot passing an opening set 0.2 m left of the corridor's axis,
     nothing beside it, steers right of the pass heading, back onto the axis; without, it steers
     along the heading (the TurtleBot3's passes unchanged)."""
     from dataclasses import replace
 
-    from safenav.safety.escape import BoundaryFollower
+    from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import turtlebot3_config
 
     def omega(escape) -> float:
-        follower = BoundaryFollower(escape)
+        follower = EscapeSupervisor(escape)
         follower._start_passing(0.0, 0.0, 0.0, 0.0)  # from the origin, due east
         return float(follower.update(0.1, 0.2, 0.0, 3.0, 0.0, np.zeros((0, 2)))[1])
 
     escape = turtlebot3_config().escape
     assert omega(escape) == pytest.approx(0.0)
-    assert omega(replace(escape, gap_exit_clearance=0.3)) < -0.1
-
-
-def test_the_long_free_way_is_as_wide_as_open_corridor():
-    """A channel 2 m wide toward the goal, the robot no closer than at the hit: the boat's
-    0.86 m corridor finds the way free for open_range and hands back (the policy then meets
-    the 1.5 m berth, which closes the channel, and stalls in its mouth); with open_corridor as
-    wide as the berth it follows on. The short way closer to the goal keeps the corridor."""
-    from dataclasses import replace
-
-    from safenav.safety.escape import BoundaryFollower
-    from safenav.safety.presets import aquatic_config
-
-    escape = aquatic_config().escape
-    along = np.arange(1.0, 5.0, 0.1)
-    channel = np.vstack([np.column_stack([along, np.full_like(along, side)]) for side in (-1.0, 1.0)])
-    for compiled in (True, False):
-        for half, leaves in ((None, True), (0.95, True), (1.05, False), (1.5, False)):
-            follower = BoundaryFollower(replace(escape, open_corridor=half), compiled=compiled)
-            follower._trust_policy, follower.hit_distance = True, 5.0
-            assert follower._may_leave(0.0, 0.0, 0.0, 6.0, 0.0, channel) == leaves, (half, compiled)
-        # closer than at the hit with the short way free: Bug's rule, the corridor's width
-        follower = BoundaryFollower(replace(escape, open_corridor=1.5), compiled=compiled)
-        follower._trust_policy, follower.hit_distance = True, 7.0
-        assert follower._may_leave(0.0, 0.0, 0.0, 6.0, 0.0, channel)
+    assert omega(replace(escape, gap_clearance=0.3)) < -0.1
 
 
 def _stall_then_hold(follower, pose, goal_distance, points, hold: int) -> list[bool]:
@@ -739,36 +673,6 @@ def _stall_then_hold(follower, pose, goal_distance, points, hold: int) -> list[b
     return [follower.update(*pose, goal_distance, 0.0, points, np.array([0.6, 0.0])) is None for _ in range(hold)]
 
 
-def test_a_stall_where_the_follower_handed_back_on_a_free_way_is_a_relapse():
-    """At the mouth of a channel the boat's berth closes (2 m wide, free in its 0.86 m
-    corridor): handed back on the long free way, the policy stalls there again; with
-    relapse_distance that follow hands back only closer to the goal than its hit, without it
-    it hands back again (the livelock)."""
-    from dataclasses import replace
-
-    from safenav.safety.escape import BoundaryFollower
-    from safenav.safety.presets import aquatic_config
-
-    along = np.arange(1.0, 5.0, 0.1)
-    channel = np.vstack([np.column_stack([along, np.full_like(along, side)]) for side in (-1.0, 1.0)])
-    mouth = (0.0, 0.0, 0.0)
-    for relapse, again in ((0.0, True), (1.0, False)):
-        escape = replace(aquatic_config().escape, gap_range=0.0, relapse_distance=relapse)
-        for compiled in (True, False):
-            follower = BoundaryFollower(escape, compiled=compiled)
-            first = _stall_then_hold(follower, mouth, 6.0, channel, 15)
-            assert any(first) and follower.relapses == 0  # the first follow hands back on the free way
-            second = _stall_then_hold(follower, mouth, 6.0, channel, 15)
-            assert any(second) == again, (relapse, compiled)
-            assert follower.relapses == (0 if again else 1)
-            if not again:  # a stall elsewhere is no relapse
-                follower.reset()
-                assert any(_stall_then_hold(follower, mouth, 6.0, channel, 15))
-                assert any(_stall_then_hold(follower, (-1.2, 0.0, 0.0), 7.2, channel, 15))
-    with pytest.raises(ValueError, match="relapse_distance"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, relapse_distance=-1.0)
-
-
 def test_homing_with_course_window_steers_the_course_over_ground():
     """A boat homing on a goal due east, heading east but set 0.3 rad to starboard by the water
     (its track over ground): with course_window it turns to port by the crab angle, so that its
@@ -776,14 +680,14 @@ def test_homing_with_course_window_steers_the_course_over_ground():
     COURSE_MIN_STEP a step, or before a window of track, the heading is steered."""
     from dataclasses import replace
 
-    from safenav.safety.escape import COURSE_MIN_STEP, BoundaryFollower
+    from safenav.safety.deadlock_escape import COURSE_MIN_STEP, EscapeSupervisor
     from safenav.safety.presets import aquatic_config
 
     goal, set_off = np.array([6.0, 0.0]), -0.3
     nothing = np.zeros((0, 2))
 
     def omegas(window: int, step: float) -> list[float]:
-        follower = BoundaryFollower(replace(aquatic_config().escape, course_window=window, home_aim=0.0))
+        follower = EscapeSupervisor(replace(aquatic_config().escape, course_window=window, home_aim=0.0))
         follower._start_homing(open_water=6.0)
         out = []
         for k in range(15):

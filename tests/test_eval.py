@@ -74,9 +74,12 @@ def test_a_changed_filter_preset_is_another_run(tmp_path, monkeypatch):
     store = ResultsStore(tmp_path / "r.jsonl", filtered.as_dict())
     store.close()
     original = presets.PRESETS["turtlebot3"]
-    monkeypatch.setitem(
-        presets.PRESETS, "turtlebot3", lambda **kw: replace(original(**kw), gamma=original().gamma + 0.7)
-    )
+
+    def changed(**kw):
+        base = original(**kw)
+        return replace(base, filter=replace(base.filter, gamma=base.filter.gamma + 0.7))
+
+    monkeypatch.setitem(presets.PRESETS, "turtlebot3", changed)
     assert config_key(filtered.as_dict()) != before[0]
     assert config_key(raw.as_dict()) == before[1]
     with pytest.raises(ResultsMismatchError, match="another configuration"):

@@ -209,8 +209,8 @@ def test_reset_options(gym_env, keys, seed, index, which):
 
 # --- filter configs ---------------------------------------------------------------------------
 
-POSITIVE = ("safe_distance", "gamma", "horizon", "slack_weight")
-NON_NEGATIVE = ("lookahead", "fallback_turn", "drift_margin", "goal_radius")
+POSITIVE = ("safe_distance", "gamma", "horizon")
+NON_NEGATIVE = ("lookahead", "drift_margin", "region_margin")
 
 
 def filter_valid(field: str, value) -> bool:
@@ -218,7 +218,7 @@ def filter_valid(field: str, value) -> bool:
         return real(value) and value > 0
     if field in NON_NEGATIVE:
         return real(value) and value >= 0
-    if field in ("lookahead_keepout", "goal_relief"):
+    if field == "lookahead_keepout":
         return value is None or (real(value) and value >= 0)
     if field == "sectors":
         return whole(value) and value >= 1
@@ -229,11 +229,11 @@ def filter_valid(field: str, value) -> bool:
 
 @settings(max_examples=80, deadline=None)
 @given(
-    field=st.sampled_from([*POSITIVE, *NON_NEGATIVE, "lookahead_keepout", "goal_relief", "sectors", "weights"]),
+    field=st.sampled_from([*POSITIVE, *NON_NEGATIVE, "lookahead_keepout", "sectors", "weights"]),
     value=ANY,
 )
 def test_filter_configs(field, value):
-    base = PRESETS["turtlebot3"]()
+    base = PRESETS["turtlebot3"]().filter
     outcome(lambda: dataclasses.replace(base, **{field: value}), filter_valid(field, value), field)
     assert isinstance(base, FilterConfig)
 

@@ -11,6 +11,7 @@ from safenav import tasks
 from safenav.agents import GoalSeeker
 from safenav.safety import CBFQP, CBFSafetyFilter, SafeEnvironment, make_safe_env, turtlebot3_config
 from safenav.safety.cbf_qp import SOLVED
+from safenav.safety.filter import MAX_AREAS
 from safenav.safety.nmpc import NMPCController
 from safenav.tasks import EpisodeSpec, hydrodynamics
 
@@ -116,7 +117,7 @@ def obs(ranges, x=0.0, y=0.0, yaw=0.0, goal=(2.0, 0.0)):
 
 @pytest.fixture
 def tb3_filter():
-    return CBFSafetyFilter(turtlebot3_config())
+    return CBFSafetyFilter(turtlebot3_config().filter)
 
 
 def test_far_from_everything_the_action_passes_untouched(tb3_filter):
@@ -156,25 +157,20 @@ def test_wrong_observation_shape_is_a_clear_error(tb3_filter):
         tb3_filter.certify(np.zeros(7), [0.1, 0.0])
 
 
-def test_one_hundred_constraints():
-    filt = CBFSafetyFilter(turtlebot3_config(max_areas=70))  # 2 x 15 sectors (centre, look-ahead) + 70 areas
-    rng = np.random.default_rng(1)
-    angles = rng.uniform(0, 2 * np.pi, 70)
-    areas = np.c_[1.0 * np.cos(angles), 1.0 * np.sin(angles), np.full(70, 0.3)]
-    safe, info = filt.certify(obs(np.full(15, 0.8)), [0.2, 0.5], areas=areas)
-    assert info["constraints"] == 100 and info["status"] in SOLVED and np.all(np.isfinite(safe))
-
-
 def test_the_filter_uses_the_nearest_areas_of_a_large_map():
-    filt = CBFSafetyFilter(turtlebot3_config(max_areas=3))
+    filt = CBFSafetyFilter(turtlebot3_config().filter)
     far = np.c_[np.linspace(5, 50, 200), np.zeros(200), np.full(200, 0.3)]  # beyond the horizon
     near = np.array([[0.9, 0.0, 0.2], [0.0, 0.8, 0.3], [-0.7, 0.0, 0.3], [0.0, -1.0, 0.3]])
     filt.set_areas(np.vstack([far, near]))
     chosen = filt.nearby_areas(np.array([0.08, 0.0]))
     edge = np.hypot(*(near[:, :2] - [0.08, 0.0]).T) - np.maximum(near[:, 2], 0.27)
-    np.testing.assert_array_equal(chosen, near[np.argsort(edge)[:3]])
+    np.testing.assert_array_equal(chosen, near[np.argsort(edge)])  # the far ones left out
+    many = np.c_[np.linspace(0.5, 0.9, 12), np.zeros(12), np.full(12, 0.1)]  # more than MAX_AREAS near
+    filt.set_areas(np.vstack([far, many]))
+    np.testing.assert_array_equal(filt.nearby_areas(np.array([0.08, 0.0])), many[:MAX_AREAS])
+    filt.set_areas(np.vstack([far, near]))
     _, info = filt.certify(obs(np.full(15, 3.5)), [0.2, 0.0])
-    assert info["constraints"] == 3  # no lidar return in range: the three nearest areas only
+    assert info["constraints"] == 4  # no lidar return in range: the near areas only
     filt.set_areas(far)
     _, info = filt.certify(obs(np.full(15, 3.5)), [0.2, 0.0])
     assert info["constraints"] == 0 and np.array_equal(info["nominal"], [0.2, 0.0])
@@ -185,31 +181,6 @@ def test_infeasible_set_uses_the_slack(tb3_filter):
     safe, info = tb3_filter.certify(obs(np.full(15, 3.5)), [0.2, 0.0], areas=[(0.1, 0.0, 1.0)])
     assert info["slack"] > 0 and info["min_h"] < 0 and np.all(np.isfinite(safe))
     assert tb3_filter.stats.infeasible == 1
-
-
-def test_after_an_infeasible_step_the_target_leans_on_the_last_safe_action():
-    ranges = np.full(15, 3.5)
-    ranges[1] = ranges[14] = 0.15  # inside the keep-out ahead left and right: no action meets both
-    for damping in (0.0, 0.5):
-        filt = CBFSafetyFilter(turtlebot3_config(infeasible_damping=damping, escape=None))
-        targets = []
-        step = filt._step_compiled
-
-        def spy(points, distance, areas, nominal, step=step, targets=targets):
-            targets.append(np.array(nominal))
-            return step(points, distance, areas, nominal)
-
-        filt._step_compiled = spy
-        first, info = filt.certify(obs(ranges), [0.2, 2.0])
-        assert info["slack"] > 0
-        filt.certify(obs(ranges), [0.2, -2.0])
-        asked = np.array([0.2, -2.0])  # within the bounds (2.84 rad/s)
-        np.testing.assert_allclose(targets[1], (1 - damping) * asked + damping * first)
-        filt.certify(obs(np.full(15, 3.5)), [0.2, -2.0])  # feasible before: the policy's own target
-        filt.certify(obs(np.full(15, 3.5)), [0.1, 0.3])
-        np.testing.assert_allclose(targets[3], [0.1, 0.3])
-    with pytest.raises(ValueError, match="infeasible_damping"):
-        turtlebot3_config(infeasible_damping=1.0)
 
 
 def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatch):
@@ -235,7 +206,7 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
         @staticmethod
         def step(*args):
-            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0, float("inf"), 0.0
+            return 5, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0, float("inf")
 
     monkeypatch.setattr(cbf_qp, "_cbfqp", NoAnswer)
     monkeypatch.setattr(filter, "_cbfqp", NoStep)
@@ -250,7 +221,10 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
 def test_the_compiled_input_checks_agree_with_numpy():
     rng = np.random.default_rng(3)
-    fast, reference = CBFSafetyFilter(turtlebot3_config()), CBFSafetyFilter(turtlebot3_config(), compiled=False)
+    fast, reference = (
+        CBFSafetyFilter(turtlebot3_config().filter),
+        CBFSafetyFilter(turtlebot3_config().filter, compiled=False),
+    )
     seen = set()
     for trial in range(600):
         parts = {
@@ -326,7 +300,7 @@ def test_gymnasium_wrapper_filters_any_policy():
 
 def test_dm_control_wrapper_steps_with_the_certified_action(tb3_env):
     raw = tb3_env()
-    safe = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config()))
+    safe = SafeEnvironment(tb3_env(), CBFSafetyFilter(turtlebot3_config().filter))
     spec = EpisodeSpec(start=(1.4, 0.0, 0.0), goal=(-1.5, 0.0), layout=raw.task.scene.nominal_layout, noise_seed=1)
     ends = []
     for env in (raw, safe):  # 0.5 m from the east wall, facing it, full speed ahead for 4 s
@@ -422,7 +396,6 @@ def test_a_zero_range_is_contact_not_free_space(tb3_filter):
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("slack_weight", 0.0),
         ("horizon", float("nan")),
         ("gamma", -1.0),
         ("safe_distance", -0.1),
@@ -430,13 +403,13 @@ def test_a_zero_range_is_contact_not_free_space(tb3_filter):
         ("action_low", (0.5, -1.0)),
         ("sectors", 0),
         ("footprint", (-0.1, 0.0)),
-        ("velocity_lag", (0.5, 0.0)),
+        ("lookahead_keepout", -1.0),
         ("drift_margin", float("inf")),
     ],
 )
 def test_a_config_that_would_switch_safety_off_is_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
-        replace(turtlebot3_config(), **{field: value})
+        replace(turtlebot3_config().filter, **{field: value})
 
 
 def test_nmpc_replaces_a_non_finite_reference_by_a_stop_and_counts_it(boat_env, nmpc):
@@ -448,7 +421,17 @@ def test_nmpc_replaces_a_non_finite_reference_by_a_stop_and_counts_it(boat_env, 
     assert np.all(np.isfinite(nmpc(env.physics, 0.5, float("inf")))) and nmpc.stats.invalid_references == 2
 
 
-@pytest.mark.parametrize("options", [{"horizon": 0}, {"dt": float("nan")}, {"substeps": 0}])
+def test_nmpc_refuses_a_reference_that_is_no_number_naming_it(boat_env, nmpc):
+    env = boat_env(controller=nmpc)
+    env.reset()
+    for bad, name in (("x", "v_ref"), (None, "v_ref")):
+        with pytest.raises(ValueError, match=name):
+            nmpc(env.physics, bad, 0.2)
+    with pytest.raises(ValueError, match="omega_ref"):
+        nmpc(env.physics, 0.5, "x")
+
+
+@pytest.mark.parametrize("options", [{"horizon": 0}, {"dt": float("nan")}, {"substeps": 0}, {"hessian": "bogus"}])
 def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
     env = tasks.load("aquatic_drone", "monitoring", task_kwargs={"disturbances": "calm"})
     with pytest.raises(ValueError, match=next(iter(options))):
@@ -460,31 +443,24 @@ def test_nmpc_refuses_a_horizon_it_cannot_plan_over(options):
     [
         "turtlebot3",
         "aquatic_drone",
-        "aquatic_drone_speed_berth",
-        "aquatic_drone_sway_berth",
-        "aquatic_drone_closing_berth",
+        "aquatic_drone_narrowed",
     ],
 )
 def test_the_compiled_step_agrees_with_the_numpy_route(robot):
     """Rows built and solved in one C call (safety/_cbfqp.c) against the numpy rows and the same
     exact QP: random poses, returns near and far (sector minima and every ray), unsafe areas,
-    the boat's footprint, berth (fixed, growing with the measured surge, with the sway toward
-    each return, or with the speed it closes on each), goal relief, drift margin and measured sway."""
+    the boat's footprint, berth (fixed, or narrowed for the step as the escape supervisor asks),
+    goal relief, drift margin and measured sway."""
     from safenav.safety import aquatic_config
 
     robot, _, berth = robot.partition("_drone")
     robot += "_drone" if _ else ""
-    config = replace(turtlebot3_config() if robot == "turtlebot3" else aquatic_config(), escape=None)
-    if berth == "_speed_berth":
-        config = replace(config, keepout_at_rest=0.8, keepout_time=1.0, goal_relief=0.7)
-    if berth == "_sway_berth":
-        config = replace(config, lookahead_keepout=1.2, sway_berth_time=3.0, goal_relief=0.7)
-    if berth == "_closing_berth":
-        config = replace(config, closing_berth=(0.8, 1.5), sway_berth_time=1.0, goal_relief=0.7)
+    config = (turtlebot3_config() if robot == "turtlebot3" else aquatic_config()).filter
+    narrowed = 1.2 if berth == "_narrowed" else None
     rng = np.random.default_rng(7)
     statuses = set()
     for trial in range(400):
-        fast, slow = CBFSafetyFilter(config), CBFSafetyFilter(config, compiled=False)
+        fast, slow = CBFSafetyFilter(config, goal_radius=0.5), CBFSafetyFilter(config, compiled=False, goal_radius=0.5)
         reach = 3.5 if robot == "turtlebot3" else 8.0
         ranges = rng.uniform(0.05 if robot == "turtlebot3" else 0.6, reach, 15)
         ranges[rng.random(15) < 0.5] = reach
@@ -502,8 +478,8 @@ def test_the_compiled_step_agrees_with_the_numpy_route(robot):
             kwargs["areas"] = [(pose[0] + rng.uniform(-1, 1), pose[1] + rng.uniform(-1, 1), rng.uniform(0, 0.6))]
         if robot == "aquatic_drone":
             kwargs["body_velocity"] = rng.normal(0, 0.3, 3)
-        a, info_a = fast.certify(observation, action, **kwargs)
-        b, info_b = slow.certify(observation, action, **kwargs)
+        a, info_a = fast.certify(observation, action, berth=narrowed, **kwargs)
+        b, info_b = slow.certify(observation, action, berth=narrowed, **kwargs)
         np.testing.assert_allclose(a, b, atol=1e-9, rtol=0)
         assert info_a["status"] == info_b["status"] and info_a["constraints"] == info_b["constraints"]
         assert abs(info_a["slack"] - info_b["slack"]) <= 1e-9 * (1 + abs(info_b["slack"]))
@@ -516,7 +492,7 @@ def test_the_compiled_step_agrees_with_the_numpy_route(robot):
 
 
 def test_a_filter_with_more_rows_than_the_c_step_holds_takes_the_numpy_route():
-    config = replace(turtlebot3_config(), sectors=150, escape=None)  # 300 rows: over the C step's 256
+    config = replace(turtlebot3_config().filter, sectors=150)  # 300 rows: over the C step's 256
     f = CBFSafetyFilter(config)
     ranges = np.full(150, 3.5)
     ranges[0] = 0.2
@@ -530,7 +506,7 @@ def test_an_unsafe_area_never_relaxes_the_lidar_s_rows(compiled):
     forward (meetable), the returns' rows forbid it; together they need the QP's single slack,
     which would relax the returns' rows too. The step is solved again without the area: the
     returns' rows hold exactly, as with the lidar alone."""
-    config = replace(turtlebot3_config(), escape=None)
+    config = turtlebot3_config().filter
     f = CBFSafetyFilter(config, compiled=compiled)
     ranges = np.full(15, 3.5)
     ranges[[0, 1, 14]] = 0.19  # returns just ahead
@@ -549,7 +525,7 @@ def test_an_area_file_can_name_the_sigma_of_its_policy_s_filter(tmp_path):
     from safenav.eval.suites import Suite
     from safenav.safety.unsafe_areas import AreaMap
 
-    f = CBFSafetyFilter(turtlebot3_config())
+    f = CBFSafetyFilter(turtlebot3_config().filter)
     preset = f.config.safe_distance
     ranges = np.full(15, 3.5)
     ranges[0] = 0.24  # a return ahead: how close the robot may come depends on sigma
@@ -573,89 +549,56 @@ def test_an_area_file_can_name_the_sigma_of_its_policy_s_filter(tmp_path):
     assert env.safety_filter.config.safe_distance == preset
 
 
-def test_the_berth_grows_with_the_surge_up_to_the_keepout():
-    from safenav.safety import aquatic_config
-
-    config = replace(aquatic_config(), keepout_at_rest=0.8, keepout_time=1.0)
-    assert config.berth(None) == config.berth(2.0) == 1.5  # unmeasured, or fast: the full berth
-    assert config.berth(0.0) == config.berth(-0.5) == 0.8  # at rest or astern
-    assert config.berth(0.3) == pytest.approx(1.1)
-    # never under what the footprint's rows imply, and off without keepout_at_rest
-    assert replace(config, keepout_at_rest=0.0).berth(0.0) == config.lookahead_radius
-    assert aquatic_config().berth(0.0) == 1.5
-    with pytest.raises(ValueError, match="keepout_at_rest"):
-        replace(config, keepout_at_rest=-1.0)
-    with pytest.raises(ValueError, match="keepout_time"):
-        replace(config, keepout_time=float("nan"))
-
-
-def test_a_slow_boat_may_come_nearer_than_a_fast_one_berth():
-    # a return 1.3 m ahead of the look-ahead point: at 1 m/s the berth (1.5 m around the
-    # look-ahead point) is already crossed and the boat is backed off; at 0.2 m/s (the berth
-    # 1.0 m) it may still close, slowed
-    from safenav.safety import aquatic_config
-
-    config = replace(aquatic_config(), keepout_at_rest=0.8, keepout_time=1.0, escape=None, recovery=None)
-    ranges = np.full(15, 8.0)
-    ranges[0] = config.lookahead + 1.3
-    observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
-    allowed = {}
-    for surge in (0.2, 1.0):
-        safe, _ = CBFSafetyFilter(config).certify(observation, np.array([1.0, 0.0]), body_velocity=(surge, 0, 0))
-        allowed[surge] = safe[0]
-    assert allowed[1.0] < 0.0 < 0.3 < allowed[0.2] < 1.0
-
-
-def test_the_berth_gives_way_while_the_follower_threads_a_gap():
+def test_the_berth_gives_way_while_the_supervisor_threads_a_gap():
     """Following a boundary 1.45 m to starboard with a return 1.5 m to port (a 2.9 m gap the
-    1.5 m berth closes): with thread_width the follower threads it and the filter relieves the
-    berth to the passing berth; with thread_width 0, or after the follow, the full berth holds."""
-    from safenav.safety import aquatic_config
+    1.5 m berth closes): with thread_width the supervisor threads it and asks the filter for the
+    passage as its berth; with thread_width 0, or after the follow, the full berth holds."""
+    from safenav.safety import SafetyLayer, aquatic_config
 
     ranges = np.full(15, 8.0)
     ranges[4], ranges[11] = 1.5, 1.45  # 96 and 264 degrees: port and starboard
     observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
+    base = aquatic_config(parts=("escape",))
     for width, berth in ((3.1, 1.2), (0.0, 1.5)):
-        base = aquatic_config(recovery=None)
-        f = CBFSafetyFilter(replace(base, escape=replace(base.escape, thread_width=width)))
+        f = SafetyLayer(replace(base, escape=replace(base.escape, thread_width=width)))
         f.escape.following, f.escape.side = True, -1.0  # the boundary to starboard
         _, info = f.certify(observation, np.array([0.6, 0.0]), body_velocity=(0.3, 0, 0))
-        assert info["following"] and f.escape.threading == (width > 0) and f._berth == berth
-    f = CBFSafetyFilter(replace(base, escape=replace(base.escape, thread_width=3.1)))
+        assert info["following"] and f.escape.threading == (width > 0) and f.filter._berth == berth
+    f = SafetyLayer(replace(base, escape=replace(base.escape, thread_width=3.1)))
     f.escape.threading = True  # a flag left over from a follow that is over does not relieve it
     f.certify(observation, np.array([0.6, 0.0]), body_velocity=(0.3, 0, 0))
-    assert f._berth == 1.5
+    assert f.filter._berth == 1.5
 
 
-def test_the_berth_gives_way_while_the_follower_passes_an_opening_and_only_then():
+def test_the_berth_gives_way_while_the_supervisor_passes_an_opening_and_only_then():
     # a return 1.3 m ahead of the look-ahead point: inside the boat's 1.5 m berth, outside a
-    # passing berth of 1.0 m. Asked for 0.6 m/s ahead, the filter backs the boat off; the
-    # follower driving the same action through an opening may go on, slowed; the pass over,
-    # the full berth is back
-    from safenav.safety import aquatic_config
+    # passage of 1.0 m. Asked for 0.6 m/s ahead, the filter backs the boat off; the supervisor
+    # driving the same action through an opening may go on, slowed; the pass over, the full
+    # berth is back
+    from safenav.safety import SafetyLayer, aquatic_config
 
-    base = replace(aquatic_config(), recovery=None, passing_berth=None)
-    config = replace(base, passing_berth=1.0, escape=replace(base.escape, gap_range=4.0))
-    assert config.berth(None) == 1.5 and config.berth(None, passing=True) == 1.0
-    assert replace(config, passing_berth=0.0).berth(None, passing=True) == config.lookahead_radius
-    assert base.berth(None, passing=True) == 1.5  # no passing berth: the berth holds
+    base = aquatic_config(parts=("escape",))
+    config = replace(base, escape=replace(base.escape, gap_range=4.0, passage=1.0))
+    cfg = config.filter
+    assert cfg.berth() == 1.5 and cfg.berth(1.0) == 1.0
+    assert cfg.berth(0.0) == cfg.lookahead_radius  # never under what the footprint implies
     for bad in (-0.5, float("nan"), True):
-        with pytest.raises(ValueError, match="passing_berth"):
-            replace(config, passing_berth=bad)
+        with pytest.raises(ValueError, match="passage"):
+            replace(config.escape, passage=bad)
     ranges = np.full(15, 8.0)
-    ranges[0] = config.lookahead + 1.3
+    ranges[0] = cfg.lookahead + 1.3
     observation = {"ranges": ranges, "odometry": np.zeros(6), "goal": np.array([6.0, 0.0])}
     policy = np.array([0.6, 0.0])
-    f = CBFSafetyFilter(config)
+    f = SafetyLayer(config)
     held, _ = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
-    f.escape._start_passing(0.0, 0.0, 0.0, 0.0)  # the follower drives due east through an opening
+    f.escape._start_passing(0.0, 0.0, 0.0, 0.0)  # the supervisor drives due east through an opening
     passed, info = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
-    assert info["following"] and f._berth == 1.0
+    assert info["following"] and f.filter._berth == 1.0
     assert held[0] < 0.0 < passed[0] < policy[0]
     f.escape.passing = False  # the pass over (or the episode's end)
     again, _ = f.certify(observation, policy, body_velocity=(0.6, 0, 0))
-    assert f._berth == 1.5 and again[0] < 0.0
+    assert f.filter._berth == 1.5 and again[0] < 0.0
     f.escape._start_passing(0.0, 0.0, 0.0, 0.0)
     f.certify(observation, policy, body_velocity=(0.6, 0, 0))
     f.reset()
-    assert f._berth == 1.5
+    assert f.filter._berth == 1.5

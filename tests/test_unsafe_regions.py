@@ -93,7 +93,7 @@ def test_the_filter_widens_the_keep_out_of_the_return_in_the_matched_situation()
     obs = pair_observation()
     ranges, odometry, goal = obs[:SECTORS], obs[SECTORS : SECTORS + 3], obs[-2:]
     observation = {"ranges": ranges, "odometry": odometry, "goal": goal}
-    lidar_only, with_regions = CBFSafetyFilter(turtlebot3_config()), CBFSafetyFilter(turtlebot3_config())
+    lidar_only, with_regions = CBFSafetyFilter(turtlebot3_config().filter), CBFSafetyFilter(turtlebot3_config().filter)
     with_regions.set_regions(one_region(obs))
     action = [0.22, 0.0]
     plain, _ = lidar_only.certify(observation, action)
@@ -101,7 +101,7 @@ def test_the_filter_widens_the_keep_out_of_the_return_in_the_matched_situation()
     assert with_regions.stats.region_steps == 1 and with_regions.stats.region_rows == 1
     assert safe[0] < plain[0] - 1e-3  # slower towards the obstacle the property is about
     assert info["constraints"] == 2 * 2 + 1  # two returns in the horizon, two rows each, one region row
-    wider = CBFSafetyFilter(turtlebot3_config(region_margin=0.2))
+    wider = CBFSafetyFilter(turtlebot3_config(region_margin=0.2).filter)
     wider.set_regions(one_region(obs))
     widest, _ = wider.certify(observation, action)
     assert widest[0] < safe[0] - 1e-3  # the margin is what acts
@@ -112,11 +112,11 @@ def test_the_filter_widens_the_keep_out_of_the_return_in_the_matched_situation()
     # out of the situation: the region gives nothing, the action is the lidar-only one
     away = {"ranges": np.where(np.arange(SECTORS) == 0, 0.5, ranges), "odometry": odometry, "goal": goal}
     np.testing.assert_allclose(
-        with_regions.certify(away, action)[0], CBFSafetyFilter(turtlebot3_config()).certify(away, action)[0]
+        with_regions.certify(away, action)[0], CBFSafetyFilter(turtlebot3_config().filter).certify(away, action)[0]
     )
     assert with_regions.stats.region_steps == 2
     # the numpy route agrees with the C step
-    reference = CBFSafetyFilter(turtlebot3_config(), compiled=False)
+    reference = CBFSafetyFilter(turtlebot3_config().filter, compiled=False)
     reference.set_regions(one_region(obs))
     np.testing.assert_allclose(reference.certify(observation, action)[0], safe, atol=1e-7)
     with pytest.raises(ValueError, match="over 21 inputs"):
@@ -132,7 +132,7 @@ def test_the_map_format_is_versioned_and_applies_its_translation(tmp_path):
     assert again.translation == "regions" and len(again.regions) == 1 and again.provenance == {"policy_sha256": "x"}
     np.testing.assert_array_equal(again.regions.low[0], regions.low[0])
     np.testing.assert_array_equal(again.areas, areas)
-    filt = CBFSafetyFilter(turtlebot3_config(), areas=areas)
+    filt = CBFSafetyFilter(turtlebot3_config().filter, areas=areas)
     again.apply(filt)
     assert len(filt.areas) == 0 and filt.regions is not None
     AreaMap(areas, {}, regions, "areas").apply(filt)

@@ -1,78 +1,35 @@
-"""Leaving the CBF-QP's undesired equilibria: boundary following with a leave condition.
+"""The escape supervisor: leaving the CBF-QP's deadlocks and the policy's local minima.
 
 A CBF-QP filter only removes the unsafe part of an action: a policy that keeps driving at an
-obstacle between it and its goal is stopped in front of it, forever (the nominal action and the
-barrier cancel). Without a map, the classical way out is the Bug family's: follow the
-obstacle's boundary until the robot is closer to the goal than where it was stopped and the
-straight way to the goal is free, then hand control back.
+obstacle between it and its goal is stopped in front of it for good (the nominal action and
+the barrier cancel), and a policy can circle or freeze short of its goal on its own. Without a
+map the classical way out is the Bug family's. :class:`EscapeSupervisor` runs it *before* the
+filter, as a proposer: ``filter.certify(obs, supervisor(obs, policy(obs)))``. Every action it
+proposes is certified like the policy's, so it adds no risk the filter does not bound; what it
+adds is navigation skill, and it can be switched off (no supervisor) and measured on its own.
 
-:class:`BoundaryFollower` is that, as a layer that takes over for a while:
+* **enter** when the filter held the policy's forward speed under half of what it asked on
+  ``stall_steps`` of the last ``stall_window`` steps while the robot moved under
+  ``min_progress`` with a return near (a deadlock), or when the goal came less than
+  ``idle_progress`` closer over ``idle_window`` steps with a return within ``idle_reach`` or the
+  robot still (``still_distance``): a local minimum of the policy's own;
+* **follow** the boundary at ``follow_distance`` on the side whose tangent points nearer the
+  goal (or toward an opening found within ``gap_search``), at ``follow_speed``; with
+  ``thread_width``, down the middle of a gap the berth closes (the filter's berth narrowed to
+  ``passage`` meanwhile, :attr:`EscapeSupervisor.berth`);
+* **leave** closer to the goal than at the hit (``leave_margin``) with the corridor to it free
+  up to ``leave_check_range`` or the policy's own action passable, or with a long free way
+  (``open_range``): Bug2's argument against cycling; flip sides once (``flip_distance``,
+  ``max_follow_steps``, no headway), then let go;
+* **pass** an opening in the boundary being followed (``gap_range``, ``gap_clearance``,
+  ``gap_max_turn``): drive through it down its middle, then hand back;
+* **home** (``homing``): a policy idle (or, ``orbit_window``, circling) near its goal, or frozen
+  with nothing in sight, is driven at the goal itself — aiming at its open side (``home_aim``),
+  steering the course over ground (``course_window``), backing off when nosed up
+  (``reverse_speed``), meeting an obstacle on the way as a hit (``home_hit``) and steering round
+  it through ``passage``; leaving the boundary goes back to homing, not to the policy.
 
-* **enter** when the filter has cut the policy's forward speed to under ``stall_fraction`` of
-  what it asked on ``stall_steps`` of the last ``stall_window`` steps (the policy is pushing into
-  the barrier) *and* the robot moved less than ``min_progress`` over those steps (being slowed
-  down on the way is not a deadlock: an equilibrium is) *and* a return is within
-  ``engage_distance`` — or, whatever the filter did, when the goal came less than
-  ``idle_progress`` closer over the last ``idle_window`` steps with a return within
-  ``idle_reach``, or with the robot kept within ``still_distance`` of one spot meanwhile (over
-  the window's last ``still_window`` steps), at any distance (a policy caught in a local
-  minimum of its own, or frozen short of an obstacle: the follower first drives to the nearest
-  boundary); the
-  *hit distance* to the goal is remembered, and the side to follow on is the one whose tangent
-  points nearer the goal, or, entered at the boundary, the one toward an opening (see *pass*)
-  found from a point up to ``gap_search`` along the boundary (a robot stalled beside a door);
-* **follow**: keep the nearest return at ``follow_distance`` on that side, at ``follow_speed``
-  (turning on the spot when the tangent is far off the heading) — or, with ``thread_width``,
-  the middle of a gap narrower than that (and than twice ``follow_distance``, no narrower than
-  twice ``gap_corridor``) between the followed boundary and a return across the way (within
-  30 degrees of the boundary's normal), flagged as ``threading`` (the filter relieves its berth
-  as when passing); the filter still certifies
-  every action, so following is as safe as anything else the robot does; when no return is
-  within ``lost_distance`` the boundary is lost and the policy drives again;
-* **leave** when the goal is ``leave_margin`` closer than at the hit and either the corridor to
-  it (``corridor``: the robot's keep-out half-width) is free of returns up to
-  ``leave_check_range``, or the policy's own action is passable: held for ``pass_horizon``
-  seconds on the unicycle, it keeps the robot's centre ``corridor`` from every return (a door
-  reached while following the wall it is in, whose jambs block any straight corridor toward a
-  goal off its axis); or when the corridor (``open_corridor`` wide, default ``corridor``) is
-  free all the way to the goal or for ``open_range`` (an opening); then the policy drives
-  again. After an entry on idling only the last, and only closer than at the hit: the policy's
-  own action is what kept it in place; after a *relapse* (``relapse_distance``: a stall where
-  the long free way last handed back) only the first two.
-  Leaving only closer than at the hit is Bug2's argument against cycling: a goal-directed policy
-  that stalls again does so closer to the goal, or after a long free run toward it (a policy
-  that drives away after being handed back can still bring the robot back to an old hit);
-* **pass** an opening found while following after an entry at the boundary (a stall, or an
-  idle within ``engage_distance`` of a return; ``gap_range``): a corridor toward
-  the goal's side, square into the followed boundary, free of returns between returns on both
-  sides (a door in the wall) and ending closer to the goal than the hit or the robot now: the
-  layer drives through it, down its middle, then hands back;
-* **home** instead of following when the policy idles within ``home_distance`` of its goal,
-  or (``orbit_window``, off by default) stays within it that many steps without arriving (an
-  orbit, whose distance to the goal swings too much to look idle): the layer drives at the goal
-  itself (a follower keeps ``follow_distance`` from the boundary and would circle a goal that
-  lies nearer to an obstacle than that; a learned policy deflected on its approach orbits such a
-  goal at full speed, wider than it can turn) — or, with ``home_aim``, at a point that share of
-  the task's success radius off the centre, away from the return nearest the goal (the goal's
-  open side), steering its heading at the aim or, with ``course_window``, its course over
-  ground (a boat set sideways crabs onto the aim); stalled by the barriers it first backs off
-  if ``reverse_speed`` allows
-  (``HOMING_BACKOFFS`` times: a bow nosed up to a buoy cannot swing round in place), then follows
-  the boundary — or, with ``home_hit``, meets an obstacle in the corridor toward the goal as a
-  hit at once, stalled or not, and with ``home_detour`` first steers round it on the heading
-  nearest the goal's whose corridor is clear (TangentBug's motion toward the visible boundary's
-  end), following the boundary only where no heading within 90 degrees is — and leaving it
-  goes back to homing (Bug's motion to the goal and boundary following, ``HOMING_ROUNDS``
-  rounds), not to the policy. Without the boat's recovery check the three
-  options traded its collisions for its successes; with it they add successes alone, and the
-  boat preset has them on (docs/design.md, "Leaving deadlocks"); a policy idle and still with
-  no return in sight (``open_homing``) is homed from wherever it is, for as long as the goal
-  keeps coming closer (no boundary to follow: it would otherwise stay frozen);
-* when following the first side has taken the robot ``flip_distance`` farther from the goal
-  than the hit, after ``max_follow_steps``, or when following makes no headway (less than
-  ``stuck_distance`` in ``stall_window`` x 3 steps), the side flips once; the second side is
-  followed however far from the goal it leads; when it too runs out of steps or headway the
-  layer lets go (the episode is then the policy's again).
+Each part's measured effect is in docs/design.md ("The escape supervisor").
 """
 
 from __future__ import annotations
@@ -97,184 +54,126 @@ def _resolve(points: np.ndarray | Callable[[], np.ndarray]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EscapeConfig:
-    """When the follower takes over, how it follows, and when it lets go."""
+    """When the supervisor takes over, how it follows, passes and homes, and when it lets go."""
 
+    # --- following
     follow_distance: float  # m from the nearest return to the robot's centre
     follow_speed: float  # m/s
-    stall_fraction: float = 0.5  # "blocked": safe forward speed under this share of the nominal
-    min_nominal_speed: float = 0.02  # m/s: below it the policy is not asking to move
-    stall_steps: int = 6
+    heading_gain: float = 2.0  # rad/s per rad of heading error
+    corridor: float = 0.2  # half-width (m) of a way that must be free (to the goal, to leave)
+    # --- stall: the barriers hold the policy in place
+    stall_steps: int = 6  # blocked steps of the last stall_window ...
     stall_window: int = 10
-    min_progress: float = 0.05  # m moved over the window that rules a deadlock out
+    min_progress: float = 0.05  # m moved over the window that rules a deadlock out (and headway while following)
+    # --- idle: a policy in a local minimum of its own
     idle_window: int = 100  # steps over which the goal must come closer ...
     idle_progress: float = 0.1  # ... by this much (m), or the policy is in a local minimum
     idle_reach: float = 1.0  # m: only with a return this near (a policy out in the open is its own)
-    # ... unless the robot stood still meanwhile (moved less than still_distance from where the
-    # window's last still_window steps began): a policy frozen short of an obstacle, any distance
-    # away, is taken over too
-    still_distance: float = 0.05  # m (0: never)
-    # steps the still test looks back over, at most idle_window (None: the whole idle window)
-    still_window: int | None = None
-    heading_gain: float = 2.0  # rad/s per rad of heading error
-    distance_gain: float = 3.0  # rad of heading correction per metre of distance error
-    max_correction: float = 1.0  # rad
-    turn_in_place: float = 1.2  # rad: heading errors beyond it turn on the spot
+    # ... unless the robot stood still meanwhile (moved less than still_distance over the window's
+    # last STILL_WINDOW steps): a policy frozen short of an obstacle, any distance away (0: never)
+    still_distance: float = 0.05
+    # --- leaving
     leave_margin: float = 0.05  # m closer to the goal than at the hit
-    corridor: float = 0.2  # half-width (m) of the way to the goal that must be free
     leave_check_range: float = 2.0  # m: returns beyond it do not block leaving closer to the goal
     open_range: float = 4.0  # m (or to the goal) free: leave wherever the robot is
-    # m: the half-width of that long free way (None: corridor). A robot whose filter keeps a
-    # berth wider than corridor (the boat's look-ahead berth) is handed back at a gap the berth
-    # closes, stalls in its mouth and is taken over again, over and over: as wide as the berth,
-    # the way is free only where the policy can take it
-    open_corridor: float | None = None
-    # m: a stall this near where the follower last handed back on that long free way is a
-    # relapse (the way was free but not to the policy: a livelock at a gap's mouth); the follow
-    # it starts hands back only by Bug's rule, closer to the goal than its hit (0: never)
-    relapse_distance: float = 0.0
-    engage_distance: float | None = None  # m; default 1.25 x follow_distance
-    lost_distance: float | None = None  # m; default 2 x follow_distance
     flip_distance: float = 0.75  # m farther from the goal than at the hit: the other side is tried
-    min_follow_steps: int = 10
     max_follow_steps: int = 300
-    stuck_distance: float = 0.05  # m
-    pass_horizon: float = 0.3  # s the policy's action is held in the passability check (0: off)
-    pass_step: float = 0.1  # s between the poses checked along it
-    # m: a policy idle this near its goal is driven at the goal (homing) instead of along the
-    # boundary, which at follow_distance circles a goal beside an obstacle (default: lost_distance;
-    # 0: never)
-    home_distance: float | None = None
-    # m: while following after an entry at the boundary, a corridor `corridor` wide and this long into the
-    # boundary's side (within 45 deg of square), free of returns but with returns ahead on both
-    # sides within a corridor's width (jambs), within gap_angle of the goal's heading and ending
-    # closer to the goal than the hit (or than the robot now), is an opening (a door in the wall
-    # being followed): the layer drives through it (0: never)
+    # --- passing openings (0: never): a corridor this long into the followed boundary, free of
+    # returns but with jambs ahead on both sides, toward the goal and ending closer to it
     gap_range: float = 0.0
-    # m: an opening's far end must have no return this near: where passing hands back, the
-    # filter's full berth must hold again (a boat left in a gap its berth closes is pinned;
-    # 0: no check)
-    gap_exit_clearance: float = 0.0
-    # m: the half-width of an opening's corridor (None: corridor); e.g. the filter's passing berth
-    # (FilterConfig.passing_berth), so that the berth's rows leave a pass its axis
-    gap_corridor: float | None = None
-    # m: an opening is not taken with a return nearer the robot than this (the pass first turns
-    # on the spot toward it; a boat drifts meanwhile; 0: any)
-    gap_start_clearance: float = 0.0
-    # rad: an opening more than this off the robot's heading is not taken (a boat turning round
-    # on the spot drifts meanwhile; pi: any)
-    gap_max_turn: float = math.pi
-    gap_angle: float = math.radians(60.0)  # rad
-    # m along the boundary, either way from an entry at it: an opening (as gap_range's) found from a point
-    # this near, reachable straight along the boundary, picks the side to follow (toward it) over
-    # the tangent nearer the goal (a robot stalled beside a door; 0: only the tangent rule)
+    # m along the boundary, either way from an entry at it: an opening found from a point this
+    # near picks the side to follow (toward it) over the tangent nearer the goal (0: the tangent rule)
     gap_search: float = 0.0
-    # steps: a robot within home_distance of its goal this long without arriving is homed too
-    # (a policy orbiting its goal, whose distance swings too much to look idle; 0: off)
+    # m: an opening is taken only with no return this near the robot and its far end (where the
+    # pass hands back to the full berth; a boat left in a gap its berth closes is pinned; 0: any)
+    gap_clearance: float = 0.0
+    gap_max_turn: float = math.pi  # rad: an opening more than this off the heading is not taken
+    # m: the half-width of the corridors the supervisor passes through (openings, homing's
+    # detour) and the berth it asks the filter for meanwhile (None: corridor, the berth unchanged)
+    passage: float | None = None
+    # --- homing: motion to a goal the policy circles or idles short of (False: never)
+    homing: bool = True
+    # steps: a robot within the home distance of its goal this long without arriving is homed
+    # too (a policy orbiting its goal, whose distance swings too much to look idle; 0: off)
     orbit_window: int = 0
     # share of the task's success radius homing aims off the goal's centre, away from the return
     # nearest the goal (the goal's open side; 0: at the centre)
     home_aim: float = 0.0
     # m/s: homing stalled by the barriers first backs off at this speed for stall_window steps,
-    # turning toward its aim, up to HOMING_BACKOFFS times, before following the boundary (a
-    # bow nosed up to a buoy beside its goal cannot swing round in place; 0: never; the robot's
-    # action bounds must allow reversing)
+    # up to HOMING_BACKOFFS times, before following the boundary (0: never)
     reverse_speed: float = 0.0
     # steps over which homing measures its course over ground, which it then steers at its aim
-    # instead of the heading: a boat the current or its own skid sets sideways crabs toward the
-    # aim rather than being carried past it, down onto what lies beyond (0: the heading)
+    # instead of the heading: a boat the current sets sideways crabs toward the aim (0: the heading)
     course_window: int = 0
-    # homing meets an obstacle on its way as Bug's motion to the goal does: a return in the
-    # corridor (``corridor`` each side) toward the goal, nearer than the goal's own disc and than
-    # leave_check_range, is a hit, and the boundary is followed at once from there — not only
-    # once the barriers have stalled the robot (a boat the current carries is never still
-    # enough to look stalled, and drives at an obstacle between it and its goal until homing's
-    # steps run out; False: the stall alone)
+    # homing meets a return in the corridor toward the goal (short of the goal's disc and of
+    # leave_check_range) as Bug's hit at once, not only once stalled, and with a passage first
+    # steers round it on the nearest heading whose corridor that wide is clear (False: the stall alone)
     home_hit: bool = False
-    # m: with home_hit, a hit homing first steers round the obstacle rather than following it:
-    # the heading nearest the goal's (within 90 deg, HOME_DETOUR_STEP apart) whose corridor this
-    # wide each side is clear as far as the hit test looks (TangentBug's motion toward the
-    # visible boundary's end nearest the goal); none clear: the boundary is followed (0: follow)
-    home_detour: float = 0.0
     # m: following a boundary with a return across the way (within 30 deg of its normal) that
-    # leaves a gap narrower than this (and than twice follow_distance) but at least twice
-    # gap_corridor wide, keep the gap's middle instead of follow_distance, the filter's berth
-    # relieved as when passing (threading a gap the full berth closes; 0: off)
+    # leaves a gap narrower than this (and than twice follow_distance) but at least twice the
+    # passage wide, keep the gap's middle, the filter's berth narrowed as when passing (0: off)
     thread_width: float = 0.0
-    # a policy idle and still (still_distance) with no return in sight has no boundary to follow:
-    # the layer drives it at the goal (Bug's motion to the goal) while that brings the goal
-    # closer, handing back where it stops gaining for max_follow_steps (False: left frozen)
-    open_homing: bool = True
-    # a policy backing into the barrier (asking astern, the filter cutting it to under
-    # stall_fraction of that) is blocked too, as one pushing ahead is (False: ahead only)
-    stall_astern: bool = False
 
     def __post_init__(self):
-        follow = number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
-        if self.engage_distance is None:
-            object.__setattr__(self, "engage_distance", 1.25 * follow)
-        if self.lost_distance is None:
-            object.__setattr__(self, "lost_distance", 2.0 * follow)
-        if self.gap_corridor is None:
-            object.__setattr__(self, "gap_corridor", self.corridor)
-        if self.open_corridor is None:
-            object.__setattr__(self, "open_corridor", self.corridor)
-        if self.home_distance is None:
-            object.__setattr__(self, "home_distance", self.lost_distance)
-        positive = (
-            "follow_distance",
-            "follow_speed",
-            "corridor",
-            "gap_corridor",
-            "open_corridor",
-            "leave_check_range",
-            "engage_distance",
-        )
-        for name in (*positive, "lost_distance", "heading_gain", "distance_gain", "max_correction", "turn_in_place"):
+        number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
+        for name in ("follow_speed", "corridor", "leave_check_range", "heading_gain"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
         for name in (
-            "min_nominal_speed",
-            "min_progress",
-            "idle_progress",
-            "idle_reach",
-            "leave_margin",
-            "still_distance",
-        ):
+            "min_progress", "idle_progress", "idle_reach", "leave_margin", "still_distance", "open_range",
+            "flip_distance", "gap_range", "gap_clearance", "gap_search", "reverse_speed", "thread_width",
+        ):  # fmt: skip
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
-        number("EscapeConfig.pass_step", self.pass_step, low=0.0, low_open=True)
-        number("EscapeConfig.gap_angle", self.gap_angle, low=0.0, high=math.pi)
+        if self.passage is not None:
+            number("EscapeConfig.passage", self.passage, low=0.0, low_open=True)
         number("EscapeConfig.gap_max_turn", self.gap_max_turn, low=0.0, high=math.pi)
-        for name in (
-            "open_range",
-            "flip_distance",
-            "stuck_distance",
-            "pass_horizon",
-            "home_distance",
-            "gap_range",
-            "gap_exit_clearance",
-            "gap_start_clearance",
-            "gap_search",
-            "reverse_speed",
-            "relapse_distance",
-            "home_detour",
-            "thread_width",
-        ):
-            number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
-        number("EscapeConfig.stall_fraction", self.stall_fraction, low=0.0, low_open=True, high=1.0)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
         number("EscapeConfig.stall_steps", self.stall_steps, low=1, high=self.stall_window, integer=True)
         number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
-        if self.still_window is not None:
-            number("EscapeConfig.still_window", self.still_window, low=1, high=self.idle_window, integer=True)
-        number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=1, integer=True)
+        number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=MIN_FOLLOW_STEPS, integer=True)
         number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
         number("EscapeConfig.course_window", self.course_window, low=0, integer=True)
         number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
-        number("EscapeConfig.min_follow_steps", self.min_follow_steps, low=1, high=self.max_follow_steps, integer=True)
-        for name in ("open_homing", "stall_astern", "home_hit"):
+        for name in ("homing", "home_hit"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"EscapeConfig.{name} must be True or False, got {getattr(self, name)!r}")
 
+    # derived distances: not settings of their own
+    @property
+    def engage_distance(self) -> float:
+        """m: a return this near makes a stall a deadlock at the boundary."""
+        return 1.25 * self.follow_distance
 
+    @property
+    def lost_distance(self) -> float:
+        """m: no return this near, the boundary is lost."""
+        return 2.0 * self.follow_distance
+
+    @property
+    def home_distance(self) -> float:
+        """m: a policy idle (or orbiting) this near its goal is homed (0 with homing off)."""
+        return self.lost_distance if self.homing else 0.0
+
+    @property
+    def gap_corridor(self) -> float:
+        """m: the half-width of an opening's corridor (the passage, else ``corridor``)."""
+        return self.corridor if self.passage is None else self.passage
+
+    @property
+    def home_detour(self) -> float:
+        """m: the half-width homing's detour keeps clear (0: homing follows the boundary at a hit)."""
+        return self.passage if self.home_hit and self.passage is not None else 0.0
+
+
+STALL_FRACTION = 0.5  # "blocked": safe forward speed under this share of the nominal
+MIN_NOMINAL_SPEED = 0.02  # m/s: below it the policy is not asking to move
+DISTANCE_GAIN = 3.0  # rad of heading correction per metre of distance error
+MAX_CORRECTION = 1.0  # rad
+TURN_IN_PLACE = 1.2  # rad: heading errors beyond it turn on the spot
+MIN_FOLLOW_STEPS = 10  # a takeover lasts at least this long before it may leave
+PASS_HORIZON = 0.3  # s the policy's action is held in the passability check
+PASS_STEP = 0.1  # s between the poses checked along it
+GAP_ANGLE = math.radians(60.0)  # an opening's heading: at most this off the goal's
+STILL_WINDOW = 100  # steps (10 s, as the harness counts a stuck episode) the still test looks back over
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 COURSE_MIN_STEP = 0.02  # m a step (0.2 m/s at 0.1 s): slower, the course over ground is noise
@@ -287,8 +186,19 @@ GAP_CROSS = math.cos(math.radians(45.0))  # an opening's heading: at most 45 deg
 GAP_SEARCH_STEP = 0.05  # m between the points along the boundary an opening is looked for from
 
 
-class BoundaryFollower:
-    """State machine policy -> follow -> policy; :meth:`update` once per control step."""
+@dataclass
+class EscapeStats:
+    """The supervisor's counters since the last reset."""
+
+    steps: int = 0  # steps on which it proposed the action instead of the policy
+    home_steps: int = 0  # ... of which homing
+    entries: int = 0  # times it took over
+    passes: int = 0  # openings it drove through
+
+
+class EscapeSupervisor:
+    """State machine policy -> follow / pass / home -> policy; :meth:`propose` once per control
+    step, before the filter, and :meth:`note` after it."""
 
     def __init__(self, config: EscapeConfig, compiled: bool = True, goal_radius: float = 0.0):
         """``compiled``: the geometry over the returns in C (safety/_follower.c); ``False``, the
@@ -296,14 +206,53 @@ class BoundaryFollower:
         radius, where homing may aim off the goal's centre (0: at the centre)."""
         self.config = config
         self.compiled = bool(compiled)
-        self.goal_radius = number("BoundaryFollower goal_radius", goal_radius, low=0.0)
+        self.goal_radius = number("EscapeSupervisor goal_radius", goal_radius, low=0.0)
         # candidate headings for an opening, relative to the goal's: nearest first, then either side
-        steps = int(config.gap_angle // GAP_STEP)
+        steps = int(GAP_ANGLE // GAP_STEP)
         self._gap_offsets = np.array([0.0] + [sign * k * GAP_STEP for k in range(1, steps + 1) for sign in (1, -1)])
         self.reset()
 
+    @property
+    def stats(self) -> EscapeStats:
+        """The counters of this episode."""
+        self._stats.entries, self._stats.passes = self.entries, self.passes
+        return self._stats
+
+    @property
+    def reach(self) -> float:
+        """m from the lidar: how far the returns the supervisor looks at reach (as far as an
+        opening's far end is checked)."""
+        cfg = self.config
+        return max(cfg.leave_check_range, cfg.open_range, cfg.gap_range + cfg.gap_clearance)
+
+    @property
+    def berth(self) -> float | None:
+        """The look-ahead berth the filter is asked to narrow to this step (m): the passage while
+        passing an opening or threading a gap, else None (the filter's own)."""
+        relieved = self.passing or (self.threading and self.following)
+        return self.config.passage if relieved else None
+
+    def propose(
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        goal_distance: float,
+        goal_bearing: float,
+        points: np.ndarray | Callable[[], np.ndarray],
+        nominal: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        """:meth:`update`, counted: the action the filter is to certify instead of the policy's
+        (``None``: the policy's own)."""
+        proposal = self.update(x, y, yaw, goal_distance, goal_bearing, points, nominal)
+        if proposal is not None:
+            self._stats.steps += 1
+            self._stats.home_steps += self.homing
+        return proposal
+
     def reset(self) -> None:
         """Back to the policy, nothing remembered (start of an episode)."""
+        self._stats = EscapeStats()
         self.following = False
         self.homing = False  # driving at a goal the policy circled (see home_distance)
         self.passing = False  # driving through an opening found while following (see gap_range)
@@ -319,9 +268,6 @@ class BoundaryFollower:
         self._approach_limit = self.config.open_range
         self._trust_policy = False
         self._may_pass = False  # openings are passed (gap_range) only after an entry at the boundary
-        self._open_exit: tuple[float, float] | None = None  # where the last long-free-way hand-back was
-        self._relapse = False  # this follow began with a relapse (see relapse_distance)
-        self.relapses = 0
         self._blocked: deque[bool] = deque(maxlen=self.config.stall_window)
         self._recent: deque[tuple[float, float]] = deque(maxlen=self.config.stall_window)
         self._goal: deque[float] = deque(maxlen=self.config.idle_window)
@@ -338,10 +284,7 @@ class BoundaryFollower:
 
     def note(self, nominal_v: float, safe_v: float) -> None:
         """Record whether the filter blocked the policy on this step (call after certifying it)."""
-        cfg = self.config
-        ahead = nominal_v > cfg.min_nominal_speed and safe_v < cfg.stall_fraction * nominal_v
-        astern = cfg.stall_astern and nominal_v < -cfg.min_nominal_speed and safe_v > cfg.stall_fraction * nominal_v
-        self._blocked.append(ahead or astern)
+        self._blocked.append(nominal_v > MIN_NOMINAL_SPEED and safe_v < STALL_FRACTION * nominal_v)
 
     def update(
         self,
@@ -400,7 +343,7 @@ class BoundaryFollower:
             if not len(points):
                 # nothing in sight: no boundary to follow; a policy frozen out here is driven at
                 # its goal (motion to the goal; a return met on the way stalls it into following)
-                if cfg.open_homing and idle and self._still():
+                if cfg.homing and idle and self._still():
                     self._start_homing(open_water=goal_distance)
                     return self._home(x, y, yaw, goal_distance, goal_bearing, points)
                 return None
@@ -412,13 +355,6 @@ class BoundaryFollower:
                 # a policy the barriers stalled may be handed back where its own action passes;
                 # one caught in a minimum of its own is not (its action is what keeps it there)
                 self._trust_policy = stalled
-                self._relapse = (
-                    stalled
-                    and cfg.relapse_distance > 0
-                    and self._open_exit is not None
-                    and math.hypot(x - self._open_exit[0], y - self._open_exit[1]) < cfg.relapse_distance
-                )
-                self.relapses += self._relapse
                 # openings are passed from the boundary only: a robot taken over idling out in
                 # the open was hit where it idled, inside a trap as often as not, with
                 # "openings" all round it; one idling at a wall is a policy creeping up to it
@@ -434,15 +370,13 @@ class BoundaryFollower:
             self._exit()
             return None
         self._steps += 1
-        if cfg.gap_range > 0 and self._may_pass and nearest >= cfg.gap_start_clearance:
+        if cfg.gap_range > 0 and self._may_pass and nearest >= cfg.gap_clearance:
             # after an entry at the boundary only: the hit is then where the boundary blocked the
             # way, and an end closer than it (or than here, farther along the boundary) is past it
             heading = self._gap(x, y, yaw, goal_distance, goal_bearing, points)
             if heading is not None and abs(math.remainder(heading - yaw, math.tau)) <= cfg.gap_max_turn:
                 return self._start_passing(x, y, yaw, heading)
-        if self._steps >= cfg.min_follow_steps and self._may_leave(
-            x, y, yaw, goal_distance, goal_bearing, points, nominal
-        ):
+        if self._steps >= MIN_FOLLOW_STEPS and self._may_leave(x, y, yaw, goal_distance, goal_bearing, points, nominal):
             self._exit()
             if self._from_homing and goal_distance < cfg.home_distance + cfg.lost_distance:
                 # Bug2: back to motion to the goal, by the layer, not to the policy that circled it
@@ -611,7 +545,7 @@ class BoundaryFollower:
         if self.compiled:
             return _follower.gap(
                 points, x, y, yaw, goal_distance, goal_bearing, side, guard, self._gap_offsets,
-                cfg.gap_corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS, cfg.gap_exit_clearance,
+                cfg.gap_corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS, cfg.gap_clearance,
             )  # fmt: skip
         offsets = self._gap_offsets
         # the goal relative to each corridor's end, in the frame of the goal's heading
@@ -628,10 +562,10 @@ class BoundaryFollower:
         rel = points - (x, y)
         c, s = np.cos(headings[tried]), np.sin(headings[tried])
         exit_ok = np.ones(len(tried), bool)
-        if cfg.gap_exit_clearance > 0:  # the far end, where passing hands back, clear of every return
+        if cfg.gap_clearance > 0:  # the far end, where passing hands back, clear of every return
             ends = cfg.gap_range * np.stack([c, s], axis=1)
             gaps = rel[None, :, :] - ends[:, None, :]
-            exit_ok = ~(np.einsum("kij,kij->ki", gaps, gaps) < cfg.gap_exit_clearance**2).any(axis=1)
+            exit_ok = ~(np.einsum("kij,kij->ki", gaps, gaps) < cfg.gap_clearance**2).any(axis=1)
         # only returns that can lie in a corridor or beside it matter
         rel = rel[np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + cfg.gap_corridor) ** 2 + 4.0 * cfg.gap_corridor**2]
         if not len(rel):
@@ -685,13 +619,13 @@ class BoundaryFollower:
             self._positions.clear()
             return self._follow(x, y, yaw, points)
         # square up before driving in: a door leaves a few centimetres either side
-        if cfg.gap_exit_clearance > 0:
+        if cfg.gap_clearance > 0:
             # hold the corridor's axis, found free, so that the pass ends at the far end whose
             # clearance was checked (drift sets a boat off it; the middle between the jambs may
             # lie off it, and the pass would end elsewhere)
             c, s = math.cos(self._pass_heading), math.sin(self._pass_heading)
             offset = c * (y - self._pass_start[1]) - s * (x - self._pass_start[0])  # > 0: left of it
-            correction = max(-cfg.max_correction, min(cfg.max_correction, -cfg.distance_gain * offset))
+            correction = max(-MAX_CORRECTION, min(MAX_CORRECTION, -DISTANCE_GAIN * offset))
         else:
             correction = self._centring(x, y, points)
         return self._steer(yaw, self._pass_heading + correction, PASS_ALIGN)
@@ -712,14 +646,14 @@ class BoundaryFollower:
         if not (len(left) and len(right)):
             return 0.0
         offset = 0.5 * (float(left.min()) + float(right.max()))  # > 0: the middle is to the left
-        return max(-cfg.max_correction, min(cfg.max_correction, cfg.distance_gain * offset))
+        return max(-MAX_CORRECTION, min(MAX_CORRECTION, DISTANCE_GAIN * offset))
 
     def _steer(self, yaw, heading, turn_in_place: float | None = None) -> np.ndarray:
         """``follow_speed`` along ``heading``, turning on the spot when it is more than
         ``turn_in_place`` (default the config's) off."""
         cfg = self.config
         error = wrap_angle(heading - yaw)
-        limit = cfg.turn_in_place if turn_in_place is None else turn_in_place
+        limit = TURN_IN_PLACE if turn_in_place is None else turn_in_place
         v = 0.0 if abs(error) > limit else cfg.follow_speed * math.cos(error)
         return np.array([v, cfg.heading_gain * error])
 
@@ -819,11 +753,11 @@ class BoundaryFollower:
                     keep = 0.5 * width
                     self.threading = True
         # too far: turn toward the obstacle (left when it is on the left), too close: away
-        correction = cfg.distance_gain * (distance - keep)
-        correction = min(max(correction, -cfg.max_correction), cfg.max_correction)
+        correction = DISTANCE_GAIN * (distance - keep)
+        correction = min(max(correction, -MAX_CORRECTION), MAX_CORRECTION)
         error = wrap_angle(tangent + s * correction - yaw)
         omega = cfg.heading_gain * error
-        v = 0.0 if abs(error) > cfg.turn_in_place else cfg.follow_speed * math.cos(error)
+        v = 0.0 if abs(error) > TURN_IN_PLACE else cfg.follow_speed * math.cos(error)
         return np.array([v, omega])
 
     def _may_leave(self, x, y, yaw, goal_distance, goal_bearing, points, nominal=None) -> bool:
@@ -837,29 +771,24 @@ class BoundaryFollower:
                 or self._passable(x, y, yaw, nominal, points)
             ):
                 return True
-            if self._relapse:
-                return False  # handed back on a free way here before, and stalled again
-            free = self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
-            if free:
-                self._open_exit = (x, y)
-            return free
+            return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
         # taken over for idling: its own action is what kept it there, so it gets control back
         # only closer to the goal with a long free way ahead (it would idle again at the next wall)
-        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.open_corridor)
+        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.corridor)
 
     def _passable(self, x, y, yaw, nominal, points) -> bool:
         """The policy's action, held for ``pass_horizon`` on the unicycle, moves the robot and
         keeps its centre ``corridor`` from every return."""
         cfg = self.config
-        if nominal is None or cfg.pass_horizon <= 0 or not len(points):
+        if nominal is None or PASS_HORIZON <= 0 or not len(points):
             return False
         v, omega = float(nominal[0]), float(nominal[1])
-        if not (math.isfinite(v) and math.isfinite(omega)) or v <= cfg.min_nominal_speed:
+        if not (math.isfinite(v) and math.isfinite(omega)) or v <= MIN_NOMINAL_SPEED:
             return False  # turning on the spot or stopping: not a way out by itself
-        steps = int(math.ceil(cfg.pass_horizon / cfg.pass_step))
+        steps = int(math.ceil(PASS_HORIZON / PASS_STEP))
         if self.compiled:
-            return _follower.arc_clear(points, x, y, yaw, v, omega, steps, cfg.pass_step, cfg.corridor)
-        t = np.arange(1, steps + 1) * cfg.pass_step
+            return _follower.arc_clear(points, x, y, yaw, v, omega, steps, PASS_STEP, cfg.corridor)
+        t = np.arange(1, steps + 1) * PASS_STEP
         heading = yaw + omega * t
         if abs(omega) > 1e-9:
             px = x + v / omega * (np.sin(heading) - math.sin(yaw))
@@ -890,15 +819,15 @@ class BoundaryFollower:
         return not bool(np.any(blocking))
 
     def _still(self) -> bool:
-        """Over the idle window's last ``still_window`` steps the robot stayed within
+        """Over the idle window's last ``STILL_WINDOW`` steps the robot stayed within
         ``still_distance`` of where they began (a full idle window is needed first)."""
         if not self.config.still_distance or len(self._idle_path) < self._idle_path.maxlen:
             return False
-        path = np.asarray(self._idle_path)[-(self.config.still_window or len(self._idle_path)) :]
+        path = np.asarray(self._idle_path)[-STILL_WINDOW:]
         return bool(np.max(np.hypot(*(path - path[0]).T)) < self.config.still_distance)
 
     def _no_headway(self) -> bool:
         if len(self._positions) < self._positions.maxlen:
             return False
         (x0, y0), (x1, y1) = self._positions[0], self._positions[-1]
-        return math.hypot(x1 - x0, y1 - y0) < self.config.stuck_distance
+        return math.hypot(x1 - x0, y1 - y0) < self.config.min_progress

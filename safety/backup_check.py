@@ -1,0 +1,294 @@
+"""The backup check: after the filter's action, is there still a way out on the robot's dynamics?
+
+The CBF-QP's rows are first order in the velocity: they hold a robot whose velocity follows the
+action. A boat's does not at once: it keeps its surge for a few tenths of a second, slides
+sideways after a turn and is set on by the current, and a hull sliding sideways onto a bank has
+no action left that a first-order row could pick. The check looks ahead on a planar model of the
+robot's closed loop (the low-level controller tracking ``[v, omega]``):
+
+    du/dt = clip((v - u) / tau_v, -brake, accel)          surge
+    dr/dt = clip((omega - r) / tau_omega, -alpha, alpha)  yaw rate
+    dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
+    dp/dt = R(psi) [u, w]
+
+from the measured body velocity. A small set of constant references (``speeds`` x ``turns``) are
+the ways out; a path keeps ``clearance + drift t`` between the hull's rectangle and every
+return the lidar sees now. The filter's action is kept where, after one step of it, some
+manoeuvre still keeps that clearance by ``keep_margin`` more; otherwise the manoeuvre held from
+now that does (or, none doing, keeps the clearance; or, none, lacks least of it) and lies
+nearest the action replaces it (``stats.replaced``, ``stats.unrecoverable``).
+
+**What holds for what reaches the robot.** Kept actions satisfy the filter's rows *and* leave a
+way out on the model. A substituted manoeuvre is the backup's answer alone: it is chosen because
+the rows' own answer left no way out, so projecting it back through the rows would hand back
+the very action the model rejected; where it breaks a footprint row the step is counted
+(``stats.outside_rows``). The model's guarantee is as good as its prediction over ``horizon``,
+and returns the lidar cannot see are not in it (docs/design.md, "The backup check"). The robot's
+constants come in through its preset (safety/presets.py); this module knows no robot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+
+from safenav.safety import _backup
+
+SUBSTEPS = 2  # Euler substeps of the model per control step
+
+
+@dataclass(frozen=True)
+class BackupConfig:
+    """The closed-loop model, the manoeuvres and the clearance of a :class:`BackupCheck`."""
+
+    # --- the model
+    lag: tuple[float, float] = (0.3, 0.25)  # (tau_v, tau_omega) s: how the velocity follows the reference
+    accel: tuple[float, float] = (2.0, 1.5)  # m/s^2 the surge can gain / lose
+    yaw_accel: float = 3.0  # rad/s^2
+    sway_drag: float = 4.8  # 1/m: k_w of dw/dt = -k_w w|w| (1/2 rho C_y A_y / m)
+    # --- the paths
+    horizon: float = 2.0  # s a manoeuvre is held on a path
+    speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
+    turns: tuple[float, ...] = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)  # rad/s: ... and yaw-rate references
+    # --- the clearance
+    clearance: float = 0.15  # m kept between the hull and every return along a path; it grows
+    # by the filter's drift_margin per second ahead (the same unmodelled drift)
+    # m: the action is kept only where a way out keeps this much more than the clearance after
+    # it: the boat is turned back from the edge before the model's errors carry it over (0: kept
+    # wherever a way out remains)
+    keep_margin: float = 0.0
+
+    def __post_init__(self):
+        def positive(name, value, strict=True):
+            ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok or (value <= 0 if strict else value < 0):
+                sign = ">" if strict else ">="
+                raise ValueError(f"BackupConfig.{name} must be a finite number {sign} 0, got {value!r}")
+
+        for name in ("lag", "accel"):
+            values = getattr(self, name)
+            if not isinstance(values, tuple) or len(values) != 2:
+                raise ValueError(f"BackupConfig.{name} must be two numbers, got {values!r}")
+            for value in values:
+                positive(name, value)
+        for name in ("yaw_accel", "horizon"):
+            positive(name, getattr(self, name))
+        for name in ("sway_drag", "clearance", "keep_margin"):
+            positive(name, getattr(self, name), strict=False)
+        for name in ("speeds", "turns"):
+            values = getattr(self, name)
+            if not isinstance(values, tuple) or not values:
+                raise ValueError(f"BackupConfig.{name} must be a non-empty tuple of numbers, got {values!r}")
+            for value in values:
+                if not isinstance(value, Real) or isinstance(value, bool) or not math.isfinite(value):
+                    raise ValueError(f"BackupConfig.{name} must hold finite numbers, got {values!r}")
+
+    def steps(self, dt: float) -> int:
+        """Control steps of ``dt`` on a path after the first."""
+        return max(1, int(round(self.horizon / dt)))
+
+
+@dataclass
+class BackupStats:
+    """What the check did, summed over the steps it saw."""
+
+    checks: int = 0  # steps checked
+    replaced: int = 0  # actions replaced by a manoeuvre
+    unrecoverable: int = 0  # steps on which no manoeuvre kept the clearance
+    outside_rows: int = 0  # replaced steps whose manoeuvre breaks a footprint row of the filter
+
+
+def predict(
+    config: BackupConfig, pose: np.ndarray, velocity: np.ndarray, first: np.ndarray, then: np.ndarray, dt: float = 0.1
+) -> np.ndarray:
+    """Poses ``(B, steps + 2, 3)`` of ``B`` paths: reference ``first[b]`` for one control step of
+    ``dt``, then ``then[b]``, from ``pose`` ``(x, y, yaw)`` and ``velocity`` ``(u, w, r)``."""
+    lo = -np.asarray([config.accel[1], config.yaw_accel])
+    hi = np.asarray([config.accel[0], config.yaw_accel])
+    tau = np.asarray(config.lag)
+    count = len(first)
+    x = np.full(count, float(pose[0]))
+    y = np.full(count, float(pose[1]))
+    psi = np.full(count, float(pose[2]))
+    u = np.full(count, float(velocity[0]))
+    w = np.full(count, float(velocity[1]))
+    r = np.full(count, float(velocity[2]))
+    h = dt / SUBSTEPS
+    steps = config.steps(dt)
+    poses = np.empty((count, steps + 2, 3))
+    poses[:, 0] = x[0], y[0], psi[0]
+    for k in range(steps + 1):
+        ref = first if k == 0 else then
+        for _ in range(SUBSTEPS):
+            du = np.clip((ref[:, 0] - u) / tau[0], lo[0], hi[0])
+            dr = np.clip((ref[:, 1] - r) / tau[1], lo[1], hi[1])
+            c, s = np.cos(psi), np.sin(psi)
+            dw = -config.sway_drag * w * np.abs(w) - u * r
+            x = x + h * (c * u - s * w)
+            y = y + h * (s * u + c * w)
+            psi = psi + h * r
+            u, w, r = u + h * du, w + h * dw, r + h * dr
+        poses[:, k + 1, 0], poses[:, k + 1, 1], poses[:, k + 1, 2] = x, y, psi
+    return poses
+
+
+def hull_distances(
+    poses: np.ndarray, half_extents: tuple[float, float], points: np.ndarray, signed: bool = False
+) -> np.ndarray:
+    """Distance ``(..., N)`` from the hull rectangle at each pose ``(..., 3)`` to each point ``(N, 2)``
+    (0 inside it; ``signed``: minus the point's depth inside it)."""
+    c, s = np.cos(poses[..., 2:3]), np.sin(poses[..., 2:3])
+    rx = points[:, 0] - poses[..., 0:1]
+    ry = points[:, 1] - poses[..., 1:2]
+    ax = np.abs(c * rx + s * ry) - half_extents[0]
+    ay = np.abs(-s * rx + c * ry) - half_extents[1]
+    outside = np.hypot(np.maximum(ax, 0.0), np.maximum(ay, 0.0))
+    if not signed:
+        return outside
+    return np.where((ax > 0) | (ay > 0), outside, np.maximum(ax, ay))
+
+
+class BackupCheck:
+    """Keeps the filter's action where a way out remains after it (module docstring)."""
+
+    def __init__(
+        self,
+        config: BackupConfig,
+        half_extents: tuple[float, float],
+        weights=(1.0, 1.0),
+        compiled: bool = True,
+        drift: float = 0.0,
+        dt: float = 0.1,
+    ):
+        """``half_extents``: the hull's rectangle; ``weights``: how a manoeuvre's distance from the
+        action is weighed; ``compiled``: the paths in C (safety/_backup.c), ``False`` the numpy
+        reference; ``drift``: m/s of unmodelled drift (the clearance grows by it per second
+        ahead; the filter's ``drift_margin``); ``dt``: the task's control step (s)."""
+        if not isinstance(config, BackupConfig):
+            raise ValueError(f"config must be a BackupConfig, got {type(config).__name__}")
+        self.config = config
+        self.compiled = compiled
+        for name, value, strict in (("drift", drift, False), ("dt", dt, True)):
+            ok = isinstance(value, Real) and math.isfinite(value) and (value > 0 if strict else value >= 0)
+            if not ok:
+                raise ValueError(
+                    f"BackupCheck {name} must be a finite number {'>' if strict else '>='} 0, got {value!r}"
+                )
+        if config.horizon < dt:
+            raise ValueError(f"BackupConfig.horizon {config.horizon!r} must be at least one control step {dt!r}")
+        self.dt, self.drift, self.steps = float(dt), float(drift), config.steps(dt)
+        self.half_extents = (float(half_extents[0]), float(half_extents[1]))
+        self.weights = np.asarray(weights, dtype=float)
+        speeds, turns = np.meshgrid(np.asarray(config.speeds, float), np.asarray(config.turns, float), indexing="ij")
+        self.manoeuvres = np.column_stack([speeds.ravel(), turns.ravel()])
+        # the clearance each step of a path keeps: it grows with the time ahead
+        times = np.arange(self.steps + 2) * self.dt
+        self._required = config.clearance + self.drift * times
+        model = (*config.lag, *config.accel, config.yaw_accel, config.sway_drag, self.dt, SUBSTEPS)
+        self._params = np.array([*model, self.steps, *self.half_extents], dtype=float)  # safety/_backup.c's order
+        self._fastest = float(np.abs(self.manoeuvres[:, 0]).max()), float(np.abs(self.manoeuvres[:, 1]).max())
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the counters (start of an episode)."""
+        self.stats = BackupStats()
+
+    def margins(self, pose, velocity, points, first: np.ndarray, then: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each path's least margin over its steps after the start (m; >= 0: the clearance kept),
+        and its shortfall: the margin it lacks, summed over its steps (m)."""
+        if self.compiled:
+            margins, shortfall = np.empty(len(first)), np.empty(len(first))
+            _backup.margins(
+                self._params,
+                np.ascontiguousarray(pose, dtype=float),
+                np.ascontiguousarray(velocity, dtype=float),
+                np.ascontiguousarray(first, dtype=float),
+                np.ascontiguousarray(then, dtype=float),
+                np.ascontiguousarray(points, dtype=float),
+                self._required,
+                margins,
+                shortfall,
+            )
+            return margins, shortfall
+        poses = predict(self.config, pose, velocity, first, then, self.dt)
+        if not len(points):
+            return np.full(len(first), np.inf), np.zeros(len(first))
+        # signed: a point inside the hull's rectangle counts by its depth, so that of paths that
+        # start against a bank the one that gets off it ranks above the one that pushes on
+        closest = hull_distances(poses, self.half_extents, points, signed=True).min(axis=2)
+        start = closest[0, 0]  # the same start for every path
+        # a path that starts inside the clearance has only to come no nearer: the filter's own
+        # action keeps the say while it does not make things worse
+        allowance = min(start - self._required[0], 0.0)
+        closest = closest[:, 1:]
+        if start > 0.0:
+            # contact ends a path: a hull the model drives through a thin line of returns has
+            # not got away from it (it keeps the deepest it reached)
+            touched = np.logical_or.accumulate(closest <= 0.0, axis=1)
+            effective = np.where(touched, np.minimum.accumulate(closest, axis=1), closest)
+        else:
+            effective = closest
+        short = self._required[1:] + allowance - effective
+        return (closest - self._required[1:]).min(axis=1) - allowance, np.maximum(short, 0.0).sum(axis=1)
+
+    def check(self, pose, velocity, points: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``(action or a manoeuvre, info)`` for the action about to go to the robot."""
+        cfg = self.config
+        self.stats.checks += 1
+        pose = np.asarray(pose, dtype=float)
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        action = np.asarray(action, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        info = {"recovery_margin": math.inf, "recovery_replaced": False, "recovery_unrecoverable": False}
+        if not len(points) or self._out_of_reach(pose, velocity, points, action):
+            return action, info
+        m = self.manoeuvres
+        k = len(m)
+        after, _ = self.margins(pose, velocity, points, np.repeat(action[None], k, axis=0), m)
+        best = float(after.max())
+        info["recovery_margin"] = best
+        if best >= cfg.keep_margin:
+            return action, info
+        held, shortfall = self.margins(pose, velocity, points, m, m)
+        cost = ((m - action) ** 2 * self.weights).sum(axis=1)
+        if best >= 0.0:  # a way out remains, within keep_margin of the edge
+            wide = held >= cfg.keep_margin
+            if not wide.any():
+                return action, info  # no manoeuvre does better by that much: the action stands
+            self.stats.replaced += 1
+            info["recovery_replaced"] = True
+            pick = int(np.argmin(np.where(wide, cost, np.inf)))
+            info["recovery_margin"] = float(held[pick])
+            return m[pick].copy(), info
+        self.stats.replaced += 1
+        info["recovery_replaced"] = True
+        ok = held >= 0.0
+        if ok.any():
+            pick = int(np.argmin(np.where(ok, cost, np.inf)))
+        else:
+            self.stats.unrecoverable += 1
+            info["recovery_unrecoverable"] = True
+            # the way out: the path that lacks least clearance for least long (of equals, the one
+            # nearest the action: parallel to a bank, straight on at any speed is one)
+            pick = int(np.argmin(np.where(shortfall <= shortfall.min() + 1e-9, cost, np.inf)))
+        info["recovery_margin"] = float(held[pick])
+        return m[pick].copy(), info
+
+    def _out_of_reach(self, pose, velocity, points, action) -> bool:
+        """Whether every return is farther from the robot's centre than any path can bring a
+        point of the hull (its half-diagonal off the centre): the model's surge and yaw rate stay
+        between their start and the references, its sway under what the centripetal term can
+        drive against the drag (10 % on top for the integration). The paths are then not run."""
+        cfg = self.config
+        u0, w0, r0 = (abs(float(value)) for value in velocity)
+        u = max(u0, abs(float(action[0])), self._fastest[0])
+        r = max(r0, abs(float(action[1])), self._fastest[1])
+        duration = self.dt * (self.steps + 1)
+        push = u * r  # what drives the sway against its drag
+        w = max(w0, math.sqrt(push / cfg.sway_drag)) if cfg.sway_drag > 0 else w0 + push * duration
+        reach = 1.1 * math.hypot(u, w) * duration
+        reach += math.hypot(*self.half_extents) + self._required[-1]
+        return bool(np.hypot(points[:, 0] - pose[0], points[:, 1] - pose[1]).min() > reach)
