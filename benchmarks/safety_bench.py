@@ -18,6 +18,10 @@
   unfiltered episodes, whose contacts cost physics time) — and the filter's whole ``certify``
   call on those steps, with the rows built and solved in C (the default) and with the numpy
   route beside it (``compiled=False``, the reference).
+* Size: ``config_fields_total``, the public settings of the layer's three parts (the fields of
+  ``FilterConfig``, ``EscapeConfig`` and ``BackupConfig``, counted from the dataclasses), and
+  ``safety_lines_non_generated``, the lines of ``safety/`` (Python and C) but the
+  casadi-generated ``_nmpc_model.c``.
 
     python -m benchmarks.safety_bench [--problems 1000] [--nmpc-episodes 100]
 
@@ -262,13 +266,25 @@ def bench_filtered_step(episodes: int, passes: int = 3) -> dict:
     }
 
 
+def bench_size() -> dict:
+    """The layer's settings and the safety package's lines, counted from the sources."""
+    from pathlib import Path
+
+    from safenav.safety.layer import setting_count
+
+    folder = Path(__file__).resolve().parent.parent / "safety"
+    sources = [p for p in sorted(folder.glob("*.py")) + sorted(folder.glob("*.c")) if p.name != "_nmpc_model.c"]
+    lines = sum(len(p.read_text().splitlines()) for p in sources)
+    return {"config_fields_total": setting_count(), "safety_lines_non_generated": lines}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", type=int, default=1000)
     parser.add_argument("--nmpc-episodes", type=int, default=100)
     parser.add_argument("--step-episodes", type=int, default=20)
     args = parser.parse_args()
-    figures = {}
+    figures = bench_size()
     figures.update(bench_qp(args.problems))
     figures.update(bench_filtered_step(args.step_episodes))
     figures.update(bench_nmpc(args.nmpc_episodes))

@@ -337,10 +337,10 @@ static PyObject *py_solve(PyObject *self, PyObject *args) {
 }
 
 
-/* check(ranges, odometry, goal, rays, velocity, nominal) -> flags: the filter's input checks in
- * one pass (safety/filter.py's certify). 1: a range, odometry value, ray or velocity not finite
- * (rays and velocity may be empty: absent), or a position beyond MAX_POSITION; 2: a range <= 0 (contact); 4: the goal not finite;
- * 8: the nominal action not two finite values. */
+/* the filter's input checks in one pass (safety/filter.py's read), as flags: 1: a range,
+ * odometry value, ray or velocity not finite (rays and velocity may be empty: absent), or a
+ * position beyond MAX_POSITION; 2: a range <= 0 (contact); 4: the goal not finite; 8: the
+ * nominal action not two finite values. */
 static int input_flags(const Py_buffer *ranges, const Py_buffer *odom, const Py_buffer *goal, const Py_buffer *rays,
                        const Py_buffer *vel, const Py_buffer *nominal) {
   int flags = 0;
@@ -363,15 +363,6 @@ static int input_flags(const Py_buffer *ranges, const Py_buffer *odom, const Py_
     if (!isfinite(g[i])) flags |= 4;
   if (nominal->len != 2 * (Py_ssize_t)sizeof(double) || !isfinite(a[0]) || !isfinite(a[1])) flags |= 8;
   return flags;
-}
-
-static PyObject *py_check(PyObject *self, PyObject *args) {
-  Py_buffer ranges, odom, goal, rays, vel, nominal;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*", &ranges, &odom, &goal, &rays, &vel, &nominal)) return NULL;
-  int flags = input_flags(&ranges, &odom, &goal, &rays, &vel, &nominal);
-  PyBuffer_Release(&ranges), PyBuffer_Release(&odom), PyBuffer_Release(&goal);
-  PyBuffer_Release(&rays), PyBuffer_Release(&vel), PyBuffer_Release(&nominal);
-  return PyLong_FromLong(flags);
 }
 
 /* ---- the filter's step around the QP: safety/filter.py's returns() and _solve(), in one pass ----
@@ -419,28 +410,6 @@ static int check_returns(Py_ssize_t n, int per, Py_buffer *bearings, Py_buffer *
   }
   return check(bearings, 2 * n, "bearings") && check(geom, 4, "geometry") && check(every, 2 * n, "every") &&
          check(every_dist, n, "every_dist") && check(points, 2 * (n / per), "points") && check(dist, n / per, "dist");
-}
-
-/* returns(pose[3], ranges[n], bearings[2n] = each ray's (cos, sin), geometry[4] = (lidar offset x, y, hx, hy), per,
- *         every[2n], every_dist[n], points[2n/per], dist[n/per]) */
-static PyObject *py_returns(PyObject *self, PyObject *args) {
-  Py_buffer pose, ranges, bearings, geom, every, every_dist, points, dist;
-  int per;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*iw*w*w*w*", &pose, &ranges, &bearings, &geom, &per, &every, &every_dist,
-                        &points, &dist))
-    return NULL;
-  PyObject *result = NULL;
-  Py_ssize_t n = ranges.len / (Py_ssize_t)sizeof(double);
-  if (check(&pose, 3, "pose") && check_returns(n, per, &bearings, &geom, &every, &every_dist, &points, &dist)) {
-    const double *ps = pose.buf;
-    compute_returns(ps[0], ps[1], ps[2], ranges.buf, bearings.buf, geom.buf, n, per, every.buf, every_dist.buf,
-                    points.buf, dist.buf);
-    Py_INCREF(Py_None);
-    result = Py_None;
-  }
-  PyBuffer_Release(&pose), PyBuffer_Release(&ranges), PyBuffer_Release(&bearings), PyBuffer_Release(&geom);
-  PyBuffer_Release(&every), PyBuffer_Release(&every_dist), PyBuffer_Release(&points), PyBuffer_Release(&dist);
-  return result;
 }
 
 /* the step's parameter slots, one X-macro: the enum here and the names the module exports as
@@ -632,11 +601,9 @@ static PyObject *py_step(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"solve", py_solve, METH_VARARGS, "solve(a, b, low, high, weights, rho) -> (status, dv, dw, slack)"},
-    {"returns", py_returns, METH_VARARGS, "returns(pose, ranges, directions, geometry, per, every, every_dist, points, dist)"},
     {"step", py_step, METH_VARARGS,
      "step(params, points, dist, areas, rows_a, rows_b, rows_h, active) -> (code, dv, dw, slack, rows, unmeetable, "
      "active, soft_dropped, min_h)"},
-    {"check", py_check, METH_VARARGS, "check(ranges, odometry, goal, rays, velocity, nominal) -> flags (1, 2, 4, 8)"},
     {"prepare", py_prepare, METH_VARARGS,
      "prepare(params, ranges, odometry, goal, rays, velocity, nominal, bearings, geometry, per, every, every_dist, "
      "points, dist) -> (flags, nominal_v, nominal_w, x, y, yaw, goal_distance, goal_bearing, goal_x, goal_y)"},

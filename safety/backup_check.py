@@ -11,12 +11,14 @@ robot's closed loop (the low-level controller tracking ``[v, omega]``):
     dw/dt = -k_w w |w| - u r                              sway: quadratic drag, centripetal
     dp/dt = R(psi) [u, w]
 
-from the measured body velocity. A small set of constant references (``speeds`` x ``turns``) are
-the ways out; a path keeps ``clearance + drift t`` between the hull's rectangle and every
-return the lidar sees now. The filter's action is kept where, after one step of it, some
-manoeuvre still keeps that clearance by ``keep_margin`` more; otherwise the manoeuvre held from
-now that does (or, none doing, keeps the clearance; or, none, lacks least of it) and lies
-nearest the action replaces it (``stats.replaced``, ``stats.unrecoverable``).
+from the measured body velocity. A small set of constant references, shares of the action box
+(``SPEED_SHARES`` x ``TURN_SHARES``: full astern, stopped, a third and two thirds ahead; turning
+fully, half, a fifth or not, either way), are the ways out; a path keeps ``clearance + drift t``
+between the hull's rectangle and every return the lidar sees now. The filter's action is kept
+where, after one step of it, some manoeuvre still keeps that clearance by ``keep_margin`` more;
+otherwise the manoeuvre held from now that does (or, none doing, keeps the clearance; or, none,
+lacks least of it) and lies nearest the action replaces it (``stats.replaced``,
+``stats.unrecoverable``).
 
 **What holds for what reaches the robot.** Kept actions satisfy the filter's rows *and* leave a
 way out on the model. A substituted manoeuvre is the backup's answer alone: it is chosen because
@@ -38,6 +40,9 @@ import numpy as np
 from safenav.safety import _backup
 
 SUBSTEPS = 2  # Euler substeps of the model per control step
+# the manoeuvres, as shares of the action box: surge (astern: of the box's astern bound) and yaw rate
+SPEED_SHARES = (-1.0, 0.0, 1.0 / 3.0, 2.0 / 3.0)
+TURN_SHARES = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)
 
 
 @dataclass(frozen=True)
@@ -51,8 +56,6 @@ class BackupConfig:
     sway_drag: float = 4.8  # 1/m: k_w of dw/dt = -k_w w|w| (1/2 rho C_y A_y / m)
     # --- the paths
     horizon: float = 2.0  # s a manoeuvre is held on a path
-    speeds: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)  # m/s: the manoeuvres' surge references
-    turns: tuple[float, ...] = (-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0)  # rad/s: ... and yaw-rate references
     # --- the clearance
     clearance: float = 0.15  # m kept between the hull and every return along a path; it grows
     # by the filter's drift_margin per second ahead (the same unmodelled drift)
@@ -78,13 +81,6 @@ class BackupConfig:
             positive(name, getattr(self, name))
         for name in ("sway_drag", "clearance", "keep_margin"):
             positive(name, getattr(self, name), strict=False)
-        for name in ("speeds", "turns"):
-            values = getattr(self, name)
-            if not isinstance(values, tuple) or not values:
-                raise ValueError(f"BackupConfig.{name} must be a non-empty tuple of numbers, got {values!r}")
-            for value in values:
-                if not isinstance(value, Real) or isinstance(value, bool) or not math.isfinite(value):
-                    raise ValueError(f"BackupConfig.{name} must hold finite numbers, got {values!r}")
 
     def steps(self, dt: float) -> int:
         """Control steps of ``dt`` on a path after the first."""
@@ -158,12 +154,16 @@ class BackupCheck:
         self,
         config: BackupConfig,
         half_extents: tuple[float, float],
+        action_low: tuple[float, float],
+        action_high: tuple[float, float],
         weights=(1.0, 1.0),
         compiled: bool = True,
         drift: float = 0.0,
         dt: float = 0.1,
     ):
-        """``half_extents``: the hull's rectangle; ``weights``: how a manoeuvre's distance from the
+        """``half_extents``: the hull's rectangle; ``action_low``, ``action_high``: the action box
+        the manoeuvres are shares of (a manoeuvre goes to the robot as it is); ``weights``: how a
+        manoeuvre's distance from the
         action is weighed; ``compiled``: the paths in C (safety/_backup.c), ``False`` the numpy
         reference; ``drift``: m/s of unmodelled drift (the clearance grows by it per second
         ahead; the filter's ``drift_margin``); ``dt``: the task's control step (s)."""
@@ -182,7 +182,12 @@ class BackupCheck:
         self.dt, self.drift, self.steps = float(dt), float(drift), config.steps(dt)
         self.half_extents = (float(half_extents[0]), float(half_extents[1]))
         self.weights = np.asarray(weights, dtype=float)
-        speeds, turns = np.meshgrid(np.asarray(config.speeds, float), np.asarray(config.turns, float), indexing="ij")
+        (low_v, low_w), (high_v, high_w) = (tuple(map(float, action_low)), tuple(map(float, action_high)))
+        if not (low_v <= 0.0 <= high_v and low_w <= 0.0 <= high_w):
+            raise ValueError(f"BackupCheck: the action box {action_low}..{action_high} must hold the stop (0, 0)")
+        speeds = [share * (high_v if share > 0 else -low_v) for share in SPEED_SHARES]
+        turns = [share * (high_w if share > 0 else -low_w) for share in TURN_SHARES]
+        speeds, turns = np.meshgrid(np.asarray(speeds, float), np.asarray(turns, float), indexing="ij")
         self.manoeuvres = np.column_stack([speeds.ravel(), turns.ravel()])
         # the clearance each step of a path keeps: it grows with the time ahead
         times = np.arange(self.steps + 2) * self.dt

@@ -308,7 +308,6 @@ class CBFSafetyFilter:
         self._offset = np.asarray(config.lidar_offset, dtype=float)
         self._ray_bearings: dict[int, np.ndarray] = {}
         self._routes: dict[int, tuple] = {}  # the C route's per ray count (0: sector centres only)
-        self._pose = np.zeros(3)
         self._no_values = np.zeros(0)
         self._bearings = config.bearings
         self.compiled = compiled
@@ -460,8 +459,6 @@ class CBFSafetyFilter:
             rays = np.asarray(rays, dtype=float).ravel()
             if not np.all(np.isfinite(rays)):
                 raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got non-finite ones")
-        if self.compiled:
-            return tuple(part.copy() for part in self._returns(x, y, yaw, ranges, rays))
         return self._returns(x, y, yaw, ranges, rays)
 
     def _rays_per_sector(self, rays: np.ndarray) -> int:
@@ -486,19 +483,9 @@ class CBFSafetyFilter:
         return route
 
     def _returns(self, x, y, yaw, ranges, rays):
-        """:meth:`returns` on finite flat ``rays`` (or None); the C route's arrays are buffers
-        that the next call overwrites."""
+        """:meth:`returns` on finite flat ``rays`` (or None), in numpy (the C route places them
+        in :meth:`_prepare`)."""
         cfg = self.config
-        if self.compiled:
-            values = np.ascontiguousarray(ranges if rays is None else rays, dtype=np.float64)
-            route = self._routes.get(0 if rays is None else rays.size)  # 0: the sector centres
-            if route is None:
-                route = self._route(rays)
-            per, directions, (every, every_dist, points, distance) = route
-            pose = self._pose
-            pose[0], pose[1], pose[2] = x, y, yaw
-            _cbfqp.returns(pose, values, directions, self._geometry, per, every, every_dist, points, distance)
-            return points, distance, values, every
         per = 1 if rays is None else self._rays_per_sector(rays)
         if rays is None:
             points = sector_points(x, y, yaw, ranges, cfg.bearings, self._offset)
@@ -509,16 +496,9 @@ class CBFSafetyFilter:
         return every[pick], distance[pick], rays, every
 
     def _input_flags(self, ranges, odometry, goal, rays, velocity, nominal) -> int:
-        """The inputs' checks as :func:`_cbfqp.check`'s flags: 1 not finite (ranges, odometry,
-        rays, velocity) or a position beyond ``MAX_POSITION``, 2 a range <= 0, 4 the goal not
-        finite, 8 the action not two finite values."""
-        if self.compiled:
-            try:
-                empty = self._no_values
-                return _cbfqp.check(ranges, odometry, goal, empty if rays is None else rays,
-                                    empty if velocity is None else velocity, nominal)  # fmt: skip
-            except (BufferError, TypeError, ValueError):  # an array C cannot read as it is: numpy below
-                pass
+        """The inputs' checks as :func:`_cbfqp.prepare`'s flags, in numpy: 1 not finite (ranges,
+        odometry, rays, velocity) or a position beyond ``MAX_POSITION``, 2 a range <= 0, 4 the
+        goal not finite, 8 the action not two finite values."""
         finite = np.isfinite(ranges).all() and np.isfinite(odometry).all()
         finite = finite and (rays is None or np.isfinite(rays).all())
         finite = finite and (velocity is None or np.isfinite(velocity).all())
@@ -685,12 +665,10 @@ class CBFSafetyFilter:
             extra = self.region_keepouts(np.concatenate(reading.observed), points, distance, reading.look, goal_xy)
             if len(extra):
                 areas = np.vstack([areas, extra]) if len(areas) else extra
-        solved = None
-        if reading.fused:  # the pose, sway and goal already in the step's parameters
-            solved = self._step_compiled(points, distance, areas, target)
-        elif self.compiled:
-            solved = self._solve_compiled(x, y, yaw, points, distance, areas, target, reading.velocity, goal_xy)
-        if solved is None:  # the numpy route: the reference, or no answer in C
+        # the C step where certify's front half ran in C (the pose, sway and goal already in the
+        # step's parameters); the numpy route, the reference, otherwise or where C has no answer
+        solved = self._step_compiled(points, distance, areas, target) if reading.fused else None
+        if solved is None:
             centres = points[distance < cfg.horizon]
             radii = cfg.lookahead_radii(
                 centres, None if goal_xy is None else np.array(goal_xy), (x, y), self.goal_radius, self._narrowed
@@ -788,19 +766,6 @@ class CBFSafetyFilter:
             action=safe.copy(),
         )
         return info
-
-    def _solve_compiled(self, x, y, yaw, points, distance, areas, nominal, velocity, goal_xy):
-        """:meth:`_solve` (with the horizon and the look-ahead radii) in one C call; ``None``
-        where C cannot answer (the numpy route then solves, Clarabel behind it)."""
-        if not self._c_rows:
-            return None  # more rows than the C step holds: the numpy route takes them
-        p = self._params
-        p[P_X], p[P_Y], p[P_YAW] = x, y, yaw
-        p[P_SWAY] = 0.0 if velocity is None else float(velocity[1])
-        p[P_GOAL_OK] = goal_xy is not None
-        if goal_xy is not None:
-            p[P_GOAL_X], p[P_GOAL_Y] = goal_xy
-        return self._step_compiled(points, distance, areas, nominal)
 
     def _step_compiled(self, points, distance, areas, nominal):
         """The C step on the parameters as they stand (pose, sway, goal), for ``nominal``."""

@@ -62,17 +62,6 @@ class LayerConfig:
         if unknown:
             raise ValueError(f"LayerConfig.parts: unknown {unknown}; allowed: {', '.join(PARTS)}")
         object.__setattr__(self, "parts", tuple(part for part in PARTS if part in parts))
-        if self.backup is not None:
-            # a manoeuvre is sent to the robot as it is: it must lie in the action box
-            low, high = self.filter.action_low, self.filter.action_high
-            for name, values, lo, hi in (
-                ("speeds", self.backup.speeds, low[0], high[0]),
-                ("turns", self.backup.turns, low[1], high[1]),
-            ):
-                if min(values) < lo or max(values) > hi:
-                    raise ValueError(
-                        f"LayerConfig.backup.{name} {values!r} must lie within the action bounds [{lo}, {hi}]"
-                    )
 
     def with_layer(self, layer: str) -> LayerConfig:
         """The same settings with the parts of an ablation row (:data:`LAYERS`) on."""
@@ -121,6 +110,8 @@ class SafetyLayer:
             BackupCheck(
                 config.backup,
                 config.filter.footprint,
+                config.filter.action_low,
+                config.filter.action_high,
                 config.filter.weights,
                 compiled,
                 drift=config.filter.drift_margin,

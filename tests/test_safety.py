@@ -200,8 +200,6 @@ def test_solver_failure_gives_the_fallback_and_is_counted(tb3_filter, monkeypatc
 
     class NoStep:  # the filter's compiled step handing over likewise
         MAX_ROWS = _cbfqp.MAX_ROWS
-        returns = staticmethod(_cbfqp.returns)
-        check = staticmethod(_cbfqp.check)
         prepare = staticmethod(_cbfqp.prepare)
 
         @staticmethod
@@ -238,15 +236,14 @@ def test_the_compiled_input_checks_agree_with_numpy():
         for _ in range(rng.integers(0, 3)):  # a bad value or two, anywhere
             name = rng.choice([k for k, v in parts.items() if v is not None])
             parts[name][rng.integers(len(parts[name]))] = rng.choice([np.nan, np.inf, -np.inf, 0.0, -0.5])
-        flags = fast._input_flags(*parts.values())
-        assert flags == reference._input_flags(*parts.values()), parts
-        assert fast._prepare(*parts.values())[0] == flags  # certify's fused front half: the same checks
+        flags = reference._input_flags(*parts.values())
+        assert fast._prepare(*parts.values())[0] == flags, parts  # certify's front half in C: the same checks
         seen.add(flags)
     assert {0, 1, 2, 4, 8} <= seen
     strided = np.full(30, 1.0)[::2]  # not contiguous: C cannot read it as it is, numpy answers
-    assert fast._input_flags(strided, np.zeros(3), np.ones(2), None, None, np.zeros(2)) == 0
-    strided[3] = np.nan
-    assert fast._input_flags(strided, np.zeros(3), np.ones(2), None, None, np.zeros(2)) == 1
+    assert fast._prepare(strided, np.zeros(3), np.ones(2), None, None, np.zeros(2)) is None
+    observation = {"ranges": strided, "odometry": np.zeros(3), "goal": np.ones(2)}
+    np.testing.assert_allclose(fast.certify(observation, [0.1, 0.0])[0], reference.certify(observation, [0.1, 0.0])[0])
 
 
 def test_closed_loop_keeps_the_barrier_and_never_collides():

@@ -1,4 +1,4 @@
-"""Leaving deadlocks: the boundary follower inside the filter, on the trap scenes it exists for."""
+"""The escape supervisor (safety/deadlock_escape.py) on the trap scenes it exists for, and its parts."""
 
 from __future__ import annotations
 

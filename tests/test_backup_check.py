@@ -1,4 +1,4 @@
-"""The recovery check on the boat's dynamics (safety/recovery.py): its model and its decisions."""
+"""The backup check on the boat's dynamics (safety/backup_check.py): its model and its decisions."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from safenav.tasks.hydrodynamics import HydroParams
 HULL = aquatic_drone.HULL_HALF_EXTENTS
 CONFIG = boat_backup(HydroParams(), BoatModelParams())
 DRIFT = 0.1  # m/s: the boat preset's drift margin, which the check's clearance grows by
+BOX = ((-aquatic_drone.MAX_REVERSE, -aquatic_drone.MAX_YAW_RATE), (aquatic_drone.MAX_SURGE, aquatic_drone.MAX_YAW_RATE))
 
 
 def wall(x0: float, y_range=(-4.0, 4.0), step: float = 0.1) -> np.ndarray:
@@ -52,7 +53,7 @@ def test_hull_distance_is_zero_inside_and_the_gap_beside_it():
 
 
 def test_in_open_water_the_action_is_kept():
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     action = np.array([1.5, -0.3])
     kept, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), np.zeros((0, 2)), action)
     assert kept is action and not info["recovery_replaced"]
@@ -62,7 +63,7 @@ def test_in_open_water_the_action_is_kept():
 
 
 def test_full_ahead_at_a_near_wall_is_replaced_by_a_way_out():
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     points = wall(HULL[0] + 1.2)  # the bow 1.2 m from the wall, closing at 1.5 m/s
     safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), points, np.array([1.5, 0.0]))
     assert info["recovery_replaced"] and not info["recovery_unrecoverable"]
@@ -79,17 +80,17 @@ def test_keep_margin_turns_the_boat_back_from_the_edge_of_what_the_check_can_rec
     # full ahead 1.3 m from a wall: a way out remains after it (kept at the default), but with
     # less than 0.1 m to spare; with keep_margin 0.1 a manoeuvre that keeps that much replaces it
     points, action, velocity = wall(HULL[0] + 1.3), np.array([1.5, 0.0]), (1.5, 0.0, 0.0)
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     kept, info = check.check((0.0, 0.0, 0.0), velocity, points, action)
     assert not info["recovery_replaced"] and 0.0 <= info["recovery_margin"] < 0.1
-    check = BackupCheck(replace(CONFIG, keep_margin=0.1), HULL, drift=DRIFT)
+    check = BackupCheck(replace(CONFIG, keep_margin=0.1), HULL, *BOX, drift=DRIFT)
     safe, info = check.check((0.0, 0.0, 0.0), velocity, points, action)
     assert info["recovery_replaced"] and not info["recovery_unrecoverable"] and check.stats.replaced == 1
     assert safe[0] < 1.5 and info["recovery_margin"] >= 0.1
     poses = predict(CONFIG, np.zeros(3), np.array(velocity), safe[None], safe[None])
     assert hull_distances(poses, HULL, points).min() >= CONFIG.clearance + 0.1 - 1e-9
     # 1.2 m off no way out remains after the action: replaced as at the default, by the same way out
-    plain, plain_info = BackupCheck(CONFIG, HULL, drift=DRIFT).check(
+    plain, plain_info = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT).check(
         (0.0, 0.0, 0.0), velocity, wall(HULL[0] + 1.2), action
     )
     wide, wide_info = check.check((0.0, 0.0, 0.0), velocity, wall(HULL[0] + 1.2), action)
@@ -101,7 +102,7 @@ def test_keep_margin_turns_the_boat_back_from_the_edge_of_what_the_check_can_rec
 def test_of_the_ways_out_the_one_nearest_the_action_is_taken():
     # a buoy (0.3 m) 2.2 m dead ahead, the action full ahead turning hard to port: several
     # manoeuvres keep the clearance, the one turning to port is nearest
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
     points = 0.3 * ring + [2.2, 0.0]
     action = np.array([1.5, 1.0])
@@ -116,7 +117,7 @@ def test_of_the_ways_out_the_one_nearest_the_action_is_taken():
 def test_a_turn_that_would_swing_the_hull_into_a_bank_is_replaced():
     # running north along a bank 0.4 m to starboard at 1.5 m/s: turning hard to port swings
     # the stern and slides the hull outward, onto the bank; straight on is a way out
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     pose = (0.0, 0.0, math.pi / 2)
     bank = wall(HULL[1] + 0.4, (-6.0, 12.0))
     turn = np.array([1.5, 1.0])
@@ -127,7 +128,7 @@ def test_a_turn_that_would_swing_the_hull_into_a_bank_is_replaced():
 
 
 def test_with_no_way_out_the_path_that_comes_least_close_is_taken_and_counted():
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     # boxed in at 0.2 m all round, drifting: nothing keeps the clearance
     ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 72, endpoint=False)])
     points = ring * (math.hypot(*HULL) + 0.05)
@@ -144,7 +145,7 @@ def test_a_hull_the_model_drives_through_a_line_of_returns_has_not_got_away():
     # 0.6 m off the bow at 1.5 m/s: no way out; full ahead would carry the model's hull through
     # the line and away from it; braking hard (every slower reference brakes alike until the
     # contact) comes least close for least long
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     safe, info = check.check((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), wall(HULL[0] + 0.6), np.array([1.5, 0.0]))
     assert info["recovery_unrecoverable"] and safe[0] <= 0.5 and safe[1] == 0.0
 
@@ -155,8 +156,7 @@ def test_a_hull_the_model_drives_through_a_line_of_returns_has_not_got_away():
         ("lag", (0.3, 0.0)),
         ("horizon", 0.0),
         ("clearance", -0.1),
-        ("speeds", ()),
-        ("turns", (0.0, math.nan)),
+        ("keep_margin", math.nan),
     ],
 )
 def test_a_bad_config_is_refused_naming_the_field(field, value):
@@ -166,16 +166,19 @@ def test_a_bad_config_is_refused_naming_the_field(field, value):
 
 def test_a_horizon_shorter_than_the_control_step_or_a_bad_drift_is_refused():
     with pytest.raises(ValueError, match="horizon"):
-        BackupCheck(replace(CONFIG, horizon=0.05), HULL, dt=0.1)
+        BackupCheck(replace(CONFIG, horizon=0.05), HULL, *BOX, dt=0.1)
     with pytest.raises(ValueError, match="drift"):
-        BackupCheck(CONFIG, HULL, drift=-0.1)
+        BackupCheck(CONFIG, HULL, *BOX, drift=-0.1)
 
 
-def test_manoeuvres_outside_the_action_bounds_are_refused_naming_them():
-    with pytest.raises(ValueError, match="backup.speeds"):
-        aquatic_config(backup=replace(CONFIG, speeds=(-1.0, 0.0)))
-    with pytest.raises(ValueError, match="backup.turns"):
-        aquatic_config(backup=replace(CONFIG, turns=(0.0, 2.0)))
+def test_the_manoeuvres_are_shares_of_the_action_box():
+    speeds, turns = np.unique(BackupCheck(CONFIG, HULL, *BOX).manoeuvres, axis=0).T
+    np.testing.assert_array_equal(np.unique(speeds), [-0.5, 0.0, 0.5, 1.0])  # the boat's box: -0.5 .. 1.5 m/s
+    np.testing.assert_array_equal(np.unique(turns), [-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0])
+    narrow = BackupCheck(CONFIG, HULL, (0.0, -2.0), (0.3, 2.0)).manoeuvres
+    assert narrow[:, 0].min() == 0.0 and narrow[:, 0].max() == pytest.approx(0.2) and np.abs(narrow[:, 1]).max() == 2.0
+    with pytest.raises(ValueError, match="must hold the stop"):
+        BackupCheck(CONFIG, HULL, (0.1, -1.0), (1.0, 1.0))
 
 
 def test_the_filter_runs_the_check_and_needs_the_velocity_for_it():
@@ -199,7 +202,7 @@ def test_the_filter_runs_the_check_and_needs_the_velocity_for_it():
 
 
 def test_returns_it_skips_as_out_of_reach_are_out_of_reach_of_every_path():
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     rng = np.random.default_rng(4)
     skipped = 0
     for _ in range(300):
@@ -217,7 +220,7 @@ def test_returns_it_skips_as_out_of_reach_are_out_of_reach_of_every_path():
 
 def test_inside_the_clearance_the_quickest_way_out_replaces_staying_there():
     # a buoy 0.05 m off the stern, backing onto it: the check drives off it
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
     buoy = 0.3 * ring + [-(HULL[0] + 0.35), 0.0]
     safe, info = check.check(np.zeros(3), np.array([-0.3, 0.0, 0.0]), buoy, np.array([-0.5, 0.0]))
@@ -226,7 +229,7 @@ def test_inside_the_clearance_the_quickest_way_out_replaces_staying_there():
 
 def test_inside_the_clearance_an_action_that_comes_no_nearer_is_kept():
     # the same buoy 0.05 m off the stern, the boat already drawing away: the filter's action keeps the say
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     ring = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
     buoy = 0.3 * ring + [-(HULL[0] + 0.35), 0.0]
     kept, info = check.check(np.zeros(3), np.array([0.5, 0.0, 0.0]), buoy, np.array([1.0, 0.0]))
@@ -236,7 +239,7 @@ def test_inside_the_clearance_an_action_that_comes_no_nearer_is_kept():
 def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
     # parallel to a bank 0.08 m to starboard: every turn swings the hull onto it, straight on at
     # any speed keeps the 0.08 m; of those, the one nearest the action
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     pose, velocity = np.array([0.0, 0.0, math.pi / 2]), np.array([0.5, 0.0, 0.0])
     bank = wall(HULL[1] + 0.08, (-12.0, 12.0))
     for action in ([0.9, 0.0], [-0.4, 0.0]):
@@ -252,7 +255,8 @@ def test_with_no_way_out_of_equal_ones_the_one_nearest_the_action_is_taken():
 def test_the_compiled_paths_agree_with_numpy():
     """safety/_backup.c against the numpy reference (compiled=False) on random states and returns."""
     rng = np.random.default_rng(11)
-    fast, reference = BackupCheck(CONFIG, HULL, drift=DRIFT), BackupCheck(CONFIG, HULL, compiled=False, drift=DRIFT)
+    fast = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
+    reference = BackupCheck(CONFIG, HULL, *BOX, compiled=False, drift=DRIFT)
     held = fast.manoeuvres
     for _ in range(200):
         pose = rng.uniform([-1.0, -1.0, -math.pi], [1.0, 1.0, math.pi])
@@ -277,7 +281,7 @@ def test_against_a_bank_the_check_backs_off_rather_than_push_on():
     # the bank 0.1 m inside the bow's line (the lidar sees returns within the hull's length:
     # what a scan above the water sees of a sloping bank the hull is pressed against), the
     # filter's action full ahead: every path starts in contact, the one that gets off ranks first
-    check = BackupCheck(CONFIG, HULL, drift=DRIFT)
+    check = BackupCheck(CONFIG, HULL, *BOX, drift=DRIFT)
     bank = wall(HULL[0] - 0.1)
     signed = hull_distances(np.zeros((1, 3)), HULL, bank, signed=True)
     assert signed.min() == pytest.approx(-0.1) and hull_distances(np.zeros((1, 3)), HULL, bank).min() == 0.0
