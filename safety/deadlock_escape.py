@@ -9,25 +9,26 @@ proposes is certified like the policy's, so it adds no risk the filter does not 
 adds is navigation skill, and it can be switched off (no supervisor) and measured on its own.
 
 * **enter** when the filter held the policy's forward speed under half of what it asked on
-  ``stall_steps`` of the last ``stall_window`` steps while the robot moved under
+  ``STALL_SHARE`` of the last ``stall_window`` steps while the robot moved under
   ``min_progress`` with a return near (a deadlock), or when the goal came less than
   ``idle_progress`` closer over ``idle_window`` steps with a return within ``idle_reach`` or the
-  robot still (``still_distance``): a local minimum of the policy's own;
+  robot still (within the task's stuck distance over 10 s): a local minimum of the policy's own;
 * **follow** the boundary at ``follow_distance`` on the side whose tangent points nearer the
   goal (or toward an opening found within ``gap_search``), at ``follow_speed``; with
   ``thread_width``, down the middle of a gap the berth closes (the filter's berth narrowed to
   ``passage`` meanwhile, :attr:`EscapeSupervisor.berth`);
-* **leave** closer to the goal than at the hit (``leave_margin``) with the corridor to it free
-  up to ``leave_check_range`` or the policy's own action passable, or with a long free way
-  (``open_range``): Bug2's argument against cycling; flip sides once (``flip_distance``,
-  ``max_follow_steps``, no headway), then let go;
+* **leave** closer to the goal than at the hit (``leave_margin``) with the corridor to it (the
+  robot's keep-out half-width) free up to ``leave_check_range`` or the policy's own action
+  passable, or with a free way ``open_range`` long: Bug2's argument against cycling; flip sides
+  once (``open_range`` farther from the goal than the hit, ``max_follow_steps``, no headway),
+  then let go;
 * **pass** an opening in the boundary being followed (``gap_range``, ``gap_clearance``,
   ``gap_max_turn``): drive through it down its middle, then hand back;
-* **home** (``homing``): a policy idle (or, ``orbit_window``, circling) near its goal, or frozen
-  with nothing in sight, is driven at the goal itself — aiming at its open side (``home_aim``),
-  steering the course over ground (``course_window``), backing off when nosed up
-  (``reverse_speed``), meeting an obstacle on the way as a hit (``home_hit``) and steering round
-  it through ``passage``; leaving the boundary goes back to homing, not to the policy.
+* **home** (``homing``): a policy idle or circling near its goal (for ``idle_window`` steps), or
+  frozen with nothing in sight, is driven at the goal itself — aiming at its open side,
+  steering the course over ground, backing off when nosed up (where the robot can go astern),
+  meeting an obstacle on the way as a hit and steering round it through ``passage``; leaving
+  the boundary goes back to homing, not to the policy.
 
 Each part's measured effect is in docs/design.md ("The escape supervisor").
 """
@@ -60,23 +61,19 @@ class EscapeConfig:
     follow_distance: float  # m from the nearest return to the robot's centre
     follow_speed: float  # m/s
     heading_gain: float = 2.0  # rad/s per rad of heading error
-    corridor: float = 0.2  # half-width (m) of a way that must be free (to the goal, to leave)
-    # --- stall: the barriers hold the policy in place
-    stall_steps: int = 6  # blocked steps of the last stall_window ...
+    # --- stall: the barriers hold the policy in place (blocked on STALL_SHARE of the window)
     stall_window: int = 10
     min_progress: float = 0.05  # m moved over the window that rules a deadlock out (and headway while following)
     # --- idle: a policy in a local minimum of its own
     idle_window: int = 100  # steps over which the goal must come closer ...
     idle_progress: float = 0.1  # ... by this much (m), or the policy is in a local minimum
     idle_reach: float = 1.0  # m: only with a return this near (a policy out in the open is its own)
-    # ... unless the robot stood still meanwhile (moved less than still_distance over the window's
-    # last STILL_WINDOW steps): a policy frozen short of an obstacle, any distance away (0: never)
-    still_distance: float = 0.05
     # --- leaving
     leave_margin: float = 0.05  # m closer to the goal than at the hit
     leave_check_range: float = 2.0  # m: returns beyond it do not block leaving closer to the goal
-    open_range: float = 4.0  # m (or to the goal) free: leave wherever the robot is
-    flip_distance: float = 0.75  # m farther from the goal than at the hit: the other side is tried
+    # m: a free way this long (or to the goal) hands back wherever the robot is, and following
+    # that takes the robot this much farther from the goal than the hit tries the other side
+    open_range: float = 4.0
     max_follow_steps: int = 300
     # --- passing openings (0: never): a corridor this long into the followed boundary, free of
     # returns but with jambs ahead on both sides, toward the goal and ending closer to it
@@ -89,26 +86,12 @@ class EscapeConfig:
     gap_clearance: float = 0.0
     gap_max_turn: float = math.pi  # rad: an opening more than this off the heading is not taken
     # m: the half-width of the corridors the supervisor passes through (openings, homing's
-    # detour) and the berth it asks the filter for meanwhile (None: corridor, the berth unchanged)
+    # detour) and the berth it asks the filter for meanwhile (None: the robot's keep-out, the
+    # berth unchanged)
     passage: float | None = None
-    # --- homing: motion to a goal the policy circles or idles short of (False: never)
+    # --- homing: motion to a goal the policy circles, idles short of or freezes with nothing in
+    # sight (False: never)
     homing: bool = True
-    # steps: a robot within the home distance of its goal this long without arriving is homed
-    # too (a policy orbiting its goal, whose distance swings too much to look idle; 0: off)
-    orbit_window: int = 0
-    # share of the task's success radius homing aims off the goal's centre, away from the return
-    # nearest the goal (the goal's open side; 0: at the centre)
-    home_aim: float = 0.0
-    # m/s: homing stalled by the barriers first backs off at this speed for stall_window steps,
-    # up to HOMING_BACKOFFS times, before following the boundary (0: never)
-    reverse_speed: float = 0.0
-    # steps over which homing measures its course over ground, which it then steers at its aim
-    # instead of the heading: a boat the current sets sideways crabs toward the aim (0: the heading)
-    course_window: int = 0
-    # homing meets a return in the corridor toward the goal (short of the goal's disc and of
-    # leave_check_range) as Bug's hit at once, not only once stalled, and with a passage first
-    # steers round it on the nearest heading whose corridor that wide is clear (False: the stall alone)
-    home_hit: bool = False
     # m: following a boundary with a return across the way (within 30 deg of its normal) that
     # leaves a gap narrower than this (and than twice follow_distance) but at least twice the
     # passage wide, keep the gap's middle, the filter's berth narrowed as when passing (0: off)
@@ -116,26 +99,21 @@ class EscapeConfig:
 
     def __post_init__(self):
         number("EscapeConfig.follow_distance", self.follow_distance, low=0.0, low_open=True)
-        for name in ("follow_speed", "corridor", "leave_check_range", "heading_gain"):
+        for name in ("follow_speed", "leave_check_range", "heading_gain"):
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0, low_open=True)
         for name in (
-            "min_progress", "idle_progress", "idle_reach", "leave_margin", "still_distance", "open_range",
-            "flip_distance", "gap_range", "gap_clearance", "gap_search", "reverse_speed", "thread_width",
+            "min_progress", "idle_progress", "idle_reach", "leave_margin", "open_range", "gap_range",
+            "gap_clearance", "gap_search", "thread_width",
         ):  # fmt: skip
             number(f"EscapeConfig.{name}", getattr(self, name), low=0.0)
         if self.passage is not None:
             number("EscapeConfig.passage", self.passage, low=0.0, low_open=True)
         number("EscapeConfig.gap_max_turn", self.gap_max_turn, low=0.0, high=math.pi)
         number("EscapeConfig.stall_window", self.stall_window, low=1, integer=True)
-        number("EscapeConfig.stall_steps", self.stall_steps, low=1, high=self.stall_window, integer=True)
         number("EscapeConfig.idle_window", self.idle_window, low=1, integer=True)
         number("EscapeConfig.max_follow_steps", self.max_follow_steps, low=MIN_FOLLOW_STEPS, integer=True)
-        number("EscapeConfig.orbit_window", self.orbit_window, low=0, integer=True)
-        number("EscapeConfig.course_window", self.course_window, low=0, integer=True)
-        number("EscapeConfig.home_aim", self.home_aim, low=0.0, high=1.0)
-        for name in ("homing", "home_hit"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"EscapeConfig.{name} must be True or False, got {getattr(self, name)!r}")
+        if not isinstance(self.homing, bool):
+            raise ValueError(f"EscapeConfig.homing must be True or False, got {self.homing!r}")
 
     # derived distances: not settings of their own
     @property
@@ -154,14 +132,9 @@ class EscapeConfig:
         return self.lost_distance if self.homing else 0.0
 
     @property
-    def gap_corridor(self) -> float:
-        """m: the half-width of an opening's corridor (the passage, else ``corridor``)."""
-        return self.corridor if self.passage is None else self.passage
-
-    @property
-    def home_detour(self) -> float:
-        """m: the half-width homing's detour keeps clear (0: homing follows the boundary at a hit)."""
-        return self.passage if self.home_hit and self.passage is not None else 0.0
+    def stall_steps(self) -> int:
+        """Blocked steps of the last ``stall_window`` that make a stall."""
+        return max(1, round(STALL_SHARE * self.stall_window))
 
 
 STALL_FRACTION = 0.5  # "blocked": safe forward speed under this share of the nominal
@@ -174,6 +147,14 @@ PASS_HORIZON = 0.3  # s the policy's action is held in the passability check
 PASS_STEP = 0.1  # s between the poses checked along it
 GAP_ANGLE = math.radians(60.0)  # an opening's heading: at most this off the goal's
 STILL_WINDOW = 100  # steps (10 s, as the harness counts a stuck episode) the still test looks back over
+STALL_SHARE = 0.8  # of the stall window's steps blocked: a stall
+# homing: the share of the success radius it aims off the goal's centre, away from the return
+# nearest the goal (the goal's open side); the steps over which it measures its course over
+# ground, which it steers at its aim instead of the heading (a hull the current sets sideways
+# crabs onto the aim); the share of the robot's astern speed it backs off at when nosed up
+HOME_AIM = 0.6
+COURSE_WINDOW = 10
+REVERSE_SHARE = 0.6
 HOMING_ROUNDS = 3  # homing -> following -> homing cycles one takeover may make
 HOMING_BACKOFFS = 2  # times homing backs off (reverse_speed) before it follows the boundary
 COURSE_MIN_STEP = 0.02  # m a step (0.2 m/s at 0.1 s): slower, the course over ground is noise
@@ -200,13 +181,33 @@ class EscapeSupervisor:
     """State machine policy -> follow / pass / home -> policy; :meth:`propose` once per control
     step, before the filter, and :meth:`note` after it."""
 
-    def __init__(self, config: EscapeConfig, compiled: bool = True, goal_radius: float = 0.0):
+    def __init__(
+        self,
+        config: EscapeConfig,
+        compiled: bool = True,
+        goal_radius: float = 0.0,
+        corridor: float = 0.2,
+        astern: float = 0.0,
+        still_distance: float = 0.05,
+    ):
         """``compiled``: the geometry over the returns in C (safety/_follower.c); ``False``, the
-        numpy methods here, the reference the tests hold C to. ``goal_radius``: the task's success
-        radius, where homing may aim off the goal's centre (0: at the centre)."""
+        numpy methods here, the reference the tests hold C to. What the robot and its task say
+        (safety/layer.py passes them): ``goal_radius``, the success radius, where homing may aim
+        off the goal's centre; ``corridor``, the robot's keep-out half-width (the footprint's
+        half-width + σ: a way that wide each side is free for it); ``astern``, its astern speed
+        bound (m/s; homing backs off at ``REVERSE_SHARE`` of it); ``still_distance``, the
+        task's stuck distance: a robot that moved less over the last ``STILL_WINDOW`` steps is
+        still (0: never)."""
         self.config = config
         self.compiled = bool(compiled)
         self.goal_radius = number("EscapeSupervisor goal_radius", goal_radius, low=0.0)
+        self.corridor = number("EscapeSupervisor corridor", corridor, low=0.0, low_open=True)
+        self.reverse_speed = REVERSE_SHARE * number("EscapeSupervisor astern", astern, low=0.0)
+        self.still_distance = number("EscapeSupervisor still_distance", still_distance, low=0.0)
+        # the half-widths of an opening's corridor and of homing's detour (0: homing follows the
+        # boundary at a hit)
+        self.gap_corridor = self.corridor if config.passage is None else config.passage
+        self.home_detour = 0.0 if config.passage is None else config.passage
         # candidate headings for an opening, relative to the goal's: nearest first, then either side
         steps = int(GAP_ANGLE // GAP_STEP)
         self._gap_offsets = np.array([0.0] + [sign * k * GAP_STEP for k in range(1, steps + 1) for sign in (1, -1)])
@@ -276,7 +277,7 @@ class EscapeSupervisor:
         self._near_goal = 0  # consecutive steps within home_distance of the goal
         self._backing = 0  # steps left of homing's backing off
         self._backoffs = 0  # times this takeover's homing backed off
-        self._track: deque[tuple[float, float, float]] = deque(maxlen=self.config.course_window + 1)
+        self._track: deque[tuple[float, float, float]] = deque(maxlen=COURSE_WINDOW + 1)
         self._home_open = False  # homing a robot frozen with nothing in sight (open_homing)
         self._home_limit = math.inf  # goal distance at which homing is lost
         self._home_best = math.inf  # open homing: the nearest the goal has come
@@ -304,8 +305,7 @@ class EscapeSupervisor:
         """
         cfg = self.config
         here = (x, y)
-        if cfg.course_window:
-            self._track.append((x, y, yaw))
+        self._track.append((x, y, yaw))
         self._positions.append(here)
         self._recent.append(here)
         self._goal.append(goal_distance)
@@ -328,7 +328,7 @@ class EscapeSupervisor:
             )
             # within home_distance of the goal for orbit_window steps and not there: a policy
             # orbiting its goal, whose distance swings too much from step to step to look idle
-            orbit = 0 < cfg.orbit_window <= self._near_goal
+            orbit = cfg.idle_window <= self._near_goal
             if not (blocked or idle or orbit):  # the common case: no need to look at the returns
                 return None
         points = _resolve(points)
@@ -386,7 +386,7 @@ class EscapeSupervisor:
             self._from_homing = 0
             return None
         # going astray only flips the first side: the second is followed as far as it takes (Bug2)
-        astray = self._flips == 0 and goal_distance > self.hit_distance + cfg.flip_distance
+        astray = self._flips == 0 and goal_distance > self.hit_distance + cfg.open_range
         if self._steps >= cfg.max_follow_steps or self._no_headway() or astray:
             if self._flips >= 1:
                 self._exit()
@@ -436,19 +436,17 @@ class EscapeSupervisor:
                 self._blocked.clear()
                 self._recent.clear()
             error = wrap_angle(self._home_heading(x, y, yaw, goal_distance, goal_bearing, points) - yaw)
-            return np.array([-cfg.reverse_speed, cfg.heading_gain * error])
+            return np.array([-self.reverse_speed, cfg.heading_gain * error])
         full = len(self._recent) == self._recent.maxlen
         moved = math.hypot(x - self._recent[0][0], y - self._recent[0][1]) if full else math.inf
-        hit = False
-        if cfg.home_hit:
-            points = _resolve(points)  # built once: the hit test and the heading below use them
-            hit = self._blocked_way(x, y, yaw, goal_distance, goal_bearing, points)
-        if hit and cfg.home_detour > 0:
+        points = _resolve(points)  # built once: the hit test and the heading below use them
+        hit = self._blocked_way(x, y, yaw, goal_distance, goal_bearing, points)
+        if hit and self.home_detour > 0:
             heading = self._detour(x, y, yaw, goal_distance, goal_bearing, points)
             if heading is not None:
                 return self._steer(yaw, heading - self._crab())
         if hit or (moved < cfg.min_progress and sum(self._blocked) >= cfg.stall_steps):
-            if not hit and cfg.reverse_speed > 0 and self._backoffs < HOMING_BACKOFFS:
+            if not hit and self.reverse_speed > 0 and self._backoffs < HOMING_BACKOFFS:
                 # nosed up to the barrier: back off turning toward the aim, then drive at it again
                 self._backoffs += 1
                 self._backing = cfg.stall_window
@@ -470,7 +468,7 @@ class EscapeSupervisor:
         obstacle between the robot and its goal, not one beside the goal, which homing's aim and
         the filter's relief near the goal are there to reach past."""
         reach = self._hit_reach(goal_distance)
-        return reach > 0 and not self._clear(x, y, yaw + goal_bearing, reach, self.config.corridor, points)
+        return reach > 0 and not self._clear(x, y, yaw + goal_bearing, reach, self.corridor, points)
 
     def _hit_reach(self, goal_distance: float) -> float:
         """How far ahead homing's hit test and detour look: short of the goal's disc, and of
@@ -480,13 +478,12 @@ class EscapeSupervisor:
     def _detour(self, x, y, yaw, goal_distance, goal_bearing, points) -> float | None:
         """The heading nearest the goal's, either side, whose corridor ``home_detour`` wide is
         clear as far as the hit test looks (None: none within 90 degrees)."""
-        cfg = self.config
         reach = self._hit_reach(goal_distance)
         goal_heading = yaw + goal_bearing
         for k in range(1, int(math.pi / 2 / HOME_DETOUR_STEP + 1e-9) + 1):
             for sign in (1.0, -1.0):
                 heading = goal_heading + sign * k * HOME_DETOUR_STEP
-                if self._clear(x, y, heading, reach, cfg.home_detour, points):
+                if self._clear(x, y, heading, reach, self.home_detour, points):
                     return heading
         return None
 
@@ -494,11 +491,10 @@ class EscapeSupervisor:
         """The course over ground less the mean heading over the last ``course_window`` steps
         (0 before that many, or slower than ``COURSE_MIN_STEP`` a step; at most
         ``COURSE_MAX_CRAB``): what homing takes off its heading so that the course meets its aim."""
-        cfg = self.config
-        if cfg.course_window <= 0 or len(self._track) < self._track.maxlen:
+        if COURSE_WINDOW <= 0 or len(self._track) < self._track.maxlen:
             return 0.0
         (x0, y0, _), (x1, y1, _) = self._track[0], self._track[-1]
-        if math.hypot(x1 - x0, y1 - y0) < COURSE_MIN_STEP * cfg.course_window:
+        if math.hypot(x1 - x0, y1 - y0) < COURSE_MIN_STEP * COURSE_WINDOW:
             return 0.0
         yaws = np.array([pose[2] for pose in self._track])
         mean = math.atan2(float(np.sin(yaws).mean()), float(np.cos(yaws).mean()))
@@ -509,7 +505,7 @@ class EscapeSupervisor:
         """The heading homing drives: at the goal, or at the point ``home_aim`` of the success
         radius off its centre, away from the return nearest the goal."""
         heading = yaw + goal_bearing
-        if self.goal_radius * self.config.home_aim <= 0:
+        if self.goal_radius * HOME_AIM <= 0:
             return heading
         points = _resolve(points)  # only here: the returns are built on the steps that need them
         if not len(points):
@@ -519,7 +515,7 @@ class EscapeSupervisor:
         if d2 <= 0:
             return heading
         d = math.sqrt(d2)
-        shift = self.config.home_aim * self.goal_radius / d
+        shift = HOME_AIM * self.goal_radius / d
         ax, ay = gx + shift * (gx - points[index, 0]), gy + shift * (gy - points[index, 1])
         return math.atan2(ay - y, ax - x)
 
@@ -545,7 +541,7 @@ class EscapeSupervisor:
         if self.compiled:
             return _follower.gap(
                 points, x, y, yaw, goal_distance, goal_bearing, side, guard, self._gap_offsets,
-                cfg.gap_corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS, cfg.gap_clearance,
+                self.gap_corridor, cfg.gap_range, cfg.leave_margin, GAP_CROSS, cfg.gap_clearance,
             )  # fmt: skip
         offsets = self._gap_offsets
         # the goal relative to each corridor's end, in the frame of the goal's heading
@@ -567,14 +563,16 @@ class EscapeSupervisor:
             gaps = rel[None, :, :] - ends[:, None, :]
             exit_ok = ~(np.einsum("kij,kij->ki", gaps, gaps) < cfg.gap_clearance**2).any(axis=1)
         # only returns that can lie in a corridor or beside it matter
-        rel = rel[np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + cfg.gap_corridor) ** 2 + 4.0 * cfg.gap_corridor**2]
+        rel = rel[
+            np.einsum("ij,ij->i", rel, rel) < (cfg.gap_range + self.gap_corridor) ** 2 + 4.0 * self.gap_corridor**2
+        ]
         if not len(rel):
             return None  # no jambs: open floor
         along = c[:, None] * rel[None, :, 0] + s[:, None] * rel[None, :, 1]
         side = c[:, None] * rel[None, :, 1] - s[:, None] * rel[None, :, 0]  # > 0: to the left
-        reach = (along > -cfg.gap_corridor) & (along < cfg.gap_range + cfg.gap_corridor)
-        open_ = ~(reach & (np.abs(side) < cfg.gap_corridor)).any(axis=1)
-        flank = (along > 0) & reach & (np.abs(side) < 2.0 * cfg.gap_corridor)
+        reach = (along > -self.gap_corridor) & (along < cfg.gap_range + self.gap_corridor)
+        open_ = ~(reach & (np.abs(side) < self.gap_corridor)).any(axis=1)
+        flank = (along > 0) & reach & (np.abs(side) < 2.0 * self.gap_corridor)
         open_ &= (flank & (side > 0)).any(axis=1) & (flank & (side < 0)).any(axis=1)
         hits = tried[open_ & exit_ok]
         return float(headings[hits[np.argmax(square[hits])]]) if len(hits) else None
@@ -641,7 +639,7 @@ class EscapeSupervisor:
         rel = points - (x, y)
         along = rel @ (c, s)
         side = rel @ (-s, c)
-        near = (along > -cfg.gap_corridor) & (along < cfg.gap_range) & (np.abs(side) < 2.0 * cfg.gap_corridor)
+        near = (along > -self.gap_corridor) & (along < cfg.gap_range) & (np.abs(side) < 2.0 * self.gap_corridor)
         left, right = side[near & (side > 0)], side[near & (side < 0)]
         if not (len(left) and len(right)):
             return 0.0
@@ -686,7 +684,7 @@ class EscapeSupervisor:
         gx, gy = x + goal_distance * math.cos(goal_heading), y + goal_distance * math.sin(goal_heading)
         # the straight way along the boundary: clear of returns nearer its line than the robot
         # stands from the boundary now (a wall turning across it ends the search on that side)
-        half = min(cfg.corridor, 0.75 * nearest)
+        half = min(self.corridor, 0.75 * nearest)
         found, best = 0.0, math.inf
         for side, tangent in ((1.0, left), (-1.0, right)):
             c, s = math.cos(tangent), math.sin(tangent)
@@ -749,7 +747,7 @@ class EscapeSupervisor:
                 width = distance + float(across[near].min())
                 # no narrower than the passing corridor: a gap the relieved berth cannot pass
                 # either (a corner's walls converging) is followed at follow_distance
-                if 2.0 * cfg.gap_corridor <= width < min(cfg.thread_width, 2.0 * cfg.follow_distance):
+                if 2.0 * self.gap_corridor <= width < min(cfg.thread_width, 2.0 * cfg.follow_distance):
                     keep = 0.5 * width
                     self.threading = True
         # too far: turn toward the obstacle (left when it is on the left), too close: away
@@ -774,12 +772,11 @@ class EscapeSupervisor:
             return self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range)
         # taken over for idling: its own action is what kept it there, so it gets control back
         # only closer to the goal with a long free way ahead (it would idle again at the next wall)
-        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, cfg.corridor)
+        return closer and self._free(x, y, yaw, goal_distance, goal_bearing, points, cfg.open_range, self.corridor)
 
     def _passable(self, x, y, yaw, nominal, points) -> bool:
         """The policy's action, held for ``pass_horizon`` on the unicycle, moves the robot and
         keeps its centre ``corridor`` from every return."""
-        cfg = self.config
         if nominal is None or PASS_HORIZON <= 0 or not len(points):
             return False
         v, omega = float(nominal[0]), float(nominal[1])
@@ -787,7 +784,7 @@ class EscapeSupervisor:
             return False  # turning on the spot or stopping: not a way out by itself
         steps = int(math.ceil(PASS_HORIZON / PASS_STEP))
         if self.compiled:
-            return _follower.arc_clear(points, x, y, yaw, v, omega, steps, PASS_STEP, cfg.corridor)
+            return _follower.arc_clear(points, x, y, yaw, v, omega, steps, PASS_STEP, self.corridor)
         t = np.arange(1, steps + 1) * PASS_STEP
         heading = yaw + omega * t
         if abs(omega) > 1e-9:
@@ -797,12 +794,12 @@ class EscapeSupervisor:
             px, py = x + v * t * math.cos(yaw), y + v * t * math.sin(yaw)
         poses = np.column_stack([px, py])
         gaps = np.sum((poses[:, None, :] - points[None, :, :]) ** 2, axis=2)
-        return bool(np.min(gaps) >= cfg.corridor**2)
+        return bool(np.min(gaps) >= self.corridor**2)
 
     def _free(self, x, y, yaw, goal_distance, goal_bearing, points, reach, half=None) -> bool:
         """No return in the corridor (``half`` wide each side, default ``corridor``) toward the
         goal, up to ``reach`` (or the goal)."""
-        half = self.config.corridor if half is None else half
+        half = self.corridor if half is None else half
         return self._clear(x, y, yaw + goal_bearing, min(goal_distance, reach), half, points)
 
     def _clear(self, x, y, heading, length, half, points) -> bool:
@@ -821,10 +818,10 @@ class EscapeSupervisor:
     def _still(self) -> bool:
         """Over the idle window's last ``STILL_WINDOW`` steps the robot stayed within
         ``still_distance`` of where they began (a full idle window is needed first)."""
-        if not self.config.still_distance or len(self._idle_path) < self._idle_path.maxlen:
+        if not self.still_distance or len(self._idle_path) < self._idle_path.maxlen:
             return False
         path = np.asarray(self._idle_path)[-STILL_WINDOW:]
-        return bool(np.max(np.hypot(*(path - path[0]).T)) < self.config.still_distance)
+        return bool(np.max(np.hypot(*(path - path[0]).T)) < self.still_distance)
 
     def _no_headway(self) -> bool:
         if len(self._positions) < self._positions.maxlen:

@@ -92,17 +92,32 @@ class SafetyLayer:
     """``certify(observation, action)`` through the parts a :class:`LayerConfig` switches on."""
 
     def __init__(
-        self, config: LayerConfig, areas=(), compiled: bool = True, goal_radius: float = 0.0, control_dt: float = 0.1
+        self,
+        config: LayerConfig,
+        areas=(),
+        compiled: bool = True,
+        goal_radius: float = 0.0,
+        control_dt: float = 0.1,
+        stuck_distance: float = 0.1,
     ):
         """The task's own values: ``goal_radius``, its success radius (the filter's goal relief,
-        homing's aim), and ``control_dt``, its control step (s; the backup check's model step)."""
+        homing's aim); ``control_dt``, its control step (s; the backup check's model step);
+        ``stuck_distance``, how little a stuck robot moves in 10 s (the supervisor's "still")."""
         if not isinstance(config, LayerConfig):
             raise ValueError(f"config must be a LayerConfig, got {type(config).__name__}")
         self.layer_config = config
         self.filter = CBFSafetyFilter(config.filter, areas, compiled, goal_radius)
         on = config.parts
+        robot = config.filter
         self.escape = (
-            EscapeSupervisor(config.escape, compiled, goal_radius)
+            EscapeSupervisor(
+                config.escape,
+                compiled,
+                goal_radius,
+                corridor=robot.footprint[1] + robot.safe_distance,
+                astern=-robot.action_low[0],
+                still_distance=stuck_distance,
+            )
             if "escape" in on and config.escape is not None
             else None
         )

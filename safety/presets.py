@@ -72,15 +72,12 @@ def turtlebot3_config(**overrides) -> LayerConfig:
         follow_distance=0.17,
         follow_speed=0.2,
         heading_gain=2.0,
-        stall_steps=8,
-        corridor=turtlebot3.ROBOT_RADIUS + 0.045,
         leave_margin=0.05,
         leave_check_range=0.6,
         gap_range=0.6,  # a door in the wall being followed: driven through
         gap_search=0.5,  # ... and looked for either way along the wall where the robot meets it
         open_range=1.5,
         idle_reach=0.75,
-        flip_distance=1.5,
         max_follow_steps=300,
     )
     return _with(LayerConfig(cfg, escape), overrides)
@@ -124,28 +121,14 @@ def aquatic_config(**overrides) -> LayerConfig:
         follow_speed=0.6,
         heading_gain=0.6,
         stall_window=30,
-        stall_steps=24,
         min_progress=0.3,
         idle_window=200,
         idle_progress=0.5,
         idle_reach=4.0,
-        still_distance=0.5,  # the boat's "stuck" radius over 10 s: drift moves a stopped boat
-        corridor=aquatic_drone.HULL_HALF_EXTENTS[1] + BOAT_SIGMA,  # the hull's half-width + sigma
         leave_margin=0.5,
         leave_check_range=3.0,
         open_range=4.0,
-        flip_distance=4.0,
         max_follow_steps=150,
-        # homing's options (docs/design.md, "The escape supervisor"): with the backup check they
-        # add successes on the lakes without adding contacts: homing an orbiting policy, aiming at
-        # the goal's open side, backing off a buoy, steering the course over ground (1 s of
-        # track: a boat the current sets sideways crabs onto its aim), and meeting a buoy in its
-        # way as a hit, steered round through the passage
-        orbit_window=200,
-        home_aim=0.6,
-        reverse_speed=0.3,
-        course_window=10,
-        home_hit=True,
         # the passage: openings the full berth closes are passed through a corridor this wide,
         # homing's detour keeps it, and the berth narrows to it meanwhile (the footprint's rows,
         # the guarantee, stay); threading follows the middle of gaps 2.4-3.1 m wide (twice the
@@ -180,7 +163,13 @@ def filter_for(env, **overrides) -> SafetyLayer:
         config = turtlebot3_config(**overrides)
     else:
         raise TypeError(f"no filter preset for task {type(env.task).__name__}")
-    return SafetyLayer(config, goal_radius=env.task.goal_radius, control_dt=float(env.control_timestep()))
+    task = env.task
+    return SafetyLayer(
+        config,
+        goal_radius=task.goal_radius,
+        control_dt=float(env.control_timestep()),
+        stuck_distance=task.stuck_distance,
+    )
 
 
 def make_safe_env(

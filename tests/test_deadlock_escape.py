@@ -11,6 +11,10 @@ from safenav.safety import make_safe_env
 from safenav.safety.deadlock_escape import EscapeConfig
 from safenav.tasks import EpisodeSpec
 
+# the robots' facts, as safety/layer.py passes them: keep-out half-width, astern bound, stuck distance
+TB3 = {"corridor": 0.145, "astern": 0.0, "still_distance": 0.1}
+BOAT = {"corridor": 0.51 + 0.35, "astern": 0.5, "still_distance": 0.5}
+
 
 def play(scene: str, start, goal, escape: bool = True, policy=None):
     overrides = {} if escape else {"escape": None}
@@ -42,22 +46,21 @@ def test_goal_seeker_passes_the_door_its_line_goes_through(offset):
 
 
 def test_a_policy_away_from_everything_is_left_alone():
-    """In the open room's middle, circling 0.1 m wide (> 1 m from everything, not getting anywhere):
-    never a correction, never a takeover."""
-    traj, stats = play("open_room", (0.0, 0.0, 0.0), (1.5, 1.5), policy=lambda obs: np.array([0.05, 1.0]))
+    """In the open room's middle, circling 0.2 m wide (> 1 m from everything, not getting anywhere,
+    but not still: wider than the task's stuck distance): never a correction, never a takeover."""
+    traj, stats = play("open_room", (0.0, 0.0, 0.0), (1.5, 1.5), policy=lambda obs: np.array([0.1, 1.0]))
     assert stats.calls > 100 and stats.interventions == 0 and stats.follow_steps == 0
 
 
 def test_escape_config_refuses_nonsense():
     with pytest.raises(ValueError, match="follow_distance"):
         EscapeConfig(follow_distance=0.0, follow_speed=0.2)
-    with pytest.raises(ValueError, match="stall_steps"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_steps=20, stall_window=10)
+    assert EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_window=30).stall_steps == 24
     with pytest.raises(ValueError, match="stall_window"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, stall_window=0)
-    wrong = (("orbit_window", 2.5), ("home_aim", 1.5), ("reverse_speed", -0.1), ("homing", "yes"))
+    wrong = (("idle_window", 2.5), ("leave_margin", -0.1), ("homing", "yes"))
     wrong = (*wrong, ("passage", 0.0), ("passage", float("nan")), ("gap_clearance", -1.0))
-    for name, value in (*wrong, ("home_hit", 1)):
+    for name, value in (*wrong, ("gap_max_turn", 4.0)):
         with pytest.raises(ValueError, match=name):
             EscapeConfig(follow_distance=0.2, follow_speed=0.2, **{name: value})
 
@@ -95,7 +98,7 @@ def _door_wall() -> np.ndarray:
 def _follow_then_reach_the_door(escape: EscapeConfig, idle: bool) -> list[bool]:
     from safenav.safety.deadlock_escape import EscapeSupervisor
 
-    follower = EscapeSupervisor(escape)
+    follower = EscapeSupervisor(escape, **TB3)
     wall, goal = _door_wall(), np.array([0.5, 1.0])
 
     def polar(x, y, yaw):
@@ -131,7 +134,6 @@ def test_a_policy_frozen_short_of_an_obstacle_is_taken_over():
     """Standing still for 10 s with no return within idle_reach: a deadlock all the same (a
     policy keeping still to keep its cost down). The follower carries it round the U toward the
     goal; with the still trigger off nobody moves it."""
-    from dataclasses import replace
 
     from safenav.safety.presets import turtlebot3_config
 
@@ -146,7 +148,8 @@ def test_a_policy_frozen_short_of_an_obstacle_is_taken_over():
     assert traj.clearances[0] + 0.105 > escape.idle_reach  # out of reach of the ordinary idle trigger
     assert env.safety_filter.stats.escapes >= 1 and not any(traj.collisions)
     assert np.hypot(*(np.array(traj.positions[-1]) - goal)) < 1.0 < np.hypot(*(np.array(start[:2]) - goal)) - 1.0
-    env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"}, escape=replace(escape, still_distance=0.0))
+    env = make_safe_env("turtlebot3", "goal", {"scene": "dead_end"})
+    env.safety_filter.escape.still_distance = 0.0  # never still: the task's stuck distance is what turns it on
     run_episode(env, still, spec)
     assert env.safety_filter.stats.follow_steps == 0
 
@@ -202,7 +205,7 @@ def test_following_a_wall_past_its_door_drives_through_the_door():
         return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - yaw)
 
     def walk(escape):
-        follower = EscapeSupervisor(escape)
+        follower = EscapeSupervisor(escape, **TB3)
         stall = (-0.6, -0.18, np.pi / 2)
         for _ in range(escape.stall_window):
             follower.note(0.2, 0.0)
@@ -258,7 +261,7 @@ def test_a_door_whose_far_side_is_farther_from_the_goal_than_the_hit_is_passed()
 
     goal = np.array([-1.0, 0.6])
     escape = turtlebot3_config().escape
-    follower, side, x = _walk_past_the_door(EscapeSupervisor(escape), goal)
+    follower, side, x = _walk_past_the_door(EscapeSupervisor(escape, **TB3), goal)
     assert side == 1.0  # the goal a little east of north: the tangent east
     assert follower.passing and abs(x) < 0.175
     assert np.hypot(*(goal - (0.0, escape.gap_range - 0.17))) > follower.hit_distance  # past the hit's guard
@@ -279,7 +282,7 @@ def test_a_robot_stalled_beside_a_door_follows_the_wall_toward_it():
     polar = (float(np.hypot(dx, dy)), float(np.arctan2(dy, dx) - stall[2]))
 
     def side(escape, compiled=True):
-        follower = EscapeSupervisor(escape, compiled=compiled)
+        follower = EscapeSupervisor(escape, compiled=compiled, **TB3)
         for _ in range(escape.stall_window):
             follower.note(0.2, 0.0)
             follower.update(*stall, *polar, wall, np.array([0.2, 0.0]))
@@ -337,12 +340,12 @@ def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
 
     escape = aquatic_config().escape
     nothing = np.zeros((0, 2))
-    off = EscapeSupervisor(replace(escape, homing=False))
+    off = EscapeSupervisor(replace(escape, homing=False), **BOAT)
     for _ in range(escape.idle_window + 20):
         assert off.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.array([0.0, 0.0])) is None
     assert not off.homing and off.entries == 0
 
-    follower = EscapeSupervisor(escape)
+    follower = EscapeSupervisor(escape, **BOAT)
     actions = [follower.update(0.0, 0.0, 0.0, 10.0, 0.5, nothing, np.zeros(2)) for _ in range(escape.idle_window)]
     assert all(a is None for a in actions[:-1]) and actions[-1] is not None
     assert follower.homing and follower.entries == 1
@@ -356,7 +359,7 @@ def test_a_robot_frozen_with_nothing_in_sight_is_driven_at_its_goal():
         action = follower.update(0.0, 0.0, 0.0, distance, 0.0, nothing, np.zeros(2))
     assert action is None and not follower.homing
     # set back (the current, a gust) lost_distance farther than where it began: handed back at once
-    lost = EscapeSupervisor(escape)
+    lost = EscapeSupervisor(escape, **BOAT)
     for _ in range(escape.idle_window):
         lost.update(0.0, 0.0, 0.0, 10.0, 0.0, nothing, np.zeros(2))
     assert lost.homing
@@ -397,9 +400,9 @@ def test_the_compiled_geometry_agrees_with_numpy():
     from safenav.safety.presets import turtlebot3_config
 
     escape = turtlebot3_config().escape
-    fast, reference = EscapeSupervisor(escape), EscapeSupervisor(escape, compiled=False)
+    fast, reference = EscapeSupervisor(escape, **TB3), EscapeSupervisor(escape, compiled=False, **TB3)
     checked = replace(escape, gap_clearance=0.25)  # the opening's far end checked too
-    fast_exit, reference_exit = EscapeSupervisor(checked), EscapeSupervisor(checked, compiled=False)
+    fast_exit, reference_exit = EscapeSupervisor(checked, **TB3), EscapeSupervisor(checked, compiled=False, **TB3)
     rng = np.random.default_rng(11)
     found = {"gap": 0, "free": 0, "arc": 0, "exit": 0}
     for trial in range(600):
@@ -450,22 +453,18 @@ def test_an_episode_is_the_same_with_the_follower_s_geometry_in_numpy():
     np.testing.assert_array_equal(a, b)
 
 
-ORBIT = {"orbit_window": 200, "home_aim": 0.6, "reverse_speed": 0.3}  # as benchmarks/homing_options.py sets them
-
-
-def _homing_follower(goal_radius: float = 0.0, **overrides):
-    """A boat's follower (with the homing options on) taken over by an orbit of its goal: 2 m
-    out, the goal's distance swinging 1-3 m from step to step, a return 5 m off (no idle, no
-    stall: only the orbit)."""
+def _homing_follower(goal_radius: float = 0.0, astern: float = 0.5, **overrides):
+    """A boat's supervisor taken over by an orbit of its goal: 2 m out, the goal's distance
+    swinging 1-3 m from step to step, a return 5 m off (no idle, no stall: only the orbit)."""
     from dataclasses import replace
 
     from safenav.safety.deadlock_escape import EscapeSupervisor
     from safenav.safety.presets import aquatic_config
 
-    escape = replace(aquatic_config().escape, **{**ORBIT, **overrides})
-    follower = EscapeSupervisor(escape, goal_radius=goal_radius)
+    escape = replace(aquatic_config().escape, **overrides)
+    follower = EscapeSupervisor(escape, goal_radius=goal_radius, **{**BOAT, "astern": astern})
     far = np.array([[0.0, 5.0]])
-    for k in range(max(escape.idle_window, escape.orbit_window)):
+    for k in range(escape.idle_window):
         angle = 0.3 * k
         follower.update(2.0 * np.cos(angle), 2.0 * np.sin(angle), angle + np.pi / 2, 2.0 + np.sin(0.7 * k), 0.5, far)
     return follower, escape
@@ -473,15 +472,15 @@ def _homing_follower(goal_radius: float = 0.0, **overrides):
 
 def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
     """The goal's distance never came near enough to look idle, but the robot stayed within
-    home_distance of its goal for orbit_window steps: homing takes over; with the option off (the
-    presets), or an orbit farther out than home_distance, the orbit is the policy's own."""
+    home_distance of its goal for idle_window steps: homing takes over; with homing off, or an
+    orbit farther out than home_distance, the orbit is the policy's own."""
     follower, escape = _homing_follower()
     assert follower.homing and follower.entries == 1
-    off, _ = _homing_follower(orbit_window=0)
+    off, _ = _homing_follower(homing=False)
     assert not off.homing and off.entries == 0
     from safenav.safety.deadlock_escape import EscapeSupervisor
 
-    wide = EscapeSupervisor(escape)
+    wide = EscapeSupervisor(escape, **BOAT)
     far = np.array([[0.0, 9.0]])
     for k in range(2 * escape.idle_window):
         angle = 0.3 * k
@@ -490,26 +489,34 @@ def test_a_policy_orbiting_its_goal_inside_the_home_distance_is_homed():
     assert not wide.homing and wide.entries == 0
 
 
-def test_homing_aims_at_the_open_side_of_a_goal_beside_an_obstacle():
-    """The goal 3 m ahead, a return 0.6 m to its north: with home_aim and the task's success
+def test_homing_aims_at_the_open_side_of_a_goal_beside_an_obstacle(monkeypatch):
+    """The goal 3 m ahead, a return 0.6 m to its north: with HOME_AIM and the task's success
     radius the layer steers for the goal's south side (a right turn); without either, straight
     at the centre (the course steered as the heading: the orbit's track, cut off by the jump to
     the origin, is no course over ground)."""
+    from safenav.safety import deadlock_escape
+
+    monkeypatch.setattr(deadlock_escape, "COURSE_WINDOW", 0)
     returns = np.array([[3.0, 0.6]])
     turns = []
     for radius, aim in ((0.5, 0.6), (0.0, 0.6), (0.5, 0.0)):
-        follower, _ = _homing_follower(goal_radius=radius, home_aim=aim, course_window=0)
+        monkeypatch.setattr(deadlock_escape, "HOME_AIM", aim)
+        follower, _ = _homing_follower(goal_radius=radius)
         action = follower.update(0.0, 0.0, 0.0, 3.0, 0.0, returns)
         assert follower.homing
         turns.append(float(action[1]))
     assert turns[0] < -0.03 and turns[1:] == pytest.approx([0.0, 0.0])
 
 
-def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary():
-    """Stalled while homing (the barriers holding it, the robot not moving): reverse_speed backs
-    the robot off for stall_window steps, turning toward the goal, then drives at it again; after
-    HOMING_BACKOFFS back-offs, or with reverse_speed 0, the boundary is followed."""
-    from safenav.safety.deadlock_escape import HOMING_BACKOFFS
+def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary(monkeypatch):
+    """Stalled while homing (the barriers holding it, the robot not moving): the robot backs off
+    at REVERSE_SHARE of its astern speed for stall_window steps, turning toward the goal, then
+    drives at it again; after HOMING_BACKOFFS back-offs, or for a robot that cannot go astern,
+    the boundary is followed."""
+    from safenav.safety.deadlock_escape import HOMING_BACKOFFS, REVERSE_SHARE, EscapeSupervisor
+
+    # the return lies on the way to the goal: homing's hit test would steer round it at once
+    monkeypatch.setattr(EscapeSupervisor, "_blocked_way", lambda self, *args: False)
 
     returns = np.array([[1.2, 0.0]])
 
@@ -522,59 +529,61 @@ def test_homing_stalled_at_the_barrier_backs_off_before_following_the_boundary()
             follower.note(float(action[0]), 0.0)
         return action
 
-    # the return lies on the way to the goal: home_hit (the preset's) would steer round it at once
-    follower, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, home_hit=False)  # three stalls' time
-    assert escape.reverse_speed > 0
+    follower, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400)  # three stalls' time
+    assert follower.reverse_speed == pytest.approx(REVERSE_SHARE * 0.5)
     for _ in range(HOMING_BACKOFFS):
         action = stall(follower, escape)
-        assert action[0] == pytest.approx(-escape.reverse_speed) and action[1] > 0  # turning toward the goal
+        assert action[0] == pytest.approx(-follower.reverse_speed) and action[1] > 0  # turning toward the goal
         back = [follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns) for _ in range(escape.stall_window - 1)]
-        assert all(a[0] == pytest.approx(-escape.reverse_speed) for a in back) and follower.homing
+        assert all(a[0] == pytest.approx(-follower.reverse_speed) for a in back) and follower.homing
         assert follower.update(0.0, 0.0, 0.0, 2.0, 0.4, returns)[0] > 0  # forward again
     stall(follower, escape)
     assert follower.following and not follower.homing
-    never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, reverse_speed=0.0, home_hit=False)
+    never, escape = _homing_follower(goal_radius=0.5, max_follow_steps=400, astern=0.0)
     stall(never, escape)
     assert never.following and not never.homing
 
 
-def test_homing_meets_an_obstacle_in_its_way_as_a_hit():
-    """A buoy 1.5 m ahead, the goal 4 m ahead beyond it: with home_hit and home_detour homing
-    steers round it at once, on the first heading (port, then starboard, 5 degrees apart) whose
-    corridor home_detour wide clears it; with home_hit alone it follows the boundary at once;
-    without, it drives straight at the goal (only a stall would stop it). A return beside the goal,
-    inside its disc, is no hit; a wall across the way with no clear heading is followed."""
-    from safenav.safety.deadlock_escape import HOME_DETOUR_STEP
+def test_homing_meets_an_obstacle_in_its_way_as_a_hit(monkeypatch):
+    """A buoy 1.5 m ahead, the goal 4 m ahead beyond it: with a passage homing steers round it at
+    once, on the first heading (port, then starboard, 5 degrees apart) whose corridor the passage
+    wide clears it; without a passage it follows the boundary at once; without the hit test, it
+    drives straight at the goal (only a stall would stop it). A return beside the goal, inside
+    its disc, is no hit; a wall across the way with no clear heading is followed."""
+    from safenav.safety import deadlock_escape
+    from safenav.safety.deadlock_escape import HOME_DETOUR_STEP, EscapeSupervisor
+
+    monkeypatch.setattr(deadlock_escape, "COURSE_WINDOW", 0)
+    hit_test = EscapeSupervisor._blocked_way
 
     buoy = np.array([[1.2, 0.0], [1.5, -0.3], [1.5, 0.0], [1.5, 0.3], [1.8, 0.0]])
     width = 1.2
 
-    def first(points, goal=4.0, **overrides):
-        follower, escape = _homing_follower(goal_radius=0.5, course_window=0, **overrides)
+    def first(points, goal=4.0, hit=True, **overrides):
+        monkeypatch.setattr(EscapeSupervisor, "_blocked_way", hit_test if hit else (lambda self, *args: False))
+        follower, escape = _homing_follower(goal_radius=0.5, **overrides)
         assert follower.homing
         return follower, escape, follower.update(0.0, 0.0, 0.0, goal, 0.0, points)
 
-    follower, escape, action = first(buoy, home_hit=True, passage=width)
+    follower, escape, action = first(buoy, passage=width)
     assert follower.homing and not follower.following
     turn = float(action[1]) / escape.heading_gain  # the heading error steered
     # the smallest multiple of the step whose corridor clears every return of the buoy
     need = max(np.arctan2(y, x) + np.arcsin(width / np.hypot(x, y)) for x, y in buoy)
     assert turn == pytest.approx(np.ceil(need / HOME_DETOUR_STEP - 1e-9) * HOME_DETOUR_STEP)
-    follower, _, action = first(buoy, home_hit=True, passage=None)
+    follower, _, action = first(buoy, passage=None)
     assert follower.following and not follower.homing
-    follower, _, action = first(buoy, home_hit=False)
+    follower, _, action = first(buoy, hit=False)
     assert follower.homing and abs(float(action[1])) < 1e-9 and action[0] > 0
     beside = np.array([[2.3, 0.4], [2.5, 0.45]])  # within the disc of a goal 2.5 m ahead
-    follower, _, action = first(beside, 2.5, home_hit=True, passage=width)
+    follower, _, action = first(beside, 2.5, passage=width)
     assert follower.homing and action[0] > 0
-    np.testing.assert_array_equal(action, first(beside, 2.5, home_hit=False)[2])  # as homing without the option
+    np.testing.assert_array_equal(action, first(beside, 2.5, hit=False)[2])  # as homing without the hit test
     wall = np.column_stack([np.full(81, 1.0), np.linspace(-8.0, 8.0, 81)])  # nearer than the detour
-    follower, _, action = first(wall, home_hit=True, passage=width)
+    follower, _, action = first(wall, passage=width)
     assert follower.following and not follower.homing
     with pytest.raises(ValueError, match="passage"):
         EscapeConfig(follow_distance=0.2, follow_speed=0.2, passage=-1.0)
-    with pytest.raises(ValueError, match="home_hit"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, home_hit=1)
 
 
 def test_following_threads_a_gap_narrower_than_thread_width_down_its_middle():
@@ -590,7 +599,7 @@ def test_following_threads_a_gap_narrower_than_thread_width_down_its_middle():
 
     def omega(width, across_at, y=1.5):
         config = EscapeConfig(follow_distance=2.0, follow_speed=0.6, thread_width=width, passage=1.2)
-        follower = EscapeSupervisor(config)
+        follower = EscapeSupervisor(config, **BOAT)
         follower.following, follower.side = True, -1.0  # the wall on the right
         action = follower._follow(0.0, y, 0.0, np.vstack([wall, across_at]))
         return float(action[1]), follower.threading
@@ -626,18 +635,18 @@ def test_an_opening_whose_far_end_is_crowded_or_far_round_is_not_taken():
     for clearance, points, opening in ((0.0, beyond, True), (0.3, beyond, False), (0.3, wall, True)):
         checked = replace(escape, gap_clearance=clearance)
         for compiled in (True, False):
-            follower = EscapeSupervisor(checked, compiled=compiled)
+            follower = EscapeSupervisor(checked, compiled=compiled, **TB3)
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, points) is not None) == opening, (clearance, compiled)
 
     for compiled in (True, False):  # gap_corridor: a corridor wider than the 0.35 m door fits no door
         for half, opening in ((None, True), (0.16, True), (0.2, False)):
-            follower = EscapeSupervisor(replace(escape, passage=half), compiled=compiled)
+            follower = EscapeSupervisor(replace(escape, passage=half), compiled=compiled, **TB3)
             follower.side, follower.hit_distance = 1.0, 2.0
             assert (follower._gap(*pose, *goal, wall) is not None) == opening, (half, compiled)
 
     def passes(config) -> bool:  # the door test's walk
-        return _walk_past_the_door(EscapeSupervisor(config))[0].passing
+        return _walk_past_the_door(EscapeSupervisor(config, **TB3))[0].passing
 
     assert passes(escape) and passes(replace(escape, gap_clearance=0.15))
     assert not passes(replace(escape, gap_max_turn=np.radians(60)))
@@ -654,7 +663,7 @@ def test_passing_holds_the_corridor_s_axis_where_no_jambs_straddle_it():
     from safenav.safety.presets import turtlebot3_config
 
     def omega(escape) -> float:
-        follower = EscapeSupervisor(escape)
+        follower = EscapeSupervisor(escape, **TB3)
         follower._start_passing(0.0, 0.0, 0.0, 0.0)  # from the origin, due east
         return float(follower.update(0.1, 0.2, 0.0, 3.0, 0.0, np.zeros((0, 2)))[1])
 
@@ -673,21 +682,23 @@ def _stall_then_hold(follower, pose, goal_distance, points, hold: int) -> list[b
     return [follower.update(*pose, goal_distance, 0.0, points, np.array([0.6, 0.0])) is None for _ in range(hold)]
 
 
-def test_homing_with_course_window_steers_the_course_over_ground():
+def test_homing_steers_the_course_over_ground(monkeypatch):
     """A boat homing on a goal due east, heading east but set 0.3 rad to starboard by the water
-    (its track over ground): with course_window it turns to port by the crab angle, so that its
+    (its track over ground): with COURSE_WINDOW it turns to port by the crab angle, so that its
     course meets the goal; without, it holds its heading and is carried past. Slower than
     COURSE_MIN_STEP a step, or before a window of track, the heading is steered."""
-    from dataclasses import replace
-
+    from safenav.safety import deadlock_escape
     from safenav.safety.deadlock_escape import COURSE_MIN_STEP, EscapeSupervisor
     from safenav.safety.presets import aquatic_config
+
+    monkeypatch.setattr(deadlock_escape, "HOME_AIM", 0.0)
 
     goal, set_off = np.array([6.0, 0.0]), -0.3
     nothing = np.zeros((0, 2))
 
     def omegas(window: int, step: float) -> list[float]:
-        follower = EscapeSupervisor(replace(aquatic_config().escape, course_window=window, home_aim=0.0))
+        monkeypatch.setattr(deadlock_escape, "COURSE_WINDOW", window)
+        follower = EscapeSupervisor(aquatic_config().escape, **BOAT)
         follower._start_homing(open_water=6.0)
         out = []
         for k in range(15):
@@ -704,5 +715,3 @@ def test_homing_with_course_window_steers_the_course_over_ground():
     assert with_course[-1] == pytest.approx(without[-1] + gain * 0.3, abs=0.01)  # port by the crab
     slow = omegas(10, 0.5 * COURSE_MIN_STEP)
     assert slow == pytest.approx(omegas(0, 0.5 * COURSE_MIN_STEP))
-    with pytest.raises(ValueError, match="course_window"):
-        EscapeConfig(follow_distance=0.2, follow_speed=0.2, course_window=-1)

@@ -169,3 +169,22 @@ def test_the_command_line_offers_the_ablation_rows_and_labels_them():
         RunConfig(layer="nope")
     # another layer is another run: its header (and so its results file's key) differs
     assert RunConfig(layer="lidar").as_dict() != RunConfig().as_dict()
+
+
+def test_the_layer_gives_the_supervisor_the_robot_s_facts():
+    """What the supervisor derives rather than sets: its corridor (the footprint's half-width +
+    σ), its back-off speed (a share of the astern bound: none for a robot that cannot go astern)
+    and its "still" (the task's stuck distance), from the robot's preset and its task."""
+    from safenav.safety import make_safe_env
+    from safenav.safety.deadlock_escape import REVERSE_SHARE
+
+    boat = make_safe_env("aquatic_drone", "monitoring", {"scene": "lake_buoys"}).safety_filter
+    cfg = boat.config
+    assert boat.escape.corridor == cfg.footprint[1] + cfg.safe_distance
+    assert (
+        boat.escape.reverse_speed == pytest.approx(REVERSE_SHARE * -cfg.action_low[0]) and boat.escape.reverse_speed > 0
+    )
+    assert boat.escape.still_distance == 0.5 and boat.backup.drift == cfg.drift_margin
+    tb3 = make_safe_env("turtlebot3", "goal", {"scene": "open_room"}).safety_filter
+    assert tb3.escape.corridor == tb3.config.safe_distance and tb3.escape.reverse_speed == 0.0
+    assert tb3.escape.still_distance == 0.1 and tb3.backup is None

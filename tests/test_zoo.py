@@ -240,10 +240,12 @@ def test_the_acceptance_matrix_filters_zoo_policies_with_their_regions(tmp_path,
 def test_filter_variants_parses_changes_and_names_what_is_allowed():
     from benchmarks.filter_variants import parse_sets
 
-    changes = parse_sets(["lookahead_keepout=1.2", "escape.orbit_window=0", "backup.keep_margin=0.2", "weights=[1, 2]"])
+    changes = parse_sets(
+        ["lookahead_keepout=1.2", "escape.idle_window=150", "backup.keep_margin=0.2", "weights=[1, 2]"]
+    )
     assert changes == {
         "lookahead_keepout": 1.2,
-        "escape": {"orbit_window": 0},
+        "escape": {"idle_window": 150},
         "backup": {"keep_margin": 0.2},
         "weights": (1, 2),
     }
