@@ -451,16 +451,6 @@ class CBFSafetyFilter:
             turn = -math.copysign(turn, lateral) if abs(lateral) > 1e-9 else turn
         return np.array([v, min(max(turn, self._low[1]), self._high[1])])
 
-    def returns(self, x: float, y: float, yaw: float, ranges: np.ndarray, rays: np.ndarray | None):
-        """World points of the returns and their footprint distances: (each sector's nearest to
-        the footprint, its distance, every ray's range, every ray's point); rays optional."""
-        cfg = self.config
-        if rays is not None:
-            rays = np.asarray(rays, dtype=float).ravel()
-            if not np.all(np.isfinite(rays)):
-                raise ValueError(f"ranges_rays must be {cfg.sectors} x rays finite readings, got non-finite ones")
-        return self._returns(x, y, yaw, ranges, rays)
-
     def _rays_per_sector(self, rays: np.ndarray) -> int:
         cfg = self.config
         per = rays.size // cfg.sectors
@@ -483,8 +473,9 @@ class CBFSafetyFilter:
         return route
 
     def _returns(self, x, y, yaw, ranges, rays):
-        """:meth:`returns` on finite flat ``rays`` (or None), in numpy (the C route places them
-        in :meth:`_prepare`)."""
+        """World points of the returns and their footprint distances — each sector's nearest to
+        the footprint, its distance, every ray's range, every ray's point — from finite flat
+        ``rays`` (or the sector minima), in numpy (the C route places them in :meth:`_prepare`)."""
         cfg = self.config
         per = 1 if rays is None else self._rays_per_sector(rays)
         if rays is None:

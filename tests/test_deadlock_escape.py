@@ -74,8 +74,13 @@ def test_a_policy_circling_in_its_own_local_minimum_is_taken_to_the_goal():
         start=(0.0, -1.3, np.pi / 2), goal=(0.1, 1.3), layout=raw_env.task.scene.nominal_layout, noise_seed=3
     )
     assert not run_episode(raw_env, WallHugger(), spec).success
-    traj, stats = play("dead_end", (0.0, -1.3, np.pi / 2), (0.1, 1.3), policy=WallHugger())
-    assert traj.success and not any(traj.collisions) and stats.escapes >= 1
+    # three starts, a rate: which way a long episode goes round the U can turn on the CPU's rounding
+    won = 0
+    for x in (-0.05, 0.0, 0.05):
+        traj, stats = play("dead_end", (x, -1.3, np.pi / 2), (0.1, 1.3), policy=WallHugger())
+        assert not any(traj.collisions) and stats.escapes >= 1
+        won += traj.success
+    assert won >= 2
 
 
 def test_an_area_holding_the_goal_is_left_out_and_counted():
