@@ -212,32 +212,33 @@ class FilterStats:
     solve_times: list[float] = field(default_factory=list)
 
 
-@dataclass(slots=True)
 class Reading:
     """One step's checked inputs, as :meth:`CBFSafetyFilter.read` made them for the rest of the
-    layer: the pose, the goal, the returns and the (clipped, or replaced) nominal action."""
+    layer: the pose, the goal, the returns and the (clipped, or replaced) nominal action.
 
-    info: dict
-    nominal: np.ndarray
-    ranges: np.ndarray  # the per-sector minima the rows are built from
-    safe: np.ndarray | None = None  # set where the step ends at the fallback (no QP)
-    x: float = 0.0
-    y: float = 0.0
-    yaw: float = 0.0
-    goal_distance: float = math.nan
-    goal_bearing: float = math.nan
-    goal_xy: tuple[float, float] | None = None
-    velocity: np.ndarray | None = None
-    points: np.ndarray | None = None  # each sector's return nearest the footprint (world)
-    distance: np.ndarray | None = None  # ... and its footprint distance
-    every_range: np.ndarray | None = None  # every ray's range
-    every: np.ndarray | None = None  # every ray's world point
-    areas: np.ndarray | None = None  # the unsafe areas that get rows this step
-    look: np.ndarray | None = None  # the look-ahead point (only where areas or regions need it)
-    observed: tuple | None = None  # (ranges, odometry, goal) as the policy sees them: for its regions
-    solved_v: float = math.nan  # the QP's forward speed, before any fallback
-    target: np.ndarray | None = None  # what the QP corrected: the nominal action or a proposal
-    fused: bool = False  # read by the C route: the pose, sway and goal are in the step's parameters
+    ``info`` is the step's report; ``safe`` is set where the step ends at the fallback (no QP);
+    ``x, y, yaw``, ``goal_distance, goal_bearing`` and ``goal_xy`` (None: no valid goal) the
+    pose and goal; ``points``/``distance`` each sector's return nearest the footprint (world)
+    and its footprint distance, ``every_range``/``every`` every ray's range and world point;
+    ``areas`` the unsafe areas that get rows this step; ``look`` the look-ahead point (where
+    areas or regions need it); ``observed`` ``(ranges, odometry, goal)`` as the policy sees
+    them (for its regions); ``target`` what the QP corrected and ``solved_v`` its forward speed
+    before any fallback; ``fused``: read by the C route (the pose, sway and goal are in the
+    step's parameters)."""
+
+    __slots__ = (
+        "info", "nominal", "ranges", "velocity", "safe", "x", "y", "yaw", "goal_distance", "goal_bearing",
+        "goal_xy", "points", "distance", "every_range", "every", "areas", "look", "observed", "solved_v",
+        "target", "fused",
+    )  # fmt: skip
+
+    def __init__(self, info: dict, nominal: np.ndarray, ranges: np.ndarray, velocity: np.ndarray | None):
+        """The step's report, nominal action, sector minima and measured velocity; the rest is
+        filled in by :meth:`CBFSafetyFilter.read` and :meth:`CBFSafetyFilter.solve`."""
+        self.info, self.nominal, self.ranges, self.velocity = info, nominal, ranges, velocity
+        self.safe = self.goal_xy = self.look = self.observed = self.target = None
+        self.fused = False
+        self.solved_v = math.nan
 
     def returns_within(self, reach: float) -> np.ndarray:
         """World points of the rays that hit something nearer than ``reach`` (from the lidar)."""
@@ -418,18 +419,20 @@ class CBFSafetyFilter:
         cfg = self.config
         expected = cfg.sectors + cfg.odometry_size + 2
         if isinstance(observation, dict):
+            try:
+                return tuple(np.asarray(observation[key], float) for key in ("ranges", "odometry", "goal"))
+            except (KeyError, TypeError, ValueError):  # named below: which key is missing or not numbers
+                pass
             missing = [key for key in ("ranges", "odometry", "goal") if key not in observation]
             if missing:
                 raise ValueError(
                     f"observation has no {', '.join(map(repr, missing))}: a dict needs 'ranges', 'odometry' and 'goal'"
                 )
-            parts = []
             for key in ("ranges", "odometry", "goal"):
                 try:
-                    parts.append(np.asarray(observation[key], float).ravel())
+                    np.asarray(observation[key], float)
                 except (TypeError, ValueError):
                     raise ValueError(f"observation[{key!r}] must be numbers, got {observation[key]!r}") from None
-            return tuple(parts)
         try:
             vec = np.asarray(observation, dtype=float).ravel()
         except (TypeError, ValueError):
@@ -569,7 +572,7 @@ class CBFSafetyFilter:
             if velocity.shape != (3,):
                 raise ValueError(f"body_velocity must be (surge, sway, yaw rate), got shape {velocity.shape}")
         rays = None if ranges_rays is None else np.asarray(ranges_rays, dtype=float).ravel()
-        reading = Reading(info, nominal, ranges, velocity=velocity)
+        reading = Reading(info, nominal, ranges, velocity)
         # the C step's route: the checks, the clipped action, the pose, the goal and the returns in
         # one call, which also leaves them in the step's parameters
         prepared = self._prepare(ranges, odometry, goal, rays, velocity, nominal) if self._fused else None
@@ -677,7 +680,6 @@ class CBFSafetyFilter:
             safe = self.fallback_action(reading.ranges)
             info["fallback"] = True
         info.update(
-            action=safe.copy(),
             status=sol.status,
             slack=float(sol.slack) if sol.ok else float("nan"),
             active=sol.active,
@@ -725,6 +727,9 @@ class CBFSafetyFilter:
         closes on nothing for a unicycle without sway, so there is always one; with sway the
         least-closing one."""
         cfg = self.config
+        sway = reading.velocity is not None and reading.velocity[1] != 0.0
+        if not sway and safe[0] == 0.0 and safe[1] == 0.0:
+            return safe  # at rest, without sway, the robot closes on nothing
         inside = reading.points[reading.distance < cfg.safe_distance]
         if not len(inside):
             return safe

@@ -136,6 +136,7 @@ class SafetyLayer:
             else None
         )
         self.uses_regions = "regions" in on
+        self._reach = self.escape.reach if self.escape is not None else 0.0  # how far the supervisor looks
         self.reset()
 
     # the filter's interface, for callers that hold the layer where a filter was
@@ -207,7 +208,7 @@ class SafetyLayer:
             return reading.safe, reading.info
         escape, proposal, berth = self.escape, None, None
         if escape is not None and reading.goal_xy is not None:
-            reach = escape.reach
+            reach = self._reach
             proposal = escape.propose(
                 reading.x, reading.y, reading.yaw, reading.goal_distance, reading.goal_bearing,
                 lambda: self.filter.obstacles(reading, reach), reading.nominal,
