@@ -36,7 +36,7 @@ def test_the_wheels_only_top_level_name_is_safenav(wheel):
     for layer in LAYERS:
         assert f"safenav/{layer}/__init__.py" in names
     tasks_ext = ("tasks/_hotpath", "tasks/_hydro")
-    for ext in tasks_ext + ("safety/_nmpc", "safety/_cbfqp", "safety/_follower", "safety/_recovery"):
+    for ext in tasks_ext + ("safety/_nmpc", "safety/_cbfqp", "safety/_follower", "safety/_backup"):
         assert any(n.startswith(f"safenav/{ext}.") and n.endswith(".so") for n in names), ext
     for data in (
         "assets/turtlebot3/burger.xml",
