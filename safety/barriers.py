@@ -102,7 +102,7 @@ def body_rows(
     offset). The action is the velocity, ``[u, r] = [v, omega]``, ``w`` the measured sway (0
     without ``velocity``), and the row is ``dh/dt >= -gamma h``; ``drift``: a speed of
     unmodelled drift each row withstands. (Second-order rows on a velocity lag were measured and
-    not adopted: docs/design.md, "The barrier rows".)
+    not adopted: docs/design.md, "Settings measured and removed".)
     """
     qx, qy, ex, ey = _body_offsets(x, y, yaw, points, offset, half_extents)
     dist = np.hypot(ex, ey)
